@@ -1,0 +1,218 @@
+"""Nonlinear truth: both spacecraft under the full point-mass gravity field.
+
+The pair is integrated as one 12-component system with shared steps: the
+LeaderSat's absolute state and the FollowerSat's state relative to it,
+
+.. math::
+
+    \\ddot{\\mathbf r} = -\\frac{\\mu}{r^3}\\mathbf r, \\qquad
+    \\ddot{\\boldsymbol\\rho} = \\frac{\\mu}{r^3}\\left[f(q)\\,\\mathbf r
+        - (1 - f(q))\\,\\boldsymbol\\rho\\right],
+
+    q = \\frac{\\boldsymbol\\rho\\cdot(\\boldsymbol\\rho + 2\\mathbf r)}{r^2},\\qquad
+    f(q) = 1 - (1+q)^{-3/2}
+         = \\frac{q\\,(3 + 3q + q^2)}{(1+q)^{3/2}\\,\\left(1 + (1+q)^{3/2}\\right)},
+
+the Encke-type form of the difference of the two exact accelerations (Battin,
+*An Introduction to the Mathematics and Methods of Astrodynamics*, rev. ed.,
+sec. 8.3, eq. 8.60 and the f(q) of eq. 8.61). It is exact, not linearized: it
+only avoids subtracting two nearly equal accelerations, so the relative state
+keeps its full precision at 100 m as at 2,000 km.
+
+The integrator is Dormand and Prince's explicit Runge-Kutta 8(5,3) with its
+7th-order dense output (Hairer, Norsett and Wanner, *Solving Ordinary
+Differential Equations I*, sec. II.10), vectorized over a batch of cases: each
+case keeps its own adaptive step size, all cases advance in one array program.
+The Butcher tableau is taken from SciPy's DOP853 (the same numbers as
+Hairer's Fortran code), the stepping and sampling are ours.
+"""
+
+import numpy as np
+from scipy.integrate._ivp import dop853_coefficients as _dop
+
+_NS = _dop.N_STAGES  # 12 stages, plus the FSAL stage
+_A = _dop.A[:_NS, :_NS]
+_B = _dop.B
+_C = _dop.C[:_NS]
+_E3 = _dop.E3
+_E5 = _dop.E5
+_D = _dop.D
+_A_EXTRA = _dop.A[_NS + 1:]
+_C_EXTRA = _dop.C[_NS + 1:]
+
+_SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
+_ERR_EXP = -1.0 / 8.0
+
+#: Default tolerances. The relative state is held to 1e-13 of its size plus
+#: 1e-12 km; with these the error against exact Kepler stays below 1 mm over
+#: four orbits on every registry case (tests/test_truth.py measures it).
+RTOL = 1e-13
+ATOL_LEADER_KM = 1e-9
+ATOL_RHO_KM = 1e-12
+_SAMPLE_WINDOW = 64
+_MAX_STEPS = 2_000_000
+
+
+def encke_rhs(y, mu):
+    """Time derivative of the pair state, component-major: y is (12, n) with
+    rows [r (3), v (3), rho (3), rho_dot (3)]; mu is (n,)."""
+    x, yy, z = y[0], y[1], y[2]
+    px, py, pz = y[6], y[7], y[8]
+    r2 = x * x + yy * yy + z * z
+    q = (px * (px + 2.0 * x) + py * (py + 2.0 * yy) + pz * (pz + 2.0 * z)) / r2
+    s32 = (1.0 + q) * np.sqrt(1.0 + q)
+    f = q * (3.0 + 3.0 * q + q * q) / (s32 * (1.0 + s32))
+    k = mu / (r2 * np.sqrt(r2))
+    kf = k * f
+    ks = k - kf
+    out = np.empty_like(y)
+    out[0:3] = y[3:6]
+    out[3:6] = -k * y[0:3]
+    out[6:9] = y[9:12]
+    out[9:12] = kf * y[0:3] - ks * y[6:9]
+    return out
+
+
+def _combine(coef, K, s, n):
+    """sum_j coef[j] K[j] over the first s stages, on (12, n) stage arrays."""
+    return (coef[:s] @ K[:s].reshape(s, -1)).reshape(12, n)
+
+
+def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
+              atol_leader_km=ATOL_LEADER_KM, atol_rho_km=ATOL_RHO_KM):
+    """Propagate a batch of leader/follower pairs under point-mass gravity.
+
+    Parameters
+    ----------
+    leader0, follower0 : (N, 6) arrays, km and km/s, ECI at t = 0.
+    t_eval : (N, T) array, s
+        Sample times of each case, increasing from 0; the last sample of case
+        i, ``t_eval[i, n_eval[i] - 1]``, is where its integration stops.
+        Entries past ``n_eval[i]`` are ignored.
+    mu : float or (N,) array, km^3/s^2
+    n_eval : (N,) int array, optional; default every column.
+
+    Returns
+    -------
+    leader : (N, T, 6) array
+        Leader ECI state at the samples (NaN past ``n_eval``).
+    rho : (N, T, 6) array
+        Follower minus leader state at the samples (NaN past ``n_eval``).
+    stats : dict
+        ``steps`` and ``rejected`` per case, ``nfev`` for the batch.
+    """
+    leader0 = np.atleast_2d(np.asarray(leader0, dtype=float))
+    follower0 = np.atleast_2d(np.asarray(follower0, dtype=float))
+    t_eval = np.atleast_2d(np.asarray(t_eval, dtype=float))
+    N, T = t_eval.shape
+    if n_eval is None:
+        n_eval = np.full(N, T, dtype=int)
+    n_eval = np.asarray(n_eval, dtype=int)
+    mu_all = np.broadcast_to(np.asarray(mu, dtype=float), (N,)).copy()
+    t_end = t_eval[np.arange(N), n_eval - 1]
+    # Padded grid: +inf past the last sample so the sampler never picks it.
+    grid = np.where(np.arange(T)[None, :] < n_eval[:, None], t_eval, np.inf)
+    grid = np.concatenate([grid, np.full((N, _SAMPLE_WINDOW), np.inf)], axis=1)
+
+    y = np.ascontiguousarray(np.concatenate([leader0, follower0 - leader0], axis=1).T)
+    out = np.full((N, T, 12), np.nan)
+    at0 = grid[:, 0] <= 0.0  # samples at t = 0 are the initial state itself
+    out[at0, 0] = y[:, at0].T
+    nxt = at0.astype(int)
+
+    atol = np.array([atol_leader_km] * 3 + [atol_leader_km * 1e-3] * 3
+                    + [atol_rho_km] * 3 + [atol_rho_km * 1e-3] * 3)[:, None]
+    t = np.zeros(N)
+    f = encke_rhs(y, mu_all)
+    # First step: a fraction of the local orbital time scale sqrt(r^3/mu);
+    # the controller corrects it within a step or two.
+    h = 0.01 * np.sqrt(np.sum(y[0:3] ** 2, axis=0) ** 1.5 / mu_all)
+    rejected_last = np.zeros(N, dtype=bool)
+    steps = np.zeros(N, dtype=int)
+    rejected = np.zeros(N, dtype=int)
+    nfev = 1
+    active = np.flatnonzero(t_end > 0.0)
+
+    for _ in range(_MAX_STEPS):
+        if active.size == 0:
+            break
+        n = active.size
+        ya, ta, mua = y[:, active], t[active], mu_all[active]
+        ha = np.minimum(h[active], t_end[active] - ta)
+        K = np.empty((_dop.N_STAGES_EXTENDED, 12, n))
+        K[0] = f[:, active]
+        for s in range(1, _NS):
+            K[s] = encke_rhs(ya + _combine(_A[s], K, s, n) * ha, mua)
+        y_new = ya + _combine(_B, K, _NS, n) * ha
+        K[_NS] = encke_rhs(y_new, mua)
+        nfev += _NS
+        scale = atol + np.maximum(np.abs(ya), np.abs(y_new)) * rtol
+        err5 = _combine(_E5, K, _NS + 1, n) / scale
+        err3 = _combine(_E3, K, _NS + 1, n) / scale
+        e5 = np.einsum("ij,ij->j", err5, err5)
+        e3 = np.einsum("ij,ij->j", err3, err3)
+        denom = e5 + 0.01 * e3
+        err = np.where(denom > 0.0, ha * e5 / np.sqrt(np.where(denom > 0, denom, 1.0) * 12), 0.0)
+        ok = err < 1.0
+        with np.errstate(divide="ignore"):
+            factor = np.where(err > 0.0, _SAFETY * err ** _ERR_EXP, _MAX_FACTOR)
+        factor_ok = np.minimum(_MAX_FACTOR, factor)
+        factor_ok = np.where(rejected_last[active], np.minimum(1.0, factor_ok), factor_ok)
+        factor_bad = np.maximum(_MIN_FACTOR, factor)
+        h[active] = ha * np.where(ok, factor_ok, factor_bad)
+        rejected_last[active] = ~ok
+        rejected[active[~ok]] += 1
+        if np.any(h[active] < 1e-9 * (1.0 + t[active])):
+            i = active[np.argmin(h[active])]
+            raise RuntimeError(f"truth.propagate: step size underflow in case {i} at "
+                               f"t = {t[i]:.3f} s; does the orbit pass through the Earth?")
+        if not np.any(ok):
+            continue
+        sel = np.flatnonzero(ok)
+        acc = active[sel]
+        t_old = ta[sel]
+        h_acc = ha[sel]
+        t_new = t_old + h_acc
+        t_new = np.where(t_end[acc] - t_new < 1e-12 * t_end[acc], t_end[acc], t_new)
+        # Samples inside (t_old, t_new] come from the dense output.
+        hs = np.flatnonzero(grid[acc, nxt[acc]] <= t_new)
+        if hs.size:
+            m = hs.size
+            Kd = K[:, :, sel[hs]]
+            yo, hh = ya[:, sel[hs]], h_acc[hs]
+            for s_, (a, c) in enumerate(zip(_A_EXTRA, _C_EXTRA), start=_NS + 1):
+                Kd[s_] = encke_rhs(yo + _combine(a, Kd, s_, m) * hh, mua[sel[hs]])
+            nfev += 3
+            dlt = y_new[:, sel[hs]] - yo
+            F = np.empty((_dop.INTERPOLATOR_POWER, 12, m))
+            F[0] = dlt
+            F[1] = hh * Kd[0] - dlt
+            F[2] = 2.0 * dlt - hh * (Kd[_NS] + Kd[0])
+            F[3:] = hh * (_D @ Kd.reshape(Kd.shape[0], -1)).reshape(-1, 12, m)
+            while True:
+                rows = acc[hs]
+                cols = nxt[rows][:, None] + np.arange(_SAMPLE_WINDOW)[None, :]
+                ins = np.take_along_axis(grid[rows], cols, axis=1) <= t_new[hs][:, None]
+                r_i, c_i = np.nonzero(ins)
+                k_i = cols[r_i, c_i]
+                x = (grid[rows[r_i], k_i] - t_old[hs][r_i]) / hh[r_i]
+                yy = np.zeros((12, r_i.size))
+                for i, Fi in enumerate(F[::-1]):
+                    yy += Fi[:, r_i]
+                    yy *= x if i % 2 == 0 else (1.0 - x)
+                out[rows[r_i], k_i] = (yy + yo[:, r_i]).T
+                cnt = ins.sum(axis=1)
+                nxt[rows] += cnt
+                full = cnt == _SAMPLE_WINDOW
+                if not np.any(full):
+                    break
+                hs, F, yo, hh = hs[full], F[:, :, full], yo[:, full], hh[full]
+        t[acc] = t_new
+        y[:, acc] = y_new[:, sel]
+        f[:, acc] = K[_NS][:, sel]
+        steps[acc] += 1
+        active = active[t[active] < t_end[active]]
+    else:
+        raise RuntimeError(f"truth.propagate: more than {_MAX_STEPS} steps")
+
+    return out[..., 0:6], out[..., 6:12], {"steps": steps, "rejected": rejected, "nfev": nfev}

@@ -1,0 +1,30 @@
+"""The comparator: the linear model's error as a percent of the separation.
+
+.. math:: \\epsilon(t) = 100\\,\\frac{\\lVert\\boldsymbol\\rho_{lin}(t) -
+   \\boldsymbol\\rho_{truth}(t)\\rVert}{\\lVert\\boldsymbol\\rho_{truth}(t)\\rVert}
+
+the quantity of the VTXO paper's Figures 2 and 4 ("magnitude of the distance
+between the truth model and the simulation", as a percent of the distance
+between the two spacecraft, section "Validation").
+"""
+
+import numpy as np
+
+
+def error_curves(rho_truth_km, rho_linear_km):
+    """separation_km, error_km, error_percent for (..., 3) position arrays."""
+    sep = np.linalg.norm(rho_truth_km, axis=-1)
+    err = np.linalg.norm(rho_linear_km - rho_truth_km, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pct = 100.0 * err / sep
+    return sep, err, pct
+
+
+def summarize(separation_km, error_percent):
+    """Per-case figures of one error curve (1-D arrays on the case grid)."""
+    return {
+        "final_separation_km": float(separation_km[-1]),
+        "max_separation_km": float(np.max(separation_km)),
+        "final_error_percent": float(error_percent[-1]),
+        "max_error_percent": float(np.max(error_percent)),
+    }

@@ -1,0 +1,14 @@
+"""Constants of the harness and of the model under test.
+
+The truth propagator keeps its own copies (``truth/constants.py``); the two
+are compared only in the tests.
+"""
+
+#: Earth's gravitational parameter, IERS Conventions (2010), Table 1.1
+#: (GM_E = 3.986004418e14 m^3/s^2, the EGM2008/WGS-84 value). The default of
+#: a case's ``mu_km3_s2``.
+MU_EARTH_km3_s2 = 398600.4418
+
+#: Earth's equatorial radius, IERS Conventions (2010), Table 1.1
+#: (a_E = 6378136.6 m). A perigee below it is refused.
+R_EARTH_EQ_km = 6378.1366

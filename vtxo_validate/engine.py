@@ -1,0 +1,62 @@
+"""Runs batches of cases through truth, the linear model and the comparator.
+
+Each batch is one array program: the cases' grids are padded to a common
+length, truth and the linear model integrate the whole batch at once.
+"""
+
+import numpy as np
+
+import truth
+
+from .comparator import error_curves, summarize
+from .linear import propagate_linear
+
+#: Cases per array program. 200 keeps the padded arrays of four-orbit,
+#: 60 s cases near 100 MB and the per-step overhead spread thin.
+BATCH_SIZE = 200
+
+
+def run_batch(cases):
+    """Propagate a list of cases together; returns one result dict per case."""
+    grids = [c.time_grid() for c in cases]
+    n = np.array([len(g) for g in grids])
+    T = int(n.max())
+    t = np.stack([np.concatenate([g, np.full(T - len(g), g[-1])]) for g in grids])
+    leader0 = np.array([c.leader_state0_km_kms for c in cases])
+    follower0 = np.array([c.follower_state0_km_kms for c in cases])
+    mu = np.array([c.mu_km3_s2 for c in cases])
+    sep0 = np.array([c.separation_km for c in cases])
+    relv = np.array([c.relative_velocity_km_s for c in cases])
+    kp = np.array([np.reshape(c.kp_s2, (3, 3)) for c in cases])
+    kd = np.array([np.reshape(c.kd_s, (3, 3)) for c in cases])
+
+    leader_t, rho_t, _ = truth.propagate(leader0, follower0, t, mu, n_eval=n)
+    # Free drift: R_ref is the initial separation and delta(0) = [0, relv].
+    delta0 = np.concatenate([np.zeros_like(sep0), relv], axis=1)
+    delta = propagate_linear(leader0, sep0, delta0, t, mu, n_eval=n,
+                             kp=kp if kp.any() else None, kd=kd if kd.any() else None)
+    rho_l = sep0[:, None, :] + delta[..., 0:3]
+    out = []
+    for i, c in enumerate(cases):
+        k = n[i]
+        sep, err, pct = error_curves(rho_t[i, :k, 0:3], rho_l[i, :k])
+        s = summarize(sep, pct)
+        out.append({
+            "case": c,
+            "t_s": t[i, :k],
+            "leader_km": leader_t[i, :k, 0:3],
+            "rho_truth_km": rho_t[i, :k, 0:3],
+            "rho_linear_km": rho_l[i, :k],
+            "separation_km": sep,
+            "error_km": err,
+            "error_percent": pct,
+            "summary": s,
+            "passed": bool(s["max_error_percent"] <= c.max_error_percent),
+        })
+    return out
+
+
+def run_cases(cases, batch_size=BATCH_SIZE):
+    """Yield result dicts for every case, batch by batch, in input order."""
+    for i in range(0, len(cases), batch_size):
+        yield from run_batch(cases[i:i + batch_size])

@@ -1,0 +1,259 @@
+"""The linearized inertial-frame relative-motion model: VTXO paper, eqs. 1-4.
+
+For a batch of cases (leading axis N) it integrates
+
+.. math::
+
+    \\ddot{\\boldsymbol\\delta} = \\Gamma_{GG}\\,\\boldsymbol\\delta
+        + \\Gamma_{GG}\\,\\mathbf R_{ref} + \\mathbf u,
+    \\qquad \\text{(eq. 1)}
+
+    \\Gamma_{GG} = -\\frac{\\mu}{\\lVert\\mathbf r\\rVert^3}
+        \\left(I - 3\\,\\hat{\\mathbf r}\\hat{\\mathbf r}^T\\right),
+    \\qquad \\text{(eq. 2)}
+
+    \\mathbf u = -K_d\\,\\dot{\\boldsymbol\\delta} - K_p\\,\\boldsymbol\\delta,
+    \\qquad \\text{(eq. 4, stabilizing sign)}
+
+with the state ordered [delta, delta_dot] (eq. 3 orders it [delta_dot,
+delta]; the matrix is the same). Sign convention: eqs. 3-4 as printed add
+``+[K_d K_p] x``; with positive-definite gains that is unstable, so the code
+uses the stabilizing ``u = -K_d delta_dot - K_p delta`` of design.md. A case
+that gives gains gives them as the positive matrices K_p (s^-2), K_d (s^-1).
+
+Gamma_GG is evaluated on the LeaderSat's Keplerian position (the reference
+orbit), so that with zero gains and delta(0) = 0 the model is exactly the
+two-body variational equation and rho_lin = R_ref + delta.
+
+Integrator: three-stage Gauss-Legendre collocation (order 6, A-stable;
+Hairer, Norsett and Wanner, *Solving ODEs I*, sec. II.7, Table 7.4). The
+system is linear, so each step is one batched 9x9 linear solve, no
+iteration. Steps are evenly spaced in the leader's eccentric anomaly, which
+follows the time scale of Gamma_GG along an eccentric orbit. Samples between
+nodes come from quintic Hermite interpolation on delta, delta_dot and
+delta_ddot at the two nodes.
+"""
+
+import numpy as np
+
+
+_S15 = np.sqrt(15.0)
+#: Gauss-Legendre s = 3 Butcher tableau (Hairer-Norsett-Wanner, Table 7.4).
+GL3_A = np.array([
+    [5 / 36, 2 / 9 - _S15 / 15, 5 / 36 - _S15 / 30],
+    [5 / 36 + _S15 / 24, 2 / 9, 5 / 36 - _S15 / 24],
+    [5 / 36 + _S15 / 30, 2 / 9 + _S15 / 15, 5 / 36],
+])
+GL3_B = np.array([5 / 18, 4 / 9, 5 / 18])
+GL3_C = np.array([0.5 - _S15 / 10, 0.5, 0.5 + _S15 / 10])
+
+#: Default steps per orbit, evenly spaced in eccentric anomaly. With 480 the
+#: integration error over four orbits of an e = 0.72 GTO is 3e-10 of the
+#: separation (self-convergence against 4,000 steps per orbit, whose own
+#: round-off floor is 7e-10), seven orders of magnitude under the model error
+#: the harness measures; tests/test_linear.py checks it against the two-body
+#: state transition matrix.
+STEPS_PER_ORBIT = 480
+
+
+def gravity_gradient(r, mu):
+    """Gamma_GG of eq. 2 for positions r (..., 3); mu broadcasts against r[..., 0]."""
+    rn2 = np.sum(r * r, axis=-1)
+    rn = np.sqrt(rn2)
+    k = -np.asarray(mu) / (rn2 * rn)
+    rhat = r / rn[..., None]
+    G = 3.0 * rhat[..., :, None] * rhat[..., None, :]
+    G = np.eye(3) - G
+    return k[..., None, None] * G
+
+
+def _leader_at_dE(consts, dE):
+    """Leader position and dt/dE at eccentric-anomaly increments dE (N, ...).
+
+    Closed form, no Kepler solve: Lagrange's f and g in the eccentric-anomaly
+    increment (Curtis, eqs. 3.69-3.70), and Kepler's equation read from E to t.
+    """
+    r0v, v0v, r0, a, n, sig = consts
+    ex = (1,) * (dE.ndim - 1)
+    shp = (-1,) + ex
+    r0, a, n, sig = (x.reshape(shp) for x in (r0, a, n, sig))
+    s, c = np.sin(dE), np.cos(dE)
+    one_m_c = 2.0 * np.sin(0.5 * dE) ** 2  # 1 - cos dE without cancellation
+    t = (dE + sig * one_m_c - (1.0 - r0 / a) * s) / n
+    f = 1.0 - a / r0 * one_m_c
+    g = (sig * one_m_c + r0 / a * s) / n
+    r = a + (r0 - a) * c + sig * a * s
+    pos = f[..., None] * r0v.reshape((-1,) + ex + (3,)) + g[..., None] * v0v.reshape((-1,) + ex + (3,))
+    return pos, t, r / (n * a)
+
+
+def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, kd=None,
+                     steps_per_orbit=STEPS_PER_ORBIT):
+    """Integrate eqs. 1-4 for a batch of cases.
+
+    Parameters
+    ----------
+    leader0 : (N, 6) leader ECI state at t = 0, km and km/s
+    R_ref : (N, 3) desired follower-minus-leader vector, km (fixed in ECI)
+    delta0 : (N, 6) initial [delta, delta_dot], km and km/s
+    t_eval : (N, T) sample times from 0, s; entries past n_eval are ignored
+    mu : (N,) or float, km^3/s^2
+    kp, kd : (N, 3, 3) gains (s^-2, s^-1); None for free drift
+
+    Returns
+    -------
+    (N, T, 6) array: [delta, delta_dot] at the samples (NaN past n_eval).
+    """
+    leader0 = np.atleast_2d(np.asarray(leader0, dtype=float))
+    N = leader0.shape[0]
+    t_eval = np.atleast_2d(np.asarray(t_eval, dtype=float))
+    T = t_eval.shape[1]
+    n_eval = np.full(N, T) if n_eval is None else np.asarray(n_eval, dtype=int)
+    mu = np.broadcast_to(np.asarray(mu, dtype=float), (N,)).copy()
+    R_ref = np.broadcast_to(np.asarray(R_ref, dtype=float), (N, 3))
+    delta0 = np.broadcast_to(np.asarray(delta0, dtype=float), (N, 6))
+    zero = np.zeros((N, 3, 3))
+    kp = zero if kp is None else np.broadcast_to(np.asarray(kp, dtype=float), (N, 3, 3))
+    kd = zero if kd is None else np.broadcast_to(np.asarray(kd, dtype=float), (N, 3, 3))
+    has_kd = bool(np.any(kd))
+    t_end = t_eval[np.arange(N), n_eval - 1]
+
+    # The independent variable is the leader's eccentric-anomaly increment
+    # (a Sundman transformation, dt = r/(n a) dE): even steps in E are short
+    # at perigee, where Gamma_GG changes fastest, and long at apogee.
+    r0v, v0v = leader0[:, 0:3], leader0[:, 3:6]
+    r0 = np.linalg.norm(r0v, axis=1)
+    a = 1.0 / (2.0 / r0 - np.sum(v0v * v0v, axis=1) / mu)
+    if np.any(a <= 0.0):
+        raise ValueError("propagate_linear: the leader orbit is not elliptic")
+    n = np.sqrt(mu / a ** 3)
+    sig = np.sum(r0v * v0v, axis=1) / np.sqrt(mu * a)  # e sin E0
+    consts = (r0v, v0v, r0, a, n, sig)
+    dE_end = _dE_at_time(consts, t_end)
+    H = 2.0 * np.pi / steps_per_orbit
+    L = int(np.ceil(dE_end.max() / H * (1.0 - 1e-14)))
+    # Steps of size H, the last one partial, zero-length steps as padding so
+    # that the whole batch moves in lockstep.
+    Hs = np.clip(dE_end[:, None] - H * np.arange(L)[None, :], 0.0, H)  # (N, L)
+    E_nodes = np.concatenate([np.zeros((N, 1)), np.cumsum(Hs, axis=1)], axis=1)
+    E_nodes[:, -1] = dE_end
+    pos_n, t_nodes, _ = _leader_at_dE(consts, E_nodes)
+    t_nodes[:, 0] = 0.0
+    t_nodes[np.arange(N), np.minimum(np.ceil(dE_end / H * (1 - 1e-14)).astype(int), L)] = t_end
+    G_nodes = gravity_gradient(pos_n, mu[:, None])
+
+    A, B, C = GL3_A, GL3_B, GL3_C
+    xp = delta0[:, 0:3].copy()
+    xv = delta0[:, 3:6].copy()
+    Xp = np.empty((N, L + 1, 3))
+    Xv = np.empty((N, L + 1, 3))
+    Xp[:, 0], Xv[:, 0] = xp, xv
+    eye9 = np.eye(9)
+    chunk = 128
+    for j0 in range(0, L, chunk):
+        j1 = min(L, j0 + chunk)
+        Hc = Hs[:, j0:j1]  # (N, l)
+        E_st = E_nodes[:, j0:j1, None] + Hc[..., None] * C  # (N, l, 3)
+        pos_s, _, tau = _leader_at_dE(consts, E_st)
+        Gs = gravity_gradient(pos_s, mu[:, None, None])  # (N, l, 3, 3, 3)
+        Gi = Gs - kp[:, None, None]
+        tG = tau[..., None, None] * Gi
+        At = np.einsum("ij,nlj,jk->nlik", A, tau, A)  # A diag(tau) A
+        ct = np.einsum("ij,nlj->nli", A, tau)
+        btau = np.einsum("j,nlj->nl", B, tau)
+        bta = np.einsum("j,nlj,jk->nlk", B, tau, A)
+        l = j1 - j0
+        # Stage accelerations Ka = P [xp; xv] + q + J Ka (see module docstring).
+        J = (Hc[..., None, None, None, None] ** 2 * At[:, :, :, None, :, None] * tG[:, :, :, :, None, :])
+        if has_kd:
+            J = J - (Hc[..., None, None, None, None] * (tau[..., None] * A)[:, :, :, None, :, None]
+                     * kd[:, None, None, :, None, :])
+        J = J.reshape(N, l, 9, 9)
+        P = np.empty((N, l, 3, 3, 6))
+        P[..., 0:3] = tG
+        P[..., 3:6] = (Hc[..., None] * ct)[..., None, None] * tG
+        if has_kd:
+            P[..., 3:6] -= tau[..., None, None] * kd[:, None, None]
+        P = P.reshape(N, l, 9, 6)
+        q = (tau[..., None] * np.einsum("nlsab,nb->nlsa", Gs, R_ref)).reshape(N, l, 9, 1)
+        U = np.empty((N, l, 6, 3, 3))
+        U[:, :, 0:3] = (Hc[..., None] ** 2 * bta)[..., None, :, None] * np.eye(3)[:, None, :]
+        U[:, :, 3:6] = (Hc[..., None] * B)[..., None, :, None] * np.eye(3)[:, None, :]
+        U = U.reshape(N, l, 6, 9)
+        Hb = Hc * btau
+        rho_c = np.abs(J).sum(axis=-1).max(axis=(0, 2))  # contraction bound per step
+        x = np.concatenate([xp, xv], axis=1)[..., None]  # (N, 6, 1)
+        for jj in range(l):
+            rhs = P[:, jj] @ x + q[:, jj]
+            if rho_c[jj] < 0.1:
+                m = int(np.ceil(np.log(1e-17) / np.log(max(rho_c[jj], 1e-300)))) - 1
+                Ka = rhs
+                for _ in range(max(m, 0)):
+                    Ka = rhs + J[:, jj] @ Ka
+            else:  # stiff step (large gains): direct solve of (I - J) Ka = rhs
+                Ka = np.linalg.solve(eye9 - J[:, jj], rhs)
+            dx = U[:, jj] @ Ka
+            dx[:, 0:3] += Hb[:, jj, None, None] * x[:, 3:6]
+            x = x + dx
+            Xp[:, j0 + jj + 1] = x[:, 0:3, 0]
+            Xv[:, j0 + jj + 1] = x[:, 3:6, 0]
+        xp, xv = x[:, 0:3, 0], x[:, 3:6, 0]
+
+    Xa = (np.einsum("nlab,nlb->nla", G_nodes - kp[:, None], Xp)
+          - np.einsum("nab,nlb->nla", kd, Xv)
+          + np.einsum("nlab,nb->nla", G_nodes, R_ref))
+    return _hermite_samples(t_nodes, Xp, Xv, Xa, t_eval, n_eval)
+
+
+def _dE_at_time(consts, t):
+    """Eccentric-anomaly increment reached at time t (N,), by bounded Newton."""
+    r0v, v0v, r0, a, n, sig = consts
+    ecosE0 = 1.0 - r0 / a
+    P = 2.0 * np.pi / n
+    k = np.floor(t / P)
+    M = n * (t - k * P)
+    dE = M.copy()
+    for _ in range(60):
+        F = dE + sig * (1.0 - np.cos(dE)) - ecosE0 * np.sin(dE) - M
+        d = F / (1.0 + sig * np.sin(dE) - ecosE0 * np.cos(dE))
+        dE -= d
+        if np.all(np.abs(d) < 1e-15 * (1.0 + np.abs(dE))):
+            return dE + 2.0 * np.pi * k
+    raise RuntimeError("propagate_linear: Kepler's equation for the end time did not converge")
+
+
+def _hermite_samples(tn, Xp, Xv, Xa, t_eval, n_eval):
+    """Quintic Hermite interpolation of (p, v, a) node data onto the samples."""
+    N, T = t_eval.shape
+    L = tn.shape[1]
+    idx = np.empty((N, T), dtype=int)
+    for i in range(N):
+        # Padded zero-length steps sit at the end; searching the strictly
+        # increasing part keeps every sample in a real interval.
+        n_real = int(np.searchsorted(tn[i], tn[i, -1], side="left")) + 1
+        idx[i] = np.clip(np.searchsorted(tn[i, :n_real], t_eval[i], side="right") - 1, 0, n_real - 2)
+    rows = np.arange(N)[:, None]
+    t0, t1 = tn[rows, idx], tn[rows, idx + 1]
+    hs = (t1 - t0)[..., None]
+    s = ((t_eval - t0) / (t1 - t0))[..., None]
+    p0, v0, a0 = Xp[rows, idx], Xv[rows, idx], Xa[rows, idx]
+    p1, v1, a1 = Xp[rows, idx + 1], Xv[rows, idx + 1], Xa[rows, idx + 1]
+    s2, s3 = s * s, s * s * s
+    s4, s5 = s3 * s, s3 * s2
+    H0 = 1 - 10 * s3 + 15 * s4 - 6 * s5
+    H1 = s - 6 * s3 + 8 * s4 - 3 * s5
+    H2 = 0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5
+    H3 = 10 * s3 - 15 * s4 + 6 * s5
+    H4 = -4 * s3 + 7 * s4 - 3 * s5
+    H5 = 0.5 * s3 - s4 + 0.5 * s5
+    dH0 = -30 * s2 + 60 * s3 - 30 * s4
+    dH1 = 1 - 18 * s2 + 32 * s3 - 15 * s4
+    dH2 = s - 4.5 * s2 + 6 * s3 - 2.5 * s4
+    dH3 = -dH0
+    dH4 = -12 * s2 + 28 * s3 - 15 * s4
+    dH5 = 1.5 * s2 - 4 * s3 + 2.5 * s4
+    out = np.empty((N, T, 6))
+    out[..., 0:3] = H0 * p0 + hs * H1 * v0 + hs ** 2 * H2 * a0 + H3 * p1 + hs * H4 * v1 + hs ** 2 * H5 * a1
+    out[..., 3:6] = (dH0 * p0 + dH3 * p1) / hs + dH1 * v0 + dH4 * v1 + hs * (dH2 * a0 + dH5 * a1)
+    out[np.arange(T)[None, :] >= n_eval[:, None]] = np.nan
+    return out

@@ -1,0 +1,367 @@
+"""The case registry: TOML files in ``cases/``, one scenario family each.
+
+A file is read, checked as a whole (every problem of every file is reported
+at once, each naming the file, the key and the fix) and resolved into
+:class:`Case` objects that carry everything the numerics need: mu, the
+initial ECI states of both spacecraft, the time grid, gains and thresholds.
+Nothing is run unless the whole registry is valid.
+"""
+
+import dataclasses
+import difflib
+import hashlib
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .constants import MU_EARTH_km3_s2, R_EARTH_EQ_km
+from .orbit import elements_to_state, period_s
+
+_TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit"}
+_SECTION_KEYS = {
+    "formation": {"separation_km", "relative_velocity_km_s"},
+    "control": {"kp_s2", "kd_s"},
+    "run": {"orbits", "sample_step_s", "mu_km3_s2"},
+    "gate": {"max_error_percent"},
+}
+_ORBIT_KEYS = {"name", "description", "sma_km", "ecc", "perigee_radius_km", "apogee_radius_km",
+               "inc_deg", "raan_deg", "aop_deg", "ta_deg", "max_error_percent"}
+_ANGLE_KEYS = ("inc_deg", "raan_deg", "aop_deg", "ta_deg")
+_NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_.-]*$")
+#: Largest sample count per case: 60 s samples over 100 GTO orbits are 64,000.
+MAX_SAMPLES = 200_000
+
+TEMPLATE = """\
+family = "my-family"
+description = "what this family checks"
+[formation]
+separation_km = [0.1, 0.0, 0.0]   # R_f^ref, ECI, follower minus leader
+[run]
+orbits = 4
+sample_step_s = 60.0
+[gate]
+max_error_percent = 2.5
+[[orbit]]
+name = "gto"
+perigee_radius_km = 6778.0        # or sma_km + ecc
+apogee_radius_km = 42164.0
+inc_deg = 0.0
+raan_deg = 0.0
+aop_deg = 0.0
+ta_deg = 0.0"""
+
+
+class RegistryError(ValueError):
+    """Every problem found in a set of case files, one line each."""
+
+    def __init__(self, problems):
+        self.problems = list(problems)
+        super().__init__("\n".join(self.problems))
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One resolved case: all inputs, in the numerics' units (km, km/s, s)."""
+
+    case_id: str
+    family: str
+    orbit: str
+    description: str
+    source_file: str
+    source_sha256: str
+    elements: dict            # the orbit table as given, plus derived sma/ecc
+    mu_km3_s2: float
+    leader_state0_km_kms: tuple
+    follower_state0_km_kms: tuple
+    separation_km: tuple
+    relative_velocity_km_s: tuple
+    orbits: float
+    period_s: float
+    duration_s: float
+    sample_step_s: float
+    kp_s2: tuple              # 3x3, row-major
+    kd_s: tuple
+    max_error_percent: float
+
+    @property
+    def n_samples(self):
+        return len(self.time_grid())
+
+    def time_grid(self):
+        """Samples from t = 0 every sample_step_s, plus the final instant."""
+        t = np.arange(0.0, self.duration_s, self.sample_step_s)
+        if self.duration_s - t[-1] > 1e-9 * self.duration_s:
+            t = np.append(t, self.duration_s)
+        else:
+            t[-1] = self.duration_s
+        return t
+
+    def to_json(self):
+        d = dataclasses.asdict(self)
+        d["gains"] = {"kp_s2": d.pop("kp_s2"), "kd_s": d.pop("kd_s")}
+        d["thresholds"] = {"max_error_percent": d.pop("max_error_percent")}
+        for k in ("leader_state0_km_kms", "follower_state0_km_kms", "separation_km",
+                  "relative_velocity_km_s"):
+            d[k] = list(d[k])
+        return d
+
+
+class _Checker:
+    def __init__(self, path):
+        self.path = path
+        self.problems = []
+
+    def bad(self, key, what, fix):
+        self.problems.append(f"{self.path}: {key}: {what}; {fix}")
+
+    def number(self, table, key, where, *, required=True, default=None, positive=False,
+               nonneg=False):
+        full = f"{where}.{key}" if where else key
+        if key not in table:
+            if required:
+                self.bad(full, "missing", f"add `{key} = <number>` to [{where or 'top level'}]")
+            return default
+        v = table[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.bad(full, f"expected a number, got {v!r}", f"write it as e.g. `{key} = 1.0`")
+            return default
+        v = float(v)
+        if not math.isfinite(v):
+            self.bad(full, f"not a finite number ({v})", "give a finite value")
+            return default
+        if positive and v <= 0:
+            self.bad(full, f"must be > 0, got {v}", "give a positive value")
+            return default
+        if nonneg and v < 0:
+            self.bad(full, f"must be >= 0, got {v}", "give a value >= 0")
+            return default
+        return v
+
+    def vector3(self, table, key, where, *, required=True, default=None):
+        full = f"{where}.{key}"
+        if key not in table:
+            if required:
+                self.bad(full, "missing", f"add `{key} = [x, y, z]` to [{where}]")
+            return default
+        v = table[key]
+        if (not isinstance(v, list) or len(v) != 3
+                or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v)):
+            self.bad(full, f"expected three numbers, got {v!r}", f"write `{key} = [x, y, z]`")
+            return default
+        if not all(math.isfinite(float(x)) for x in v):
+            self.bad(full, f"not all finite ({v})", "give three finite numbers")
+            return default
+        return tuple(float(x) for x in v)
+
+    def unknown(self, table, allowed, where):
+        for k in table:
+            if k not in allowed:
+                near = difflib.get_close_matches(k, sorted(allowed), n=1)
+                hint = f"did you mean `{near[0]}`?" if near else \
+                    f"allowed keys: {', '.join(sorted(allowed))}"
+                self.bad(f"{where}.{k}" if where else k, "unknown key", f"remove it ({hint})")
+
+    def gain(self, table, key):
+        """A gain as a scalar (times I), three diagonal values, or a 3x3 matrix."""
+        full = f"control.{key}"
+        if key not in table:
+            return (0.0,) * 9
+        v = table[key]
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            a = None
+        if a is None or isinstance(v, bool) or a.shape not in ((), (3,), (3, 3)) \
+                or not np.all(np.isfinite(a)):
+            self.bad(full, f"expected a finite number, 3 numbers or a 3x3 matrix, got {v!r}",
+                     f"write e.g. `{key} = 1.0` (times the identity)")
+            return (0.0,) * 9
+        m = a * np.eye(3) if a.ndim == 0 else (np.diag(a) if a.ndim == 1 else a)
+        return tuple(float(x) for x in m.ravel())
+
+
+def _file_cases(path):
+    """Parse and check one file. Returns (cases, problems)."""
+    chk = _Checker(path)
+    raw = path.read_bytes()
+    sha = hashlib.sha256(raw).hexdigest()
+    try:
+        doc = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        return [], [f"{path}: not valid TOML ({exc}); the expected layout is:\n{TEMPLATE}"]
+    chk.unknown(doc, _TOP_KEYS, "")
+    for sec, keys in _SECTION_KEYS.items():
+        if sec in doc:
+            if not isinstance(doc[sec], dict):
+                chk.bad(sec, "must be a table", f"write it as `[{sec}]`")
+                doc[sec] = {}
+            chk.unknown(doc[sec], keys, sec)
+    family = doc.get("family")
+    if family is None:
+        chk.bad("family", "missing", 'add `family = "<name>"` at the top of the file')
+    elif not isinstance(family, str) or not _NAME_RE.match(family):
+        chk.bad("family", f"{family!r} is not a valid name",
+                "use lower-case letters, digits, '-', '_' or '.'")
+        family = None
+    desc = doc.get("description", "")
+    form = doc.get("formation", {})
+    if "formation" not in doc:
+        chk.bad("formation", "missing", "add a [formation] table with separation_km = [x, y, z]")
+    sep = chk.vector3(form, "separation_km", "formation")
+    if sep is not None and not any(sep):
+        chk.bad("formation.separation_km", "zero separation: the error percent is undefined",
+                "give a nonzero follower-minus-leader vector in km, e.g. [0.1, 0.0, 0.0]")
+        sep = None
+    relv = chk.vector3(form, "relative_velocity_km_s", "formation", required=False,
+                       default=(0.0, 0.0, 0.0))
+    ctl = doc.get("control", {})
+    kp, kd = chk.gain(ctl, "kp_s2"), chk.gain(ctl, "kd_s")
+    run = doc.get("run", {})
+    if "run" not in doc:
+        chk.bad("run", "missing", "add a [run] table with orbits and sample_step_s")
+    orbits = chk.number(run, "orbits", "run", positive=True)
+    step = chk.number(run, "sample_step_s", "run", positive=True)
+    mu = chk.number(run, "mu_km3_s2", "run", required=False, default=MU_EARTH_km3_s2, positive=True)
+    gate = doc.get("gate", {})
+    if "gate" not in doc:
+        chk.bad("gate", "missing", "add a [gate] table with max_error_percent")
+    thr = chk.number(gate, "max_error_percent", "gate", positive=True)
+
+    orbit_tables = doc.get("orbit")
+    if orbit_tables is None:
+        chk.bad("orbit", "no [[orbit]] table", f"add at least one, e.g.\n{TEMPLATE[TEMPLATE.index('[[orbit]]'):]}")
+        orbit_tables = []
+    elif not isinstance(orbit_tables, list):
+        chk.bad("orbit", "must be an array of tables", "write each orbit as `[[orbit]]`")
+        orbit_tables = []
+
+    cases, names = [], set()
+    for k, ot in enumerate(orbit_tables):
+        where = f"orbit[{k}]"
+        name = ot.get("name")
+        if name is None:
+            chk.bad(f"{where}.name", "missing", 'add `name = "<orbit name>"`')
+        elif not isinstance(name, str) or not _NAME_RE.match(name):
+            chk.bad(f"{where}.name", f"{name!r} is not a valid name",
+                    "use lower-case letters, digits, '-', '_' or '.'")
+            name = None
+        elif name in names:
+            chk.bad(f"{where}.name", f"orbit name {name!r} appears twice", "give each orbit its own name")
+        else:
+            names.add(name)
+        if name:
+            where = f"orbit[{k}] ({name})"
+        chk.unknown(ot, _ORBIT_KEYS, where)
+        has_ae = ("sma_km" in ot) or ("ecc" in ot)
+        has_pa = ("perigee_radius_km" in ot) or ("apogee_radius_km" in ot)
+        sma = ecc = None
+        if has_ae and has_pa:
+            chk.bad(where, "gives both sma_km/ecc and perigee_radius_km/apogee_radius_km",
+                    "keep one pair")
+        elif has_pa:
+            rp = chk.number(ot, "perigee_radius_km", where, positive=True)
+            ra = chk.number(ot, "apogee_radius_km", where, positive=True)
+            if rp is not None and ra is not None:
+                if ra < rp:
+                    chk.bad(f"{where}.apogee_radius_km", f"apogee {ra} km is below perigee {rp} km",
+                            "swap the two values")
+                else:
+                    sma, ecc = 0.5 * (rp + ra), (ra - rp) / (ra + rp)
+        elif has_ae:
+            sma = chk.number(ot, "sma_km", where, positive=True)
+            ecc = chk.number(ot, "ecc", where, nonneg=True)
+            if ecc is not None and ecc >= 1.0:
+                chk.bad(f"{where}.ecc", f"ecc = {ecc} is not an ellipse",
+                        "give 0 <= ecc < 1 (the harness models bound orbits only)")
+                ecc = None
+        else:
+            chk.bad(where, "no orbit size", "add perigee_radius_km + apogee_radius_km, or sma_km + ecc")
+        if sma is not None and ecc is not None:
+            rp = sma * (1.0 - ecc)
+            if rp <= R_EARTH_EQ_km:
+                key = "perigee_radius_km" if has_pa else "sma_km"
+                chk.bad(f"{where}.{key}", f"perigee radius {rp:.1f} km is inside the Earth "
+                        f"(equatorial radius {R_EARTH_EQ_km} km)",
+                        "raise the perigee (radii are from the Earth's centre, not altitudes)")
+                sma = None
+        ang = [chk.number(ot, key, where) for key in _ANGLE_KEYS]
+        ang_ok = all(a is not None for a in ang)
+        if ang_ok and not 0.0 <= ang[0] <= 180.0:
+            chk.bad(f"{where}.inc_deg", f"{ang[0]} is outside [0, 180]", "give 0 <= inc_deg <= 180")
+            ang_ok = False
+        case_thr = chk.number(ot, "max_error_percent", where, required=False, default=thr,
+                              positive=True)
+        ready = (name and family and sma is not None and ecc is not None and ang_ok
+                 and sep is not None and relv is not None and orbits is not None
+                 and step is not None and mu is not None and case_thr is not None)
+        if not ready:
+            continue
+        inc, raan, aop, ta = (math.radians(a) for a in ang)
+        leader = elements_to_state(sma, ecc, inc, raan, aop, ta, mu)
+        follower = leader + np.concatenate([sep, relv])
+        per = float(period_s(leader, mu))
+        duration = orbits * per
+        if duration / step + 2 > MAX_SAMPLES:
+            chk.bad("run.sample_step_s", f"{duration / step:.0f} samples over {orbits} orbits of "
+                    f"{name} is more than {MAX_SAMPLES}", "raise sample_step_s or lower orbits")
+            continue
+        elements = {k: ot[k] for k in ot if k != "name"}
+        elements.update(sma_km=sma, ecc=ecc)
+        cases.append(Case(
+            case_id=f"{family}-{name}", family=family, orbit=name,
+            description=str(ot.get("description", desc)), source_file=str(path),
+            source_sha256=sha, elements=elements, mu_km3_s2=mu,
+            leader_state0_km_kms=tuple(float(x) for x in leader),
+            follower_state0_km_kms=tuple(float(x) for x in follower),
+            separation_km=sep, relative_velocity_km_s=relv, orbits=orbits, period_s=per,
+            duration_s=duration, sample_step_s=step, kp_s2=kp, kd_s=kd,
+            max_error_percent=case_thr))
+    return cases, chk.problems
+
+
+def default_cases_dir():
+    """The registry shipped with the project (``cases/`` beside the package)."""
+    return Path(__file__).resolve().parent.parent / "cases"
+
+
+def load_registry(cases_dir=None):
+    """Load and check every ``*.toml`` of a directory; raise RegistryError listing all problems."""
+    d = Path(cases_dir) if cases_dir is not None else default_cases_dir()
+    if not d.is_dir():
+        raise RegistryError([f"{d}: no such case directory; pass --cases DIR with your *.toml files"])
+    files = sorted(d.glob("*.toml"))
+    if not files:
+        raise RegistryError([f"{d}: no *.toml case files; write one from the template:\n{TEMPLATE}"])
+    cases, problems, seen = [], [], {}
+    for f in files:
+        c, p = _file_cases(f)
+        problems += p
+        for case in c:
+            if case.case_id in seen:
+                problems.append(f"{f}: orbit ({case.orbit}): duplicate case id {case.case_id!r}, "
+                                f"also defined in {seen[case.case_id]}; rename the family or the orbit")
+            else:
+                seen[case.case_id] = f
+                cases.append(case)
+    if problems:
+        raise RegistryError(problems)
+    return cases
+
+
+def select(cases, ids):
+    """The cases with the given ids, in registry order; unknown ids are an error."""
+    if not ids:
+        return list(cases)
+    known = {c.case_id for c in cases}
+    missing = [i for i in ids if i not in known]
+    if missing:
+        hints = []
+        for m in missing:
+            near = difflib.get_close_matches(m, sorted(known), n=1)
+            hints.append(f"no case {m!r}" + (f" (did you mean {near[0]!r}?)" if near else ""))
+        raise RegistryError(["; ".join(hints) + "; `vtxo-validate cases` lists the ids"])
+    want = set(ids)
+    return [c for c in cases if c.case_id in want]
