@@ -1,0 +1,67 @@
+"""The paper's validation figures, per case family.
+
+- ``<family>-error.png``: error magnitude over time for every orbit of the
+  family (VTXO paper, Figures 2 and 4), as a percent of separation and in km.
+- ``<family>-paths.png``: the FollowerSat's path relative to the LeaderSat,
+  truth against the linear model, one panel per orbit (Figures 3 and 5).
+"""
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from .results import atomic_write_bytes  # noqa: E402
+
+
+def _save(fig, path):
+    import io
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def family_figures(family, results, out_dir):
+    """Draw both figures of a family from its result dicts; returns the paths."""
+    out_dir = Path(out_dir)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for r in results:
+        th = r["t_s"] / 3600.0
+        ax1.plot(th, r["error_percent"], label=r["case"].orbit, lw=1.2)
+        ax2.semilogy(th[1:], r["error_km"][1:], lw=1.2)
+    ax1.set_ylabel("|rho_lin - rho_truth| / |rho_truth| (%)")
+    ax2.set_ylabel("|rho_lin - rho_truth| (km)")
+    ax2.set_xlabel("time (h)")
+    ax1.set_title(f"{family}: linear model error against truth")
+    ax1.legend(fontsize=8, ncol=2)
+    ax1.grid(alpha=0.3)
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    p_err = out_dir / f"{family}-error.png"
+    _save(fig, p_err)
+
+    n = len(results)
+    cols = min(n, 4)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.8 * rows), squeeze=False)
+    for ax, r in zip(axes.flat, results):
+        rt, rl = r["rho_truth_km"], r["rho_linear_km"]
+        ax.plot(rt[:, 0], rt[:, 1], "k-", lw=1.2, label="truth")
+        ax.plot(rl[:, 0], rl[:, 1], "r--", lw=1.0, label="linear")
+        ax.plot([0.0], [0.0], "b*", ms=8, label="LeaderSat")
+        ax.set_title(r["case"].orbit, fontsize=9)
+        ax.set_xlabel("x (km)")
+        ax.set_ylabel("y (km)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=8)
+    fig.suptitle(f"{family}: FollowerSat path relative to the LeaderSat (ECI x-y)")
+    fig.tight_layout()
+    p_path = out_dir / f"{family}-paths.png"
+    _save(fig, p_path)
+    return [p_err, p_path]
