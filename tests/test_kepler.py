@@ -1,0 +1,63 @@
+"""The two exact two-body solutions (truth's oracle and the model's leader)
+against each other and against conserved quantities."""
+
+import numpy as np
+import pytest
+
+import truth
+from vtxo_validate.orbit import kepler_states
+
+from .conftest import MU, ORBITS, grid, leader_state
+
+#: 1 um: the two formulations (eccentric anomaly vs universal variable) agree
+#: to 7e-10 km over four GTO orbits (measured); round-off of n*t is 1e-11 km.
+TOL_POS_KM = 1e-9
+TOL_VEL_KMS = 1e-12
+
+
+@pytest.mark.parametrize("name", ORBITS)
+def test_two_kepler_solutions_agree(name):
+    s = leader_state(*ORBITS[name])[None]
+    t = grid(s[0])
+    a = truth.kepler_propagate(s, t, MU)
+    b = kepler_states(s, t[None], MU)
+    assert np.abs(a[..., :3] - b[..., :3]).max() < TOL_POS_KM
+    assert np.abs(a[..., 3:] - b[..., 3:]).max() < TOL_VEL_KMS
+
+
+@pytest.mark.parametrize("name", ORBITS)
+def test_kepler_conserves_energy_and_momentum(name):
+    s = leader_state(*ORBITS[name])[None]
+    x = truth.kepler_propagate(s, grid(s[0]), MU)[0]
+    r = np.linalg.norm(x[:, :3], axis=1)
+    energy = 0.5 * np.sum(x[:, 3:] ** 2, axis=1) - MU / r
+    h = np.cross(x[:, :3], x[:, 3:])
+    # Relative 1e-12: a few ulps of the f and g evaluation.
+    assert np.ptp(energy) < 1e-12 * abs(energy[0])
+    assert np.abs(h - h[0]).max() < 1e-12 * np.linalg.norm(h[0])
+
+
+def test_element_conversion_round_trip():
+    """vtxo_validate's COE->state inverted by truth's own state->COE."""
+    sets = [ORBITS["skewed-gto"], ORBITS["molniya"], (36943.0, 0.8111, 59.0, 84.0, 188.0, 30.0)]
+    for el in sets:
+        s = leader_state(*el)[None]
+        back = truth.state_to_elements(s, MU)[0]
+        assert back[0] == pytest.approx(el[0], rel=1e-12)
+        assert back[1] == pytest.approx(el[1], abs=1e-12)
+        assert np.degrees(back[2:]) == pytest.approx(np.array(el[2:]), abs=1e-9)
+
+
+def test_period_and_perigee_of_the_paper_gto():
+    # The paper's GTO: perigee 6778 km, apogee 42164 km (Analysis section).
+    s = leader_state(*ORBITS["paper-gto"])
+    assert np.linalg.norm(s[:3]) == pytest.approx(6778.0, rel=1e-12)
+    x = truth.kepler_propagate(s[None], np.linspace(0, 2 * np.pi * np.sqrt(24471.0 ** 3 / MU), 5), MU)
+    assert np.linalg.norm(x[0, 2, :3]) == pytest.approx(42164.0, rel=1e-12)
+    assert x[0, -1, :3] == pytest.approx(s[:3], abs=1e-8)
+
+
+def test_hyperbolic_is_refused():
+    s = np.array([[7000.0, 0, 0, 0, 12.0, 0]])
+    with pytest.raises(ValueError, match="not elliptic"):
+        truth.kepler_propagate(s, [0.0, 10.0], MU)

@@ -1,0 +1,93 @@
+"""The linear model (VTXO paper, eqs. 1-4) against independent oracles.
+
+Free drift: with zero gains and delta(0) = 0 the model is the two-body
+variational equation, so rho_lin(t) = Phi(t, 0) [R_ref; v0] with Phi the
+state transition matrix of the leader's Kepler orbit. The oracle Phi is a
+finite-difference Jacobian of truth's exact Kepler solution (a separate
+implementation), central differences with two Richardson extrapolations.
+"""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import truth
+from vtxo_validate.linear import gravity_gradient, propagate_linear
+
+from .conftest import MU, ORBITS, grid, leader_state
+
+#: 1e-8 of the separation: the model's integration error is 3e-10 of it
+#: (self-convergence, see linear.STEPS_PER_ORBIT); the FD oracle's own error
+#: is below 2e-9 of it with these steps (measured by halving them).
+TOL_REL = 1e-8
+
+
+def _stm_response(l0, dx0, t):
+    """Phi(t) dx0 by Richardson-extrapolated central differences of exact Kepler."""
+    def D(h):
+        up = truth.kepler_propagate(l0 + h * dx0, t, MU)
+        dn = truth.kepler_propagate(l0 - h * dx0, t, MU)
+        return (up - dn) / (2.0 * h)
+    h = 0.4 / np.linalg.norm(dx0[:, :3])
+    d1, d2, d3 = D(h), D(h / 2), D(h / 4)
+    r1 = (4 * d2 - d1) / 3
+    r2 = (4 * d3 - d2) / 3
+    return ((16 * r2 - r1) / 15)[0]
+
+
+@pytest.mark.parametrize("name,R,v0", [
+    ("paper-gto", [0.1, 0.0, 0.0], [0, 0, 0]),
+    ("skewed-gto", [0.06, -0.05, 0.07], [1e-6, -2e-6, 1.5e-6]),
+    ("molniya", [-0.3, 0.2, 0.45], [0, 0, 0]),
+    ("leo-circular", [0.05, 0.08, -0.02], [3e-6, 1e-6, -2e-6]),
+    ("geo", [0.4, -0.3, 0.2], [0, 0, 0]),
+])
+def test_free_drift_matches_two_body_stm(name, R, v0):
+    l0 = leader_state(*ORBITS[name])[None]
+    t = grid(l0[0])
+    R, v0 = np.array([R]), np.array([v0])
+    delta = propagate_linear(l0, R, np.concatenate([np.zeros((1, 3)), v0], axis=1), t[None], MU)[0]
+    ref = _stm_response(l0, np.concatenate([R, v0], axis=1), t)
+    rho_lin = R[0] + delta[:, :3]
+    sep = np.linalg.norm(ref[:, :3], axis=1)
+    err = np.linalg.norm(rho_lin - ref[:, :3], axis=1)
+    assert np.max(err / sep) < TOL_REL, f"max relative error {np.max(err / sep):.2e}"
+    # Velocity: the same relative bound against the separation rate scale.
+    assert np.max(np.abs(delta[:, 3:] - ref[:, 3:])) < TOL_REL * np.abs(ref[:, 3:]).max()
+
+
+def test_gravity_gradient_against_finite_difference_of_gravity():
+    r = np.array([7000.0, -3000.0, 2500.0])
+    G = gravity_gradient(r, MU)
+    def acc(x):
+        return -MU * x / np.linalg.norm(x) ** 3
+    h = 1e-3
+    fd = np.stack([(acc(r + h * e) - acc(r - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
+    assert np.abs(G - fd).max() < 1e-9 * np.abs(G).max()
+    # Trace-free (Laplace) and symmetric: properties of eq. 2.
+    assert abs(np.trace(G)) < 1e-15 * np.abs(G).max() * 10
+    assert np.allclose(G, G.T, rtol=0, atol=0)
+
+
+def test_pd_control_sign_is_stabilizing_and_matches_an_implicit_solver():
+    """Kp = Kd = I (the paper's gains) on an inclined GTO: compare with
+    SciPy's Radau on the same eqs. 1-4 (an independent stiff integrator)."""
+    l0 = leader_state(*ORBITS["skewed-gto"])[None]
+    R = np.array([[0.1, -0.2, 0.3]])
+    d0 = np.array([[0.01, 0.02, -0.015, 1e-4, -2e-4, 5e-5]])
+    I3 = np.eye(3)[None]
+    t = np.arange(0.0, 3600.0 + 1, 60.0)
+    delta = propagate_linear(l0, R, d0, t[None], MU, kp=I3, kd=I3, steps_per_orbit=20000)[0]
+
+    def rhs(tt, x):
+        r = truth.kepler_propagate(l0, [tt], MU)[0, 0, :3]
+        G = gravity_gradient(r, MU)
+        u = -x[3:] - x[:3]
+        return np.concatenate([x[3:], G @ x[:3] + G @ R[0] + u])
+    sol = solve_ivp(rhs, (0, t[-1]), d0[0], method="Radau", t_eval=t, rtol=1e-10, atol=1e-15)
+    assert sol.success, sol.message
+    # 1 um: both resolve the 1 s gain time scale; the feedforward-driven steady
+    # offset is |Gamma R| ~ 1e-7 km.
+    assert np.abs(delta[:, :3] - sol.y[:3].T).max() < 1e-9
+    # Stabilizing: the initial 27 m error has decayed to the feedforward offset.
+    assert np.linalg.norm(delta[-1, :3]) < 1e-5
