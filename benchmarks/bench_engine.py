@@ -1,0 +1,109 @@
+"""Time the batched engine (truth + linear model + comparator) against named
+baselines in the same run, on N generated four-orbit cases.
+
+Baselines:
+- naive: one case at a time with scipy.integrate.solve_ivp(DOP853) on the two
+  spacecraft's absolute states (12 components) for truth and on eqs. 1-4
+  (the leader's Kepler position per call) for the linear model, tolerances
+  set for the same 1 mm floor; timed on a subset of the cases.
+- kepler: the exact two-body solution of both spacecraft alone (the oracle),
+  vectorized; the floor any truth of this problem pays for sampling.
+
+Usage: python3 benchmarks/bench_engine.py [--n 200] [--naive 4] [--seed 1]
+"""
+
+import argparse
+import time
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+import truth
+from vtxo_validate.engine import run_batch
+from vtxo_validate.linear import gravity_gradient
+from vtxo_validate.orbit import kepler_states
+from vtxo_validate.registry import load_registry
+import dataclasses
+
+
+def generated_cases(n, seed):
+    """Eccentric, inclined orbits and skew offsets of 0.1-1 km (reproducible)."""
+    rng = np.random.default_rng(seed)
+    base = [c for c in load_registry() if c.case_id == "drift-100m-gto"][0]
+    from vtxo_validate.orbit import elements_to_state, period_s
+    out = []
+    for k in range(n):
+        rp = rng.uniform(6778, 9000)
+        ra = rng.uniform(20000, 45000)
+        a, e = 0.5 * (rp + ra), (ra - rp) / (ra + rp)
+        ang = np.radians(rng.uniform([0, 0, 0, 0], [90, 360, 360, 360]))
+        l0 = elements_to_state(a, e, *ang, base.mu_km3_s2)
+        d = rng.normal(size=3)
+        sep = tuple(rng.uniform(0.1, 1.0) * d / np.linalg.norm(d))
+        per = float(period_s(l0, base.mu_km3_s2))
+        out.append(dataclasses.replace(
+            base, case_id=f"gen-{k}", leader_state0_km_kms=tuple(l0),
+            follower_state0_km_kms=tuple(l0 + np.concatenate([sep, [0, 0, 0]])),
+            separation_km=sep, period_s=per, duration_s=4 * per))
+    return out
+
+
+def naive_case(c):
+    mu = c.mu_km3_s2
+    t = c.time_grid()
+    y0 = np.concatenate([c.leader_state0_km_kms, c.follower_state0_km_kms])
+
+    def two(tt, y):
+        r1, r2 = y[0:3], y[6:9]
+        return np.concatenate([y[3:6], -mu * r1 / np.linalg.norm(r1) ** 3,
+                               y[9:12], -mu * r2 / np.linalg.norm(r2) ** 3])
+    s = solve_ivp(two, (0, t[-1]), y0, method="DOP853", t_eval=t, rtol=1e-13, atol=1e-12)
+    rho_t = (s.y[6:9] - s.y[0:3]).T
+    l0 = np.array([c.leader_state0_km_kms])
+    R = np.array(c.separation_km)
+
+    def lin(tt, x):
+        G = gravity_gradient(kepler_states(l0, np.array([[tt]]), mu)[0, 0, :3], mu)
+        return np.concatenate([x[3:], G @ x[:3] + G @ R])
+    s2 = solve_ivp(lin, (0, t[-1]), np.zeros(6), method="DOP853", t_eval=t, rtol=1e-12, atol=1e-15)
+    rho_l = R + s2.y[:3].T
+    return 100 * np.linalg.norm(rho_l - rho_t, axis=1) / np.linalg.norm(rho_t, axis=1)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--naive", type=int, default=4, help="cases timed for the naive baseline")
+    ap.add_argument("--seed", type=int, default=1)
+    a = ap.parse_args()
+    cases = generated_cases(a.n, a.seed)
+    run_batch(cases[:2])  # warm-up (imports, caches)
+
+    t0 = time.perf_counter()
+    res = run_batch(cases)
+    eng = (time.perf_counter() - t0) / a.n * 1e3
+
+    l0 = np.array([c.leader_state0_km_kms for c in cases])
+    f0 = np.array([c.follower_state0_km_kms for c in cases])
+    T = max(c.n_samples for c in cases)
+    tg = np.stack([np.resize(c.time_grid(), T) for c in cases])
+    t0 = time.perf_counter()
+    truth.kepler_propagate(f0, tg, cases[0].mu_km3_s2) - truth.kepler_propagate(l0, tg, cases[0].mu_km3_s2)
+    kep = (time.perf_counter() - t0) / a.n * 1e3
+
+    t0 = time.perf_counter()
+    naive_pct = [naive_case(c) for c in cases[:a.naive]]
+    nai = (time.perf_counter() - t0) / a.naive * 1e3
+    agree = max(np.abs(p - r["error_percent"]).max() for p, r in zip(naive_pct, res))
+
+    print(f"N = {a.n} four-orbit cases, 60 s samples (seed {a.seed})")
+    print(f"  engine (truth + linear + comparator, batched): {eng:9.2f} ms/case")
+    print(f"  naive per-case solve_ivp DOP853 ({a.naive} cases):   {nai:9.2f} ms/case"
+          f"   engine is {nai / eng:6.1f}x faster")
+    print(f"  exact-Kepler truth alone (vectorized):          {kep:9.2f} ms/case"
+          f"   engine / kepler = {eng / kep:6.1f}")
+    print(f"  engine vs naive error curves: max |diff| = {agree:.2e} percentage points")
+
+
+if __name__ == "__main__":
+    main()
