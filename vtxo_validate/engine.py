@@ -34,7 +34,8 @@ def run_batch(cases):
     # Free drift: R_ref is the initial separation and delta(0) = [0, relv].
     delta0 = np.concatenate([np.zeros_like(sep0), relv], axis=1)
     delta = propagate_linear(leader0, sep0, delta0, t, mu, n_eval=n,
-                             kp=kp if kp.any() else None, kd=kd if kd.any() else None)
+                             kp=kp if kp.any() else None, kd=kd if kd.any() else None,
+                             velocity=False)
     rho_l = sep0[:, None, :] + delta[..., 0:3]
     out = []
     for i, c in enumerate(cases):

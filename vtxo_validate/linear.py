@@ -88,7 +88,7 @@ def _leader_at_dE(consts, dE):
 
 
 def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, kd=None,
-                     steps_per_orbit=STEPS_PER_ORBIT):
+                     steps_per_orbit=STEPS_PER_ORBIT, velocity=True):
     """Integrate eqs. 1-4 for a batch of cases.
 
     Parameters
@@ -99,6 +99,7 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
     t_eval : (N, T) sample times from 0, s; entries past n_eval are ignored
     mu : (N,) or float, km^3/s^2
     kp, kd : (N, 3, 3) gains (s^-2, s^-1); None for free drift
+    velocity : bool, interpolate delta_dot too (else its columns are NaN)
 
     Returns
     -------
@@ -202,7 +203,7 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
     Xa = (np.einsum("nlab,nlb->nla", G_nodes - kp[:, None], Xp)
           - np.einsum("nab,nlb->nla", kd, Xv)
           + np.einsum("nlab,nb->nla", G_nodes, R_ref))
-    return _hermite_samples(t_nodes, Xp, Xv, Xa, t_eval, n_eval)
+    return _hermite_samples(t_nodes, Xp, Xv, Xa, t_eval, n_eval, velocity)
 
 
 def _dE_at_time(consts, t):
@@ -222,7 +223,7 @@ def _dE_at_time(consts, t):
     raise RuntimeError("propagate_linear: Kepler's equation for the end time did not converge")
 
 
-def _hermite_samples(tn, Xp, Xv, Xa, t_eval, n_eval):
+def _hermite_samples(tn, Xp, Xv, Xa, t_eval, n_eval, velocity=True):
     """Quintic Hermite interpolation of (p, v, a) node data onto the samples."""
     N, T = t_eval.shape
     L = tn.shape[1]
@@ -246,14 +247,14 @@ def _hermite_samples(tn, Xp, Xv, Xa, t_eval, n_eval):
     H3 = 10 * s3 - 15 * s4 + 6 * s5
     H4 = -4 * s3 + 7 * s4 - 3 * s5
     H5 = 0.5 * s3 - s4 + 0.5 * s5
-    dH0 = -30 * s2 + 60 * s3 - 30 * s4
-    dH1 = 1 - 18 * s2 + 32 * s3 - 15 * s4
-    dH2 = s - 4.5 * s2 + 6 * s3 - 2.5 * s4
-    dH3 = -dH0
-    dH4 = -12 * s2 + 28 * s3 - 15 * s4
-    dH5 = 1.5 * s2 - 4 * s3 + 2.5 * s4
-    out = np.empty((N, T, 6))
+    out = np.full((N, T, 6), np.nan)
     out[..., 0:3] = H0 * p0 + hs * H1 * v0 + hs ** 2 * H2 * a0 + H3 * p1 + hs * H4 * v1 + hs ** 2 * H5 * a1
-    out[..., 3:6] = (dH0 * p0 + dH3 * p1) / hs + dH1 * v0 + dH4 * v1 + hs * (dH2 * a0 + dH5 * a1)
+    if velocity:
+        dH0 = -30 * s2 + 60 * s3 - 30 * s4
+        dH1 = 1 - 18 * s2 + 32 * s3 - 15 * s4
+        dH2 = s - 4.5 * s2 + 6 * s3 - 2.5 * s4
+        dH4 = -12 * s2 + 28 * s3 - 15 * s4
+        dH5 = 1.5 * s2 - 4 * s3 + 2.5 * s4
+        out[..., 3:6] = dH0 * (p0 - p1) / hs + dH1 * v0 + dH4 * v1 + hs * (dH2 * a0 + dH5 * a1)
     out[np.arange(T)[None, :] >= n_eval[:, None]] = np.nan
     return out
