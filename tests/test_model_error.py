@@ -7,7 +7,6 @@ import pytest
 from vtxo_validate.engine import run_cases
 from vtxo_validate.registry import load_registry
 
-from .conftest import ORBITS, leader_state  # noqa: F401
 
 
 @pytest.fixture(scope="module")

@@ -50,7 +50,8 @@ def test_all_problems_of_a_file_are_reported_at_once(tmp_path):
     text = (TEMPLATE.replace("inc_deg = 0.0", "inc_deg = 0.0\ncolour = 1")
             .replace("sample_step_s = 60.0", "sample_step_s = -5")
             .replace("separation_km = [0.1, 0.0, 0.0]", "separation_km = [0, 0, 0]"))
-    probs = _problems(tmp_path) if _write(tmp_path, "x.toml", text) else None
+    _write(tmp_path, "x.toml", text)
+    probs = _problems(tmp_path)
     assert len(probs) == 3
     assert any("colour" in p for p in probs)
     assert any("sample_step_s" in p for p in probs)
@@ -78,7 +79,7 @@ def test_unknown_case_id_suggests_the_nearest():
 def test_cli_bad_input_exits_2_and_runs_nothing(tmp_path, capsys):
     d = tmp_path / "cases"
     d.mkdir()
-    _write(d, "bad.toml", TEMPLATE.replace("ecc", "ecc").replace("apogee_radius_km = 42164.0",
+    _write(d, "bad.toml", TEMPLATE.replace("apogee_radius_km = 42164.0",
                                                                   "apogee_radius_km = 4000.0"))
     out = tmp_path / "out"
     assert main(["run", "--cases", str(d), "--out", str(out)]) == 2

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 import truth
-from vtxo_validate.engine import BATCH_SIZE  # noqa: F401  (the engine's batch path is the one timed)
 from vtxo_validate.registry import load_registry
 
 from .conftest import MU, ORBITS, grid, leader_state
