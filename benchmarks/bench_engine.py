@@ -19,7 +19,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import truth
-from vtxo_validate.engine import run_batch
+from vtxo_validate.engine import padded_grids, run_batch
 from vtxo_validate.linear import gravity_gradient
 from vtxo_validate.orbit import kepler_states
 from vtxo_validate.registry import load_registry
@@ -85,8 +85,7 @@ def main():
 
     l0 = np.array([c.leader_state0_km_kms for c in cases])
     f0 = np.array([c.follower_state0_km_kms for c in cases])
-    T = max(c.n_samples for c in cases)
-    tg = np.stack([np.resize(c.time_grid(), T) for c in cases])
+    tg, _ = padded_grids(cases)
     t0 = time.perf_counter()
     truth.kepler_propagate(f0, tg, cases[0].mu_km3_s2) - truth.kepler_propagate(l0, tg, cases[0].mu_km3_s2)
     kep = (time.perf_counter() - t0) / a.n * 1e3

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import truth
+from vtxo_validate.engine import padded_grids
 from vtxo_validate.registry import load_registry
 
 from .conftest import MU, ORBITS, grid, leader_state
@@ -25,9 +26,7 @@ def _exact(leader0, follower0, t, mu):
 
 def test_every_registry_case_within_1mm_of_exact_kepler():
     cases = load_registry()
-    grids = [c.time_grid() for c in cases]
-    n = np.array([len(g) for g in grids])
-    t = np.stack([np.concatenate([g, np.full(n.max() - len(g), g[-1])]) for g in grids])
+    t, n = padded_grids(cases)
     l0 = np.array([c.leader_state0_km_kms for c in cases])
     f0 = np.array([c.follower_state0_km_kms for c in cases])
     mu = np.array([c.mu_km3_s2 for c in cases])

@@ -33,12 +33,10 @@ from scipy.integrate._ivp import dop853_coefficients as _dop
 _NS = _dop.N_STAGES  # 12 stages, plus the FSAL stage
 _A = _dop.A[:_NS, :_NS]
 _B = _dop.B
-_C = _dop.C[:_NS]
 _E3 = _dop.E3
 _E5 = _dop.E5
 _D = _dop.D
 _A_EXTRA = _dop.A[_NS + 1:]
-_C_EXTRA = _dop.C[_NS + 1:]
 
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
 _ERR_EXP = -1.0 / 8.0
@@ -180,7 +178,7 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
             m = hs.size
             Kd = K[:, :, sel[hs]]
             yo, hh = ya[:, sel[hs]], h_acc[hs]
-            for s_, (a, c) in enumerate(zip(_A_EXTRA, _C_EXTRA), start=_NS + 1):
+            for s_, a in enumerate(_A_EXTRA, start=_NS + 1):  # autonomous: no stage times
                 Kd[s_] = encke_rhs(yo + _combine(a, Kd, s_, m) * hh, mua[sel[hs]])
             nfev += 3
             dlt = y_new[:, sel[hs]] - yo

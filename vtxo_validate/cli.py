@@ -35,13 +35,14 @@ def _parser():
 
 
 def _cmd_cases(args):
+    import numpy as np
+
     from .registry import load_registry
     cases = load_registry(args.cases)
     w = max(len(c.case_id) for c in cases)
     print(f"{'case_id':<{w}}  {'sep0_km':>8}  {'sma_km':>9}  {'ecc':>6}  {'inc_deg':>7}  "
           f"{'orbits':>6}  {'gate_%':>6}")
     for c in cases:
-        import numpy as np
         print(f"{c.case_id:<{w}}  {np.linalg.norm(c.separation_km):8.3f}  "
               f"{c.elements['sma_km']:9.1f}  {c.elements['ecc']:6.4f}  "
               f"{float(c.elements['inc_deg']):7.2f}  {c.orbits:6g}  {c.max_error_percent:6g}")

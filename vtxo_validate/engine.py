@@ -16,12 +16,18 @@ from .linear import propagate_linear
 BATCH_SIZE = 200
 
 
-def run_batch(cases):
-    """Propagate a list of cases together; returns one result dict per case."""
+def padded_grids(cases):
+    """The cases' time grids as one (N, T) array, each padded with its last
+    instant, and the number of real samples of each."""
     grids = [c.time_grid() for c in cases]
     n = np.array([len(g) for g in grids])
     T = int(n.max())
-    t = np.stack([np.concatenate([g, np.full(T - len(g), g[-1])]) for g in grids])
+    return np.stack([np.concatenate([g, np.full(T - len(g), g[-1])]) for g in grids]), n
+
+
+def run_batch(cases):
+    """Propagate a list of cases together; returns one result dict per case."""
+    t, n = padded_grids(cases)
     leader0 = np.array([c.leader_state0_km_kms for c in cases])
     follower0 = np.array([c.follower_state0_km_kms for c in cases])
     mu = np.array([c.mu_km3_s2 for c in cases])

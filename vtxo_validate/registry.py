@@ -86,10 +86,6 @@ class Case:
     kd_s: tuple
     max_error_percent: float
 
-    @property
-    def n_samples(self):
-        return len(self.time_grid())
-
     def time_grid(self):
         """Samples from t = 0 every sample_step_s, plus the final instant."""
         t = np.arange(0.0, self.duration_s, self.sample_step_s)
