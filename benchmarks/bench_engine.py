@@ -9,7 +9,7 @@ Baselines:
 - kepler: the exact two-body solution of both spacecraft alone (the oracle),
   vectorized; the floor any truth of this problem pays for sampling.
 
-Usage: python3 benchmarks/bench_engine.py [--n 200] [--naive 4] [--seed 1]
+Usage: python3 benchmarks/bench_engine.py [--n 200] [--naive 4] [--seed 1] [--repeat 3]
 """
 
 import argparse
@@ -20,7 +20,7 @@ from scipy.integrate import solve_ivp
 
 import truth
 from vtxo_validate.engine import padded_grids, run_batch
-from vtxo_validate.linear import gravity_gradient
+from vtxo_validate.linear import gravity_gradient, propagate_linear
 from vtxo_validate.orbit import kepler_states
 from vtxo_validate.registry import load_registry
 import dataclasses
@@ -75,20 +75,31 @@ def main():
     ap.add_argument("--n", type=int, default=200)
     ap.add_argument("--naive", type=int, default=4, help="cases timed for the naive baseline")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=3, help="timed repeats; the best is printed")
     a = ap.parse_args()
     cases = generated_cases(a.n, a.seed)
     run_batch(cases[:2])  # warm-up (imports, caches)
 
-    t0 = time.perf_counter()
-    res = run_batch(cases)
-    eng = (time.perf_counter() - t0) / a.n * 1e3
+    def best(fn):
+        """Best of --repeat runs, ms/case: the least disturbed by other load."""
+        ts = []
+        for _ in range(a.repeat):
+            t0 = time.perf_counter()
+            out = fn()
+            ts.append(time.perf_counter() - t0)
+        return out, min(ts) / a.n * 1e3
 
+    res, eng = best(lambda: run_batch(cases))
     l0 = np.array([c.leader_state0_km_kms for c in cases])
     f0 = np.array([c.follower_state0_km_kms for c in cases])
-    tg, _ = padded_grids(cases)
-    t0 = time.perf_counter()
-    truth.kepler_propagate(f0, tg, cases[0].mu_km3_s2) - truth.kepler_propagate(l0, tg, cases[0].mu_km3_s2)
-    kep = (time.perf_counter() - t0) / a.n * 1e3
+    mu = np.array([c.mu_km3_s2 for c in cases])
+    sep = np.array([c.separation_km for c in cases])
+    tg, n = padded_grids(cases)
+    _, kep = best(lambda: truth.kepler_propagate(f0, tg, mu) - truth.kepler_propagate(l0, tg, mu))
+    _, tru = best(lambda: truth.propagate(l0, f0, tg, mu, n_eval=n))
+    d0 = np.zeros((a.n, 6))
+    _, lin_exact = best(lambda: propagate_linear(l0, sep, d0, tg, mu, n_eval=n, velocity=False))
+    _, lin_gl3 = best(lambda: propagate_linear(l0, sep, d0, tg, mu, n_eval=n, velocity=False, method="gl3"))
 
     t0 = time.perf_counter()
     naive_pct = [naive_case(c) for c in cases[:a.naive]]
@@ -101,6 +112,9 @@ def main():
           f"   engine is {nai / eng:6.1f}x faster")
     print(f"  exact-Kepler truth alone (vectorized):          {kep:9.2f} ms/case"
           f"   engine / kepler = {eng / kep:6.1f}")
+    print(f"    of which truth.propagate (DOP853, Encke):     {tru:9.2f} ms/case")
+    print(f"    of which linear model, closed form:           {lin_exact:9.2f} ms/case"
+          f"   GL3 integrator: {lin_gl3:6.2f} ms/case ({lin_gl3 / lin_exact:4.1f}x)")
     print(f"  engine vs naive error curves: max |diff| = {agree:.2e} percentage points")
 
 

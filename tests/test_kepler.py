@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import truth
-from vtxo_validate.orbit import kepler_states
+from vtxo_validate.orbit import kepler_states, kepler_tangent, kepler_tangent_complex_step
 
 from .conftest import MU, ORBITS, grid, leader_state
 
@@ -61,3 +61,38 @@ def test_hyperbolic_is_refused():
     s = np.array([[7000.0, 0, 0, 0, 12.0, 0]])
     with pytest.raises(ValueError, match="not elliptic"):
         truth.kepler_propagate(s, [0.0, 10.0], MU)
+
+
+@pytest.mark.parametrize("name", ORBITS)
+def test_tangent_matches_complex_step(name):
+    """Forward-mode tangent against the complex-step derivative (two exact
+    methods, different arithmetic): agree to 1e-13 of the tangent's scale,
+    a few hundred ulps after four orbits of growth."""
+    s = leader_state(*ORBITS[name])[None]
+    t = np.concatenate([[0.0, 1e-3, 1.0], grid(s[0])])[None]  # tiny psi: the series branch
+    d = np.array([[0.3, -0.5, 0.7, 1e-5, -2e-5, 3e-5]])
+    x1, d1 = kepler_tangent(s, d, t, MU)
+    x2, d2 = kepler_tangent_complex_step(s, d, t, MU)
+    assert np.abs(x1 - x2).max() < TOL_POS_KM
+    for sl in (slice(0, 3), slice(3, 6)):
+        assert np.abs(d1[..., sl] - d2[..., sl]).max() < 1e-13 * np.abs(d1[..., sl]).max()
+    assert np.array_equal(d1[0, 0], d[0])  # Phi(0, 0) = I exactly
+
+
+def test_tangent_is_symplectic_and_second_order():
+    """Phi from six tangents satisfies Phi^T J Phi = J (two-body flow is
+    Hamiltonian), and the exact Kepler difference minus the tangent shrinks
+    as the square of the perturbation (it is the first-order term)."""
+    s = leader_state(*ORBITS["skewed-gto"])[None]
+    t = grid(s[0])[None, ::50]
+    Phi = np.stack([kepler_tangent(s, e[None], t, MU)[1][0] for e in np.eye(6)], axis=-1)
+    J = np.block([[np.zeros((3, 3)), np.eye(3)], [-np.eye(3), np.zeros((3, 3))]])
+    defect = np.einsum("tji,jk,tkl->til", Phi, J, Phi) - J
+    # Entries of Phi reach 1e6 (s), so products reach 1e12: 1e-16 of that.
+    assert np.abs(defect).max() < 1e-16 * np.abs(Phi).max() ** 2
+    d = np.array([[0.3, -0.5, 0.7, 1e-5, -2e-5, 3e-5]])
+    x0 = truth.kepler_propagate(s, t[0], MU)
+    _, dx = kepler_tangent(s, d, t, MU)
+    rem = [np.abs(truth.kepler_propagate(s + e * d, t[0], MU) - x0 - e * dx)[..., :3].max()
+           for e in (1e-2, 1e-3)]
+    assert 90 < rem[0] / rem[1] < 110  # second order: ratio 100

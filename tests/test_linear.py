@@ -16,9 +16,10 @@ from vtxo_validate.linear import gravity_gradient, propagate_linear
 
 from .conftest import MU, ORBITS, grid, leader_state
 
-#: 1e-8 of the separation: the model's integration error is 3e-10 of it
-#: (self-convergence, see linear.STEPS_PER_ORBIT); the FD oracle's own error
-#: is below 2e-9 of it with these steps (measured by halving them).
+#: 1e-8 of the separation: the GL3 integration error is 3e-10 of it
+#: (self-convergence, see linear.STEPS_PER_ORBIT), the closed form's is
+#: round-off; the FD oracle's own error is below 2e-9 of it with these steps
+#: (measured by halving them).
 TOL_REL = 1e-8
 
 
@@ -42,11 +43,13 @@ def _stm_response(l0, dx0, t):
     ("leo-circular", [0.05, 0.08, -0.02], [3e-6, 1e-6, -2e-6]),
     ("geo", [0.4, -0.3, 0.2], [0, 0, 0]),
 ])
-def test_free_drift_matches_two_body_stm(name, R, v0):
+@pytest.mark.parametrize("method", ["exact", "gl3"])
+def test_free_drift_matches_two_body_stm(name, R, v0, method):
     l0 = leader_state(*ORBITS[name])[None]
     t = grid(l0[0])
     R, v0 = np.array([R]), np.array([v0])
-    delta = propagate_linear(l0, R, np.concatenate([np.zeros((1, 3)), v0], axis=1), t[None], MU)[0]
+    delta = propagate_linear(l0, R, np.concatenate([np.zeros((1, 3)), v0], axis=1), t[None], MU,
+                             method=method)[0]
     ref = _stm_response(l0, np.concatenate([R, v0], axis=1), t)
     rho_lin = R[0] + delta[:, :3]
     sep = np.linalg.norm(ref[:, :3], axis=1)
@@ -91,3 +94,24 @@ def test_pd_control_sign_is_stabilizing_and_matches_an_implicit_solver():
     assert np.abs(delta[:, :3] - sol.y[:3].T).max() < 1e-9
     # Stabilizing: the initial 27 m error has decayed to the feedforward offset.
     assert np.linalg.norm(delta[-1, :3]) < 1e-5
+
+
+@pytest.mark.parametrize("name", ["skewed-gto", "molniya", "leo-circular"])
+def test_closed_form_and_integrator_agree(name):
+    """The two solvers of eq. 1 (closed form, GL3) agree to the integrator's
+    own error, 3e-10 of the separation; 2e-9 leaves room for its round-off."""
+    l0 = leader_state(*ORBITS[name])[None]
+    t = grid(l0[0])[None]
+    R = np.array([[0.6, -0.5, 0.7]])
+    d0 = np.array([[0.0, 0.0, 0.0, 2e-6, -1e-6, 3e-6]])
+    a = propagate_linear(l0, R, d0, t, MU, method="exact")[0]
+    b = propagate_linear(l0, R, d0, t, MU, method="gl3")[0]
+    sep = np.linalg.norm(R + a[:, :3], axis=1)
+    assert np.max(np.linalg.norm(a[:, :3] - b[:, :3], axis=1) / sep) < 2e-9
+
+
+def test_exact_method_refuses_gains():
+    l0 = leader_state(*ORBITS["paper-gto"])[None]
+    with pytest.raises(ValueError, match="free drift only"):
+        propagate_linear(l0, [[0.1, 0, 0]], np.zeros((1, 6)), [[0.0, 60.0]], MU,
+                         kp=np.eye(3)[None], method="exact")

@@ -43,20 +43,20 @@ def run_batch(cases):
                              kp=kp if kp.any() else None, kd=kd if kd.any() else None,
                              velocity=False)
     rho_l = sep0[:, None, :] + delta[..., 0:3]
+    sep, err, pct = error_curves(rho_t[..., 0:3], rho_l)  # whole batch at once
     out = []
     for i, c in enumerate(cases):
         k = n[i]
-        sep, err, pct = error_curves(rho_t[i, :k, 0:3], rho_l[i, :k])
-        s = summarize(sep, pct)
+        s = summarize(sep[i, :k], pct[i, :k])
         out.append({
             "case": c,
             "t_s": t[i, :k],
             "leader_km": leader_t[i, :k, 0:3],
             "rho_truth_km": rho_t[i, :k, 0:3],
             "rho_linear_km": rho_l[i, :k],
-            "separation_km": sep,
-            "error_km": err,
-            "error_percent": pct,
+            "separation_km": sep[i, :k],
+            "error_km": err[i, :k],
+            "error_percent": pct[i, :k],
             "summary": s,
             "passed": bool(s["max_error_percent"] <= c.max_error_percent),
         })

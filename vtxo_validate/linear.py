@@ -25,7 +25,10 @@ Gamma_GG is evaluated on the LeaderSat's Keplerian position (the reference
 orbit), so that with zero gains and delta(0) = 0 the model is exactly the
 two-body variational equation and rho_lin = R_ref + delta.
 
-Integrator: three-stage Gauss-Legendre collocation (order 6, A-stable;
+Free drift (no gains) has a closed form: w = R_ref + delta obeys the two-body
+variational equation, so w(t) = Phi(t, 0) w(0) (:func:`free_drift_exact`).
+
+Integrator, for any gains: three-stage Gauss-Legendre collocation (order 6, A-stable;
 Hairer, Norsett and Wanner, *Solving ODEs I*, sec. II.7, Table 7.4). The
 system is linear, so each step is one batched 9x9 linear solve, no
 iteration. Steps are evenly spaced in the leader's eccentric anomaly, which
@@ -35,6 +38,8 @@ delta_ddot at the two nodes.
 """
 
 import numpy as np
+
+from .orbit import kepler_tangent
 
 
 _S15 = np.sqrt(15.0)
@@ -88,8 +93,13 @@ def _leader_at_dE(consts, dE):
 
 
 def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, kd=None,
-                     steps_per_orbit=STEPS_PER_ORBIT, velocity=True):
-    """Integrate eqs. 1-4 for a batch of cases.
+                     steps_per_orbit=STEPS_PER_ORBIT, velocity=True, method="auto"):
+    """Solve eqs. 1-4 for a batch of cases.
+
+    ``method``: "exact" (free drift only: the closed-form solution
+    ``delta = Phi(t, 0) [R_ref + delta0_p; delta0_v] - [R_ref; 0]``, see
+    :func:`free_drift_exact`), "gl3" (the Gauss-Legendre integrator, any
+    gains), or "auto": exact when there are no gains, else gl3.
 
     Parameters
     ----------
@@ -117,6 +127,15 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
     kp = zero if kp is None else np.broadcast_to(np.asarray(kp, dtype=float), (N, 3, 3))
     kd = zero if kd is None else np.broadcast_to(np.asarray(kd, dtype=float), (N, 3, 3))
     has_kd = bool(np.any(kd))
+    free = not (has_kd or np.any(kp))
+    if method == "auto":
+        method = "exact" if free else "gl3"
+    if method == "exact":
+        if not free:
+            raise ValueError("propagate_linear: method 'exact' holds for free drift only (zero gains)")
+        return free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval, velocity)
+    if method != "gl3":
+        raise ValueError(f"propagate_linear: unknown method {method!r}; use 'auto', 'exact' or 'gl3'")
     t_end = t_eval[np.arange(N), n_eval - 1]
 
     # The independent variable is the leader's eccentric-anomaly increment
@@ -204,6 +223,33 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
           - np.einsum("nab,nlb->nla", kd, Xv)
           + np.einsum("nlab,nb->nla", G_nodes, R_ref))
     return _hermite_samples(t_nodes, Xp, Xv, Xa, t_eval, n_eval, velocity)
+
+
+def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=True):
+    """Eq. 1 with u = 0, solved in closed form.
+
+    With Gamma_GG on the leader's Keplerian position and R_ref fixed in ECI,
+    w = R_ref + delta obeys w'' = Gamma_GG w, the two-body variational
+    equation, so w(t) = Phi(t, 0) w(0) with Phi the two-body state transition
+    matrix and w(0) = [R_ref + delta0_p; delta0_v]. Phi w(0) comes from
+    :func:`vtxo_validate.orbit.kepler_tangent` on the sample times directly:
+    no steps, no interpolation, exact to round-off. Arguments and return as
+    :func:`propagate_linear`.
+    """
+    leader0 = np.atleast_2d(np.asarray(leader0, dtype=float))
+    N = leader0.shape[0]
+    t_eval = np.atleast_2d(np.asarray(t_eval, dtype=float))
+    T = t_eval.shape[1]
+    n_eval = np.full(N, T) if n_eval is None else np.asarray(n_eval, dtype=int)
+    R_ref = np.broadcast_to(np.asarray(R_ref, dtype=float), (N, 3))
+    delta0 = np.broadcast_to(np.asarray(delta0, dtype=float), (N, 6))
+    w0 = np.concatenate([R_ref + delta0[:, 0:3], delta0[:, 3:6]], axis=1)
+    _, w = kepler_tangent(leader0, w0, t_eval, mu)
+    w[..., 0:3] -= R_ref[:, None, :]
+    if not velocity:
+        w[..., 3:6] = np.nan
+    w[np.arange(T)[None, :] >= n_eval[:, None]] = np.nan
+    return w
 
 
 def _dE_at_time(consts, t):

@@ -45,17 +45,97 @@ def period_s(state, mu):
     return 2.0 * np.pi * np.sqrt(a ** 3 / mu)
 
 
+#: Below this |psi| the Stumpff functions come from their Taylor series, which
+#: has no cancellation; six terms leave a truncation error under 1e-20.
+_PSI_SERIES = 1e-2
+
+
 def _stumpff(psi):
-    """c2, c3 for psi >= 0 (elliptic); half-angle form avoids cancellation."""
-    sp = np.sqrt(np.maximum(psi, 0.0))
-    small = psi < 1e-8
-    psi_safe = np.where(small, 1.0, psi)
-    sp_safe = np.where(small, 1.0, sp)
-    c2 = np.where(small, 0.5 - psi / 24.0,
-                  2.0 * np.sin(0.5 * sp_safe) ** 2 / psi_safe)
-    c3 = np.where(small, 1.0 / 6.0 - psi / 120.0,
-                  (sp_safe - np.sin(sp_safe)) / (psi_safe * sp_safe))
+    """c2(psi), c3(psi) for elliptic psi >= 0 (Vallado, eqs. 2-52 and 2-53).
+
+    Real or complex psi (complex for the complex-step tangent): the branch is
+    chosen on the real part, and every operation is analytic in psi.
+    """
+    small = np.real(psi) < _PSI_SERIES
+    ps = np.where(small, 1.0, psi)
+    sp = np.sqrt(ps)
+    c2 = 2.0 * np.sin(0.5 * sp) ** 2 / ps  # half-angle form of (1 - cos sqrt(psi)) / psi
+    c3 = (sp - np.sin(sp)) / (ps * sp)
+    if np.any(small):
+        z = np.where(small, psi, 0.0)
+        c2s = 1 / 2 - z * (1 / 24 - z * (1 / 720 - z * (1 / 40320 - z * (1 / 3628800 - z / 479001600))))
+        c3s = 1 / 6 - z * (1 / 120 - z * (1 / 5040 - z * (1 / 362880 - z * (1 / 39916800 - z / 6227020800))))
+        c2 = np.where(small, c2s, c2)
+        c3 = np.where(small, c3s, c3)
     return c2, c3
+
+
+def _starter(r0, sig0, alpha, mu, tr):
+    """Starting universal anomaly chi = sqrt(a) (E - E0) from four Newton steps
+    on Kepler's equation in the eccentric anomaly E, begun at Danby's
+    E = M + 0.85 e sgn(sin M) (Vallado, sec. 2.2); the universal-variable
+    Newton iteration then needs one or two steps to converge."""
+    ecE0 = 1.0 - r0 * alpha
+    esE0 = sig0 * np.sqrt(alpha)
+    e = np.hypot(ecE0, esE0)
+    E0 = np.arctan2(esE0, ecE0)
+    M = E0 - esE0 + np.sqrt(mu * alpha ** 3) * tr
+    E = M + 0.85 * e * np.sign(np.sin(M))
+    for _ in range(4):
+        E = E - (E - e * np.sin(E) - M) / (1.0 - e * np.cos(E))
+    return (E - E0) / np.sqrt(alpha)
+
+
+def _kepler(state0, t, mu, chi=None, newton=_MAX_NEWTON):
+    """f and g propagation in universal variables; real or complex state0.
+
+    With ``chi`` given (the converged universal anomaly of the real problem),
+    ``newton`` steps refine it in the arithmetic of state0, which is how the
+    complex-step tangent gets the implicit derivative of Kepler's equation.
+    Returns (states (N, ..., 6), chi).
+    """
+    N = state0.shape[0]
+    extra = (1,) * (t.ndim - 1)
+    mu = np.broadcast_to(np.asarray(mu, dtype=float), (N,)).reshape((N,) + extra)
+    r0v = state0[:, 0:3].reshape((N,) + extra + (3,))
+    v0v = state0[:, 3:6].reshape((N,) + extra + (3,))
+    r0 = np.sqrt(np.sum(r0v * r0v, axis=-1))  # no conjugate: analytic for complex step
+    v0sq = np.sum(v0v * v0v, axis=-1)
+    smu = np.sqrt(mu)
+    sig0 = np.sum(r0v * v0v, axis=-1) / smu
+    alpha = 2.0 / r0 - v0sq / mu
+    if np.any(np.real(alpha) <= 0.0):
+        raise ValueError("kepler_states: the leader orbit is not elliptic")
+    P = 2.0 * np.pi / np.sqrt(mu * alpha ** 3)
+    tr = t - P * np.floor(np.real(t / P))  # whole periods removed: chi stays in [0, 2 pi sqrt(a))
+    if chi is None:
+        chi = _starter(r0, sig0, alpha, mu, tr)
+    for k in range(newton):
+        psi = alpha * chi * chi
+        c2, c3 = _stumpff(psi)
+        chi2 = chi * chi
+        r = chi2 * c2 + sig0 * chi * (1.0 - psi * c3) + r0 * (1.0 - psi * c2)
+        F = sig0 * chi2 * c2 + (1.0 - r0 * alpha) * chi2 * chi * c3 + r0 * chi - smu * tr
+        d = F / r
+        chi = chi - d
+        if newton == _MAX_NEWTON and np.all(np.abs(d) < 1e-13 * (1.0 + np.abs(chi))):
+            break
+    else:
+        if newton == _MAX_NEWTON:
+            raise RuntimeError(f"kepler_states: universal-variable Newton did not converge "
+                               f"in {_MAX_NEWTON} steps")
+    psi = alpha * chi * chi
+    c2, c3 = _stumpff(psi)
+    chi2 = chi * chi
+    r = chi2 * c2 + sig0 * chi * (1.0 - psi * c3) + r0 * (1.0 - psi * c2)
+    f = 1.0 - chi2 * c2 / r0
+    g = tr - chi2 * chi * c3 / smu
+    fd = smu / (r * r0) * chi * (psi * c3 - 1.0)
+    gd = 1.0 - chi2 * c2 / r
+    out = np.empty(t.shape + (6,), dtype=np.result_type(state0, t))
+    out[..., 0:3] = f[..., None] * r0v + g[..., None] * v0v
+    out[..., 3:6] = fd[..., None] * r0v + gd[..., None] * v0v
+    return out, chi
 
 
 def kepler_states(state0, t, mu):
@@ -71,44 +151,112 @@ def kepler_states(state0, t, mu):
     -------
     (N, ..., 6) array of states.
     """
+    return _kepler(np.asarray(state0, dtype=float), np.asarray(t, dtype=float), mu)[0]
+
+
+def _stumpff_prime(psi, c2, c3):
+    """dc2/dpsi and dc3/dpsi (Vallado, eq. 2-54 differentiated; series near 0)."""
+    small = np.real(psi) < _PSI_SERIES
+    ps = np.where(small, 1.0, psi)
+    d2 = (1.0 - ps * c3 - 2.0 * c2) / (2.0 * ps)
+    d3 = (c2 - 3.0 * c3) / (2.0 * ps)
+    if np.any(small):
+        z = np.where(small, psi, 0.0)
+        d2s = -1 / 24 + z * (2 / 720 - z * (3 / 40320 - z * (4 / 3628800 - z * 5 / 479001600)))
+        d3s = -1 / 120 + z * (2 / 5040 - z * (3 / 362880 - z * (4 / 39916800 - z * 5 / 6227020800)))
+        d2 = np.where(small, d2s, d2)
+        d3 = np.where(small, d3s, d3)
+    return d2, d3
+
+
+def kepler_tangent(state0, dstate0, t, mu):
+    """Keplerian states and their exact directional derivative.
+
+    Returns ``(x(t), Phi(t, 0) dstate0)``, both (N, ..., 6): the two-body
+    state transition matrix applied to the initial perturbations ``dstate0``
+    (N, 6), without forming the matrix. It is the forward-mode derivative of
+    the universal-variable solution above, term by term: Kepler's equation is
+    solved once, the anomaly's derivative comes from the implicit-function
+    theorem, d chi = -(dF at fixed chi) / (dF/d chi) with dF/d chi = r, and
+    f, g, f_dot, g_dot are differentiated through chi, psi = alpha chi^2 and
+    the Stumpff functions. Exact to round-off; tests compare it with a
+    complex-step derivative and with finite differences of truth's Kepler.
+    """
     state0 = np.asarray(state0, dtype=float)
+    dstate0 = np.asarray(dstate0, dtype=float)
     t = np.asarray(t, dtype=float)
     N = state0.shape[0]
     extra = (1,) * (t.ndim - 1)
+    mu_in = mu
     mu = np.broadcast_to(np.asarray(mu, dtype=float), (N,)).reshape((N,) + extra)
-    r0v = state0[:, 0:3].reshape((N,) + extra + (3,))
-    v0v = state0[:, 3:6].reshape((N,) + extra + (3,))
-    r0 = np.linalg.norm(r0v, axis=-1)
-    v0sq = np.sum(v0v ** 2, axis=-1)
-    sig0 = np.sum(r0v * v0v, axis=-1) / np.sqrt(mu)
-    alpha = 2.0 / r0 - v0sq / mu
-    if np.any(alpha <= 0.0):
-        raise ValueError("kepler_states: the leader orbit is not elliptic")
-    P = 2.0 * np.pi / np.sqrt(mu * alpha ** 3)
-    tr = t - P * np.floor(t / P)  # whole periods removed: chi stays in [0, 2 pi sqrt(a))
+    sh = (N,) + extra + (3,)
+    r0v, v0v = state0[:, 0:3].reshape(sh), state0[:, 3:6].reshape(sh)
+    dr0v, dv0v = dstate0[:, 0:3].reshape(sh), dstate0[:, 3:6].reshape(sh)
+    dot = lambda a, b: np.sum(a * b, axis=-1)  # noqa: E731
+    r0 = np.sqrt(dot(r0v, r0v))
     smu = np.sqrt(mu)
-    chi = smu * alpha * tr
-    for _ in range(_MAX_NEWTON):
-        psi = alpha * chi * chi
-        c2, c3 = _stumpff(psi)
-        chi2 = chi * chi
-        r = chi2 * c2 + sig0 * chi * (1.0 - psi * c3) + r0 * (1.0 - psi * c2)
-        F = sig0 * chi2 * c2 + (1.0 - r0 * alpha) * chi2 * chi * c3 + r0 * chi - smu * tr
-        d = F / r
-        chi = chi - d
-        if np.all(np.abs(d) < 1e-13 * (1.0 + np.abs(chi))):
-            break
-    else:
-        raise RuntimeError(f"kepler_states: universal-variable Newton did not converge in {_MAX_NEWTON} steps")
-    psi = alpha * chi * chi
-    c2, c3 = _stumpff(psi)
+    sig0 = dot(r0v, v0v) / smu
+    alpha = 2.0 / r0 - dot(v0v, v0v) / mu
+    if np.any(alpha <= 0.0):
+        raise ValueError("kepler_tangent: the leader orbit is not elliptic")
+    P = 2.0 * np.pi / np.sqrt(mu * alpha ** 3)
+    k = np.floor(t / P)
+    tr = t - P * k
+    d_r0 = dot(r0v, dr0v) / r0
+    d_sig0 = (dot(dr0v, v0v) + dot(r0v, dv0v)) / smu
+    d_alpha = -2.0 * d_r0 / (r0 * r0) - 2.0 * dot(v0v, dv0v) / mu
+    d_tr = 1.5 * k * P * d_alpha / alpha  # -k dP, with dP = -1.5 P d_alpha / alpha
+
+    chi = _kepler(state0, t, mu_in)[1]
     chi2 = chi * chi
+    psi = alpha * chi2
+    c2, c3 = _stumpff(psi)
+    c2p, c3p = _stumpff_prime(psi, c2, c3)
     r = chi2 * c2 + sig0 * chi * (1.0 - psi * c3) + r0 * (1.0 - psi * c2)
+    # Kepler's equation F = sig0 chi^2 c2 + (1 - r0 alpha) chi^3 c3 + r0 chi - sqrt(mu) tr = 0.
+    dpsi_a = d_alpha * chi2  # psi's change at fixed chi
+    dF = (d_sig0 * chi2 * c2 + sig0 * chi2 * c2p * dpsi_a
+          - (d_r0 * alpha + r0 * d_alpha) * chi2 * chi * c3
+          + (1.0 - r0 * alpha) * chi2 * chi * c3p * dpsi_a + d_r0 * chi - smu * d_tr)
+    d_chi = -dF / r
+    d_psi = dpsi_a + 2.0 * alpha * chi * d_chi
+    d_c2, d_c3 = c2p * d_psi, c3p * d_psi
+    d_chi2c2 = 2.0 * chi * d_chi * c2 + chi2 * d_c2
+    d_r = (d_chi2c2 + d_sig0 * chi * (1.0 - psi * c3) + sig0 * d_chi * (1.0 - psi * c3)
+           - sig0 * chi * (d_psi * c3 + psi * d_c3) + d_r0 * (1.0 - psi * c2)
+           - r0 * (d_psi * c2 + psi * d_c2))
     f = 1.0 - chi2 * c2 / r0
     g = tr - chi2 * chi * c3 / smu
-    fd = smu / (r * r0) * chi * (psi * c3 - 1.0)
+    A = smu / (r * r0)
+    fd = A * chi * (psi * c3 - 1.0)
     gd = 1.0 - chi2 * c2 / r
-    out = np.empty(t.shape + (6,))
-    out[..., 0:3] = f[..., None] * r0v + g[..., None] * v0v
-    out[..., 3:6] = fd[..., None] * r0v + gd[..., None] * v0v
-    return out
+    d_f = -d_chi2c2 / r0 + chi2 * c2 * d_r0 / (r0 * r0)
+    d_g = d_tr - (3.0 * chi2 * d_chi * c3 + chi2 * chi * d_c3) / smu
+    d_A = -A * (d_r / r + d_r0 / r0)
+    d_fd = (d_A * chi + A * d_chi) * (psi * c3 - 1.0) + A * chi * (d_psi * c3 + psi * d_c3)
+    d_gd = -d_chi2c2 / r + chi2 * c2 * d_r / (r * r)
+
+    x = np.empty(t.shape + (6,))
+    dx = np.empty(t.shape + (6,))
+    x[..., 0:3] = f[..., None] * r0v + g[..., None] * v0v
+    x[..., 3:6] = fd[..., None] * r0v + gd[..., None] * v0v
+    dx[..., 0:3] = d_f[..., None] * r0v + f[..., None] * dr0v + d_g[..., None] * v0v + g[..., None] * dv0v
+    dx[..., 3:6] = d_fd[..., None] * r0v + fd[..., None] * dr0v + d_gd[..., None] * v0v + gd[..., None] * dv0v
+    return x, dx
+
+
+def kepler_tangent_complex_step(state0, dstate0, t, mu, h=1e-100):
+    """The same derivative by complex step (Squire and Trapp, SIAM Review 40,
+    1998): Im x(state0 + i h s dstate0) / (h s), every operation analytic, no
+    subtraction. Slower than :func:`kepler_tangent`; kept as its cross-check.
+    Kepler's equation is solved in real arithmetic, then two complex Newton
+    steps from that root carry its implicit derivative."""
+    state0 = np.asarray(state0, dtype=float)
+    dstate0 = np.asarray(dstate0, dtype=float)
+    t = np.asarray(t, dtype=float)
+    x, chi = _kepler(state0, t, mu)
+    nr = lambda v: np.sqrt(np.sum(v * v, axis=1, keepdims=True))  # noqa: E731
+    s = np.maximum(nr(dstate0[:, 0:3]) / nr(state0[:, 0:3]), nr(dstate0[:, 3:6]) / nr(state0[:, 3:6]))
+    hs = h / np.where(s > 0.0, s, 1.0)  # (N, 1): the perturbation is h of the state
+    xc, _ = _kepler(state0 + 1j * hs * dstate0, t, mu, chi=chi.astype(complex), newton=2)
+    return x, xc.imag / hs.reshape((-1,) + (1,) * (t.ndim - 1) + (1,))
