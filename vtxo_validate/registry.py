@@ -20,13 +20,23 @@ import numpy as np
 from .constants import MU_EARTH_km3_s2, R_EARTH_EQ_km
 from .orbit import elements_to_state, period_s
 
-_TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit"}
+_TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit", "sweep"}
 _SECTION_KEYS = {
     "formation": {"separation_km", "relative_velocity_km_s"},
     "control": {"kp_s2", "kd_s"},
     "run": {"orbits", "sample_step_s", "mu_km3_s2"},
-    "gate": {"max_error_percent"},
+    "gate": {"max_error_percent", "final_error_percent", "at", "baseline_tolerance_percent"},
 }
+_AT_KEYS = {"t_s", "orbits", "max_error_percent"}
+#: Sweep keys: "<section>.<key>" for these sections (orbit keys apply to every orbit).
+_SWEEPABLE = {"formation": {"separation_km", "relative_velocity_km_s"},
+              "control": {"kp_s2", "kd_s"},
+              "run": {"orbits", "sample_step_s", "mu_km3_s2"},
+              "gate": {"max_error_percent", "final_error_percent", "baseline_tolerance_percent"},
+              "orbit": {"sma_km", "ecc", "perigee_radius_km", "apogee_radius_km", "inc_deg",
+                        "raan_deg", "aop_deg", "ta_deg", "max_error_percent"}}
+#: Largest number of cases one file's sweep may expand to.
+MAX_SWEEP_CASES = 200_000
 _ORBIT_KEYS = {"name", "description", "sma_km", "ecc", "perigee_radius_km", "apogee_radius_km",
                "inc_deg", "raan_deg", "aop_deg", "ta_deg", "max_error_percent"}
 _ANGLE_KEYS = ("inc_deg", "raan_deg", "aop_deg", "ta_deg")
@@ -85,6 +95,10 @@ class Case:
     kp_s2: tuple              # 3x3, row-major
     kd_s: tuple
     max_error_percent: float
+    final_error_percent: float | None = None     # optional threshold on the final error
+    error_at: tuple = ()                         # ((t_s, max_error_percent), ...)
+    baseline_tolerance_percent: float | None = None  # for `compare --baseline`
+    sweep: tuple = ()                            # ((key, value), ...) that made this case
 
     def time_grid(self):
         """Samples from t = 0 every sample_step_s, plus the final instant."""
@@ -98,7 +112,11 @@ class Case:
     def to_json(self):
         d = dataclasses.asdict(self)
         d["gains"] = {"kp_s2": d.pop("kp_s2"), "kd_s": d.pop("kd_s")}
-        d["thresholds"] = {"max_error_percent": d.pop("max_error_percent")}
+        d["thresholds"] = {"max_error_percent": d.pop("max_error_percent"),
+                           "final_error_percent": d.pop("final_error_percent"),
+                           "error_at": [{"t_s": t, "max_error_percent": m} for t, m in d.pop("error_at")],
+                           "baseline_tolerance_percent": d.pop("baseline_tolerance_percent")}
+        d["sweep"] = {k: v for k, v in d["sweep"]}
         for k in ("leader_state0_km_kms", "follower_state0_km_kms", "separation_km",
                   "relative_velocity_km_s"):
             d[k] = list(d[k])
@@ -179,15 +197,141 @@ class _Checker:
         return tuple(float(x) for x in m.ravel())
 
 
+def _sweep_values(chk, key, spec):
+    """The list of values of one sweep key: a list, or {start, stop, step|num}."""
+    where = f'sweep."{key}"'
+    if isinstance(spec, dict):
+        extra = set(spec) - {"start", "stop", "step", "num"}
+        if extra or not {"start", "stop"} <= set(spec) or ("step" in spec) == ("num" in spec):
+            chk.bad(where, f"range table {spec!r} is not {{start, stop, step}} or {{start, stop, num}}",
+                    "write e.g. `{start = 0, stop = 90, step = 15}` (stop included)")
+            return None
+        start = chk.number(spec, "start", where)
+        stop = chk.number(spec, "stop", where)
+        if "step" in spec:
+            step = chk.number(spec, "step", where, positive=True)
+            if None in (start, stop, step):
+                return None
+            n = int(math.floor((stop - start) / step * (1 + 1e-12) + 1e-9)) + 1
+            if n < 1 or n > MAX_SWEEP_CASES:
+                chk.bad(where, f"gives {n} values", f"keep 1 to {MAX_SWEEP_CASES} values")
+                return None
+            return [start + i * step for i in range(n)]
+        num = spec["num"]
+        if isinstance(num, bool) or not isinstance(num, int) or not 1 <= num <= MAX_SWEEP_CASES:
+            chk.bad(f"{where}.num", f"expected a whole number of values, got {num!r}",
+                    f"give 1 <= num <= {MAX_SWEEP_CASES}")
+            return None
+        if None in (start, stop):
+            return None
+        return [float(x) for x in np.linspace(start, stop, num)]
+    if not isinstance(spec, list) or not spec:
+        chk.bad(where, f"expected a non-empty list of values or a range table, got {spec!r}",
+                "write e.g. `[0.1, 0.5, 1.0]` or `{start = 0, stop = 90, step = 15}`")
+        return None
+    return spec
+
+
+def _value_label(v, i):
+    """A case-id fragment for a sweep value: the number, or the index of a vector."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return f"{float(v):g}".replace("+", "")
+    return str(i)
+
+
+def _expand_sweep(chk, doc):
+    """[(doc_variant, suffix, ((key, value), ...))]: the sweep's Cartesian
+    product, keys in the order the file gives them; one item without a sweep."""
+    import copy
+    import itertools
+    sweep = doc.pop("sweep", None)
+    if sweep is None:
+        return [(doc, "", ())]
+    if not isinstance(sweep, dict) or not sweep:
+        chk.bad("sweep", "must be a non-empty table", 'write e.g. `[sweep]` then `"orbit.inc_deg" = [0, 30]`')
+        return [(doc, "", ())]
+    axes = []
+    for key, spec in sweep.items():
+        sec, _, leaf = key.partition(".")
+        if sec not in _SWEEPABLE or leaf not in _SWEEPABLE[sec]:
+            allowed = sorted(f"{s}.{k}" for s, ks in _SWEEPABLE.items() for k in ks)
+            near = difflib.get_close_matches(key, allowed, n=1)
+            chk.bad(f'sweep."{key}"', "not a sweepable key",
+                    f"use one of {', '.join(allowed)}" + (f" (did you mean `{near[0]}`?)" if near else ""))
+            continue
+        vals = _sweep_values(chk, key, spec)
+        if vals is not None:
+            axes.append((key, sec, leaf, vals))
+    if not axes:
+        return [(doc, "", ())]
+    total = math.prod(len(a[3]) for a in axes) * max(1, len(doc.get("orbit", []) or []))
+    if total > MAX_SWEEP_CASES:
+        chk.bad("sweep", f"expands to {total} cases", f"keep it to {MAX_SWEEP_CASES} per file")
+        return [(doc, "", ())]
+    out = []
+    for combo in itertools.product(*(list(enumerate(a[3])) for a in axes)):
+        d = copy.deepcopy(doc)
+        parts, given = [], []
+        for (key, sec, leaf, _), (i, v) in zip(axes, combo):
+            if sec == "orbit":
+                for ot in d.get("orbit", []) if isinstance(d.get("orbit"), list) else []:
+                    if isinstance(ot, dict):
+                        ot[leaf] = v
+            else:
+                d.setdefault(sec, {})
+                if isinstance(d[sec], dict):
+                    d[sec][leaf] = v
+            parts.append(f"{leaf}{_value_label(v, i)}")
+            given.append((key, v))
+        out.append((d, "-".join(parts), tuple(given)))
+    return out
+
+
 def _file_cases(path):
-    """Parse and check one file. Returns (cases, problems)."""
-    chk = _Checker(path)
+    """Parse and check one file, expanding its sweep. Returns (cases, problems)."""
     raw = path.read_bytes()
     sha = hashlib.sha256(raw).hexdigest()
     try:
         doc = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         return [], [f"{path}: not valid TOML ({exc}); the expected layout is:\n{TEMPLATE}"]
+    chk = _Checker(path)
+    variants = _expand_sweep(chk, doc)
+    cases, problems = [], list(chk.problems)
+    for d, suffix, given in variants:
+        c, p = _doc_cases(path, sha, d, suffix, given)
+        cases += c
+        problems += [x for x in p if x not in problems]
+    return cases, problems
+
+
+def _gate_at(chk, gate):
+    """[[gate.at]] entries as [(t_s or None, orbits or None, threshold)]."""
+    at = gate.get("at", [])
+    if not isinstance(at, list):
+        chk.bad("gate.at", "must be an array of tables", "write each as `[[gate.at]]` with t_s or orbits")
+        return []
+    out = []
+    for k, tab in enumerate(at):
+        where = f"gate.at[{k}]"
+        if not isinstance(tab, dict):
+            chk.bad(where, "must be a table", "write `{t_s = 3600.0, max_error_percent = 1.0}`")
+            continue
+        chk.unknown(tab, _AT_KEYS, where)
+        if ("t_s" in tab) == ("orbits" in tab):
+            chk.bad(where, "needs exactly one of t_s and orbits", "give the time as t_s or as orbits")
+            continue
+        t = chk.number(tab, "t_s", where, required=False, nonneg=True)
+        o = chk.number(tab, "orbits", where, required=False, nonneg=True)
+        m = chk.number(tab, "max_error_percent", where, positive=True)
+        if (t is not None or o is not None) and m is not None:
+            out.append((t, o, m, where))
+    return out
+
+
+def _doc_cases(path, sha, doc, suffix="", given=()):
+    """Check one (sweep-expanded) document and resolve its cases."""
+    chk = _Checker(path)
     chk.unknown(doc, _TOP_KEYS, "")
     for sec, keys in _SECTION_KEYS.items():
         if sec in doc:
@@ -225,6 +369,9 @@ def _file_cases(path):
     if "gate" not in doc:
         chk.bad("gate", "missing", "add a [gate] table with max_error_percent")
     thr = chk.number(gate, "max_error_percent", "gate", positive=True)
+    final_thr = chk.number(gate, "final_error_percent", "gate", required=False, positive=True)
+    base_tol = chk.number(gate, "baseline_tolerance_percent", "gate", required=False, positive=True)
+    at = _gate_at(chk, gate)
 
     orbit_tables = doc.get("orbit")
     if orbit_tables is None:
@@ -248,6 +395,8 @@ def _file_cases(path):
             chk.bad(f"{where}.name", f"orbit name {name!r} appears twice", "give each orbit its own name")
         else:
             names.add(name)
+        if name and suffix:
+            name = f"{name}-{suffix}"
         if name:
             where = f"orbit[{k}] ({name})"
         chk.unknown(ot, _ORBIT_KEYS, where)
@@ -304,6 +453,14 @@ def _file_cases(path):
             chk.bad("run.sample_step_s", f"{duration / step:.0f} samples over {orbits} orbits of "
                     f"{name} is more than {MAX_SAMPLES}", "raise sample_step_s or lower orbits")
             continue
+        error_at = []
+        for t_at, o_at, m_at, w_at in at:
+            t_at = o_at * per if t_at is None else t_at
+            if t_at > duration * (1 + 1e-12):
+                chk.bad(f"{w_at}", f"time {t_at:.1f} s is past the run's end ({duration:.1f} s for "
+                        f"{name})", "give a time within run.orbits")
+            else:
+                error_at.append((float(min(t_at, duration)), m_at))
         elements = {k: ot[k] for k in ot if k != "name"}
         elements.update(sma_km=sma, ecc=ecc)
         cases.append(Case(
@@ -314,7 +471,8 @@ def _file_cases(path):
             follower_state0_km_kms=tuple(float(x) for x in follower),
             separation_km=sep, relative_velocity_km_s=relv, orbits=orbits, period_s=per,
             duration_s=duration, sample_step_s=step, kp_s2=kp, kd_s=kd,
-            max_error_percent=case_thr))
+            max_error_percent=case_thr, final_error_percent=final_thr, error_at=tuple(error_at),
+            baseline_tolerance_percent=base_tol, sweep=tuple(given)))
     return cases, chk.problems
 
 
