@@ -5,6 +5,7 @@ input error (one-line reason on stderr), 3 an internal error.
 """
 
 import argparse
+import os
 import sys
 import time
 import traceback
@@ -20,6 +21,16 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(EXIT_USAGE)
 
 
+def _positive_int(s):
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
 def _parser():
     p = _Parser(prog="vtxo-validate",
                 description="Validate the VTXO linear relative-motion model against nonlinear truth.")
@@ -31,6 +42,19 @@ def _parser():
     pr.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
     pr.add_argument("--out", metavar="DIR", default="results", help="output directory (default: results)")
     pr.add_argument("--no-figures", action="store_true", help="skip the figures")
+    pr.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
+                    help="local worker processes (default: the number of CPUs; 1 runs in this process)")
+    pr.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run the batches on a Dask distributed cluster, e.g. tcp://host:8786 "
+                         "(needs the [dask] extra)")
+    pr.add_argument("--batch-size", type=_positive_int, default=None, metavar="N",
+                    help="cases per batch (default 100); batches are the unit of work and of resume")
+    pr.add_argument("--summary-only", action="store_true",
+                    help="keep only summary.csv and checks.csv: no per-case files, no figures")
+    g = pr.add_mutually_exclusive_group()
+    g.add_argument("--progress", dest="progress", action="store_true", default=None,
+                   help="show a progress bar (default: on a terminal, off in CI)")
+    g.add_argument("--no-progress", dest="progress", action="store_false")
     return p
 
 
@@ -51,44 +75,51 @@ def _cmd_cases(args):
 
 
 def _cmd_run(args):
-    from .engine import run_cases
+    from .campaign import BATCH_SIZE, make_executor, plan, progress_default, run_campaign
     from .registry import load_registry, select
-    from .results import manifest, now_utc, summary_row, write_case, write_json, write_summary
+    from .results import manifest, now_utc, read_csv_rows, write_json
 
     cases = select(load_registry(args.cases), args.case_ids)
     out = Path(args.out)
+    batch_size = args.batch_size or BATCH_SIZE
     started = now_utc()
-    t0 = time.perf_counter()
-    results, rows = [], []
-    for r in run_cases(cases):
-        write_case(out, r)
-        rows.append(summary_row(r))
-        results.append(r)
-    compute_s = time.perf_counter() - t0
-    write_summary(out / "summary.csv", rows)
+    progress = progress_default() if args.progress is None else args.progress
+    executor, workers, close = make_executor(args.jobs, args.scheduler,
+                                             n_batches=len(plan(cases, batch_size)))
+    try:
+        stats = run_campaign(cases, out, executor=executor, workers=workers, batch_size=batch_size,
+                             summary_only=args.summary_only, progress=progress)
+    finally:
+        close()
     figures = []
-    if not args.no_figures:
-        from .plots import family_figures
+    if not (args.no_figures or args.summary_only):
+        from .plots import run_figures
         fams = {}
-        for r in results:
-            fams.setdefault(r["case"].family, []).append(r)
-        for fam, rs in fams.items():
-            figures += [str(p.relative_to(out)) for p in family_figures(fam, rs, out / "figures")]
+        for c in cases:
+            fams.setdefault(c.family, []).append(c.case_id)
+        figures = run_figures(out, fams)
     settings = {"cases_dir": str(Path(args.cases).resolve()) if args.cases else "built-in",
                 "selected": list(args.case_ids), "figures": figures,
-                "compute_s": round(compute_s, 3)}
+                "summary_only": bool(args.summary_only), "batch_size": batch_size,
+                "executor": f"dask:{args.scheduler}" if args.scheduler else
+                ("in-process" if executor is None else f"process-pool:{workers}"),
+                "batches": stats["batches"], "computed_batches": stats["computed_batches"],
+                "reused_batches": stats["reused_batches"], "compute_s": round(stats["compute_s"], 3)}
     write_json(out / "manifest.json", manifest(cases, started, now_utc(), settings))
 
-    w = max(len(r["case_id"]) for r in rows)
-    print(f"{'case_id':<{w}}  {'final_sep_km':>12}  {'max_err_%':>9}  {'final_err_%':>11}  "
-          f"{'gate_%':>6}  result")
-    for r in rows:
-        print(f"{r['case_id']:<{w}}  {r['final_separation_km']:12.3f}  {r['max_error_percent']:9.4f}  "
-              f"{r['final_error_percent']:11.4f}  {r['threshold_percent']:6g}  "
-              f"{'pass' if r['passed'] else 'FAIL'}")
-    n_fail = sum(not r["passed"] for r in rows)
+    rows = read_csv_rows(out / "summary.csv")
+    if len(rows) <= 60:
+        w = max(len(r["case_id"]) for r in rows)
+        print(f"{'case_id':<{w}}  {'final_sep_km':>12}  {'max_err_%':>9}  {'final_err_%':>11}  "
+              f"{'gate_%':>6}  result")
+        for r in rows:
+            print(f"{r['case_id']:<{w}}  {float(r['final_separation_km']):12.3f}  "
+                  f"{float(r['max_error_percent']):9.4f}  {float(r['final_error_percent']):11.4f}  "
+                  f"{float(r['threshold_percent']):6g}  {'pass' if r['passed'] == 'True' else 'FAIL'}")
+    n_fail = stats["failed"]
+    reuse = f", {stats['reused_batches']} of {stats['batches']} batches reused" if stats["reused_batches"] else ""
     print(f"{len(rows)} cases, {len(rows) - n_fail} passed, {n_fail} failed "
-          f"({compute_s:.2f} s compute); results in {out}/")
+          f"({stats['compute_s']:.2f} s compute{reuse}); results in {out}/")
     return EXIT_FAILED if n_fail else EXIT_OK
 
 

@@ -28,3 +28,20 @@ def summarize(separation_km, error_percent):
         "final_error_percent": float(error_percent[-1]),
         "max_error_percent": float(np.max(error_percent)),
     }
+
+
+def threshold_checks(case, t_s, error_percent):
+    """The case's threshold checks on one error curve.
+
+    Returns a list of (check, t_s, value_percent, threshold_percent):
+    ``max_error`` (always; t_s where the maximum is), ``final_error`` (when
+    the case sets gate.final_error_percent) and ``error_at`` (one per
+    [[gate.at]], the curve interpolated linearly between samples).
+    """
+    k = int(np.argmax(error_percent))
+    out = [("max_error", float(t_s[k]), float(error_percent[k]), case.max_error_percent)]
+    if case.final_error_percent is not None:
+        out.append(("final_error", float(t_s[-1]), float(error_percent[-1]), case.final_error_percent))
+    for t, thr in case.error_at:
+        out.append(("error_at", float(t), float(np.interp(t, t_s, error_percent)), thr))
+    return out

@@ -8,7 +8,7 @@ import numpy as np
 
 import truth
 
-from .comparator import error_curves, summarize
+from .comparator import error_curves, summarize, threshold_checks
 from .linear import propagate_linear
 
 #: Cases per array program. 200 keeps the padded arrays of four-orbit,
@@ -48,6 +48,7 @@ def run_batch(cases):
     for i, c in enumerate(cases):
         k = n[i]
         s = summarize(sep[i, :k], pct[i, :k])
+        checks = threshold_checks(c, t[i, :k], pct[i, :k])
         out.append({
             "case": c,
             "t_s": t[i, :k],
@@ -58,7 +59,8 @@ def run_batch(cases):
             "error_km": err[i, :k],
             "error_percent": pct[i, :k],
             "summary": s,
-            "passed": bool(s["max_error_percent"] <= c.max_error_percent),
+            "checks": checks,
+            "passed": all(v <= thr for _, _, v, thr in checks),
         })
     return out
 

@@ -24,9 +24,19 @@ def _save(fig, path):
     atomic_write_bytes(path, buf.getvalue())
 
 
-def family_figures(family, results, out_dir):
-    """Draw both figures of a family from its result dicts; returns the paths."""
+#: Most cases drawn in one family figure (a sweep family may hold thousands).
+MAX_CASES_PER_FIGURE = 24
+
+
+def family_figures(family, results, out_dir, n_total=None):
+    """Draw both figures of a family from its result dicts; returns the paths.
+
+    ``results`` holds at most MAX_CASES_PER_FIGURE cases; ``n_total`` is the
+    family's size when more exist (the title says how many are drawn).
+    """
     out_dir = Path(out_dir)
+    results = list(results)[:MAX_CASES_PER_FIGURE]
+    note = f" (first {len(results)} of {n_total})" if n_total and n_total > len(results) else ""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     for r in results:
         th = r["t_s"] / 3600.0
@@ -35,7 +45,7 @@ def family_figures(family, results, out_dir):
     ax1.set_ylabel("|rho_lin - rho_truth| / |rho_truth| (%)")
     ax2.set_ylabel("|rho_lin - rho_truth| (km)")
     ax2.set_xlabel("time (h)")
-    ax1.set_title(f"{family}: linear model error against truth")
+    ax1.set_title(f"{family}: linear model error against truth{note}")
     ax1.legend(fontsize=8, ncol=2)
     ax1.grid(alpha=0.3)
     ax2.grid(alpha=0.3)
@@ -60,8 +70,21 @@ def family_figures(family, results, out_dir):
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=8)
-    fig.suptitle(f"{family}: FollowerSat path relative to the LeaderSat (ECI x-y)")
+    fig.suptitle(f"{family}: FollowerSat path relative to the LeaderSat (ECI x-y){note}")
     fig.tight_layout()
     p_path = out_dir / f"{family}-paths.png"
     _save(fig, p_path)
     return [p_err, p_path]
+
+
+def run_figures(run_dir, case_ids_by_family):
+    """Figures of a finished run, read back from its case files; returns paths
+    relative to run_dir."""
+    from .results import load_result
+    run_dir = Path(run_dir)
+    paths = []
+    for fam, ids in case_ids_by_family.items():
+        rs = [load_result(run_dir, i) for i in ids[:MAX_CASES_PER_FIGURE]]
+        paths += [str(q.relative_to(run_dir)) for q in
+                  family_figures(fam, rs, run_dir / "figures", n_total=len(ids))]
+    return paths

@@ -22,6 +22,9 @@ import numpy as np
 SUMMARY_COLUMNS = ["case_id", "family", "orbit", "separation0_km", "orbits", "duration_s",
                    "final_separation_km", "max_separation_km", "final_error_percent",
                    "max_error_percent", "threshold_percent", "passed"]
+#: checks.csv: one row per threshold check of a case (read by ``gate``).
+CHECK_COLUMNS = ["case_id", "family", "check", "t_s", "value_percent", "threshold_percent",
+                 "margin_percent", "passed"]
 TIMESERIES_COLUMNS = ["t_s", "leader_x_km", "leader_y_km", "leader_z_km",
                       "rho_truth_x_km", "rho_truth_y_km", "rho_truth_z_km",
                       "rho_linear_x_km", "rho_linear_y_km", "rho_linear_z_km",
@@ -111,13 +114,41 @@ def summary_row(result):
     }
 
 
+def check_rows(result):
+    """checks.csv rows of one case; margin = threshold - value (negative fails)."""
+    c = result["case"]
+    return [{"case_id": c.case_id, "family": c.family, "check": name, "t_s": t,
+             "value_percent": v, "threshold_percent": thr, "margin_percent": thr - v,
+             "passed": bool(v <= thr)} for name, t, v, thr in result["checks"]]
+
+
+def _cell(v):
+    return repr(float(v)) if isinstance(v, (float, np.floating)) else v
+
+
+def write_csv(path, columns, rows):
+    """Stream rows (an iterable of dicts) into a CSV, atomically: a
+    temporary file in the same directory, renamed into place when complete.
+    Floats are written with repr, so they read back bit-identical."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=columns, lineterminator="\n")
+            w.writeheader()
+            for row in rows:
+                w.writerow({k: _cell(row[k]) for k in columns})
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def write_summary(path, rows):
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
-    atomic_write_text(path, buf.getvalue())
+    write_csv(path, SUMMARY_COLUMNS, rows)
 
 
 def timeseries_table(result):
@@ -141,3 +172,26 @@ def write_case(out_dir, result):
 def read_timeseries(run_dir, case_id):
     import pandas as pd
     return pd.read_parquet(Path(run_dir) / "cases" / case_id / "timeseries.parquet")
+
+
+def read_case_json(run_dir, case_id):
+    return json.loads((Path(run_dir) / "cases" / case_id / "case.json").read_text())
+
+
+def load_result(run_dir, case_id):
+    """A case's stored time series, in the shape of an engine result dict
+    (what the figures take); ``case`` carries case_id, family and orbit."""
+    from types import SimpleNamespace
+    cj = read_case_json(run_dir, case_id)
+    df = read_timeseries(run_dir, case_id)
+    xyz = lambda p: df[[f"{p}_x_km", f"{p}_y_km", f"{p}_z_km"]].to_numpy()  # noqa: E731
+    return {"case": SimpleNamespace(case_id=cj["case_id"], family=cj["family"], orbit=cj["orbit"]),
+            "t_s": df["t_s"].to_numpy(), "leader_km": xyz("leader"),
+            "rho_truth_km": xyz("rho_truth"), "rho_linear_km": xyz("rho_linear"),
+            "separation_km": df["separation_km"].to_numpy(), "error_km": df["error_km"].to_numpy(),
+            "error_percent": df["error_percent"].to_numpy()}
+
+
+def read_csv_rows(path):
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))

@@ -1,0 +1,205 @@
+"""Campaigns: many cases, split into batches, run through an Executor, resumable.
+
+A campaign is a list of cases cut into fixed batches (consecutive cases in
+registry order, ``batch_size`` each). Each batch is one array program
+(:func:`vtxo_validate.engine.run_batch`) and runs wherever the executor puts
+it: in this process (``jobs = 1``), in a local process pool (``jobs > 1``),
+or on a Dask cluster (any ``concurrent.futures.Executor``). The batch
+membership never depends on the executor or on what is already done, so a
+case's numbers are bit-identical however the campaign is run or resumed.
+
+Results store (design.md) plus the campaign's own bookkeeping::
+
+    <out>/.campaign/batch-<index>-<key>.json   one per finished batch: its
+                                               summary rows and threshold checks
+    <out>/checks.csv                           one row per threshold check
+                                               (the gate reads it)
+
+A batch is finished when its part file exists; the part file is written
+atomically, and only after the batch's case files, so a killed campaign never
+leaves a batch that looks finished but is not. ``<key>`` is a hash of the
+batch's resolved inputs, the mode (summary-only or not) and the code version,
+so changed inputs or code are recomputed, never reused. ``manifest.json`` is
+removed when a campaign starts and written when it ends: a run directory
+without it is incomplete.
+"""
+
+import hashlib
+import json
+import os
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, wait
+from pathlib import Path
+
+from .results import (CHECK_COLUMNS, SUMMARY_COLUMNS, atomic_write_text, check_rows,
+                      summary_row, write_case, write_csv)
+
+#: Cases per batch. 100 runs at 8.4 ms/case against 7.7 at 200 (this 2-core
+#: machine) and gives finer resume points and load balance.
+BATCH_SIZE = 100
+PARTS_DIR = ".campaign"
+
+
+def _code_fingerprint():
+    from . import __version__
+    from .results import _git_info
+    commit, _ = _git_info()
+    return f"{__version__}+{commit or 'nogit'}"
+
+
+def _case_inputs(c):
+    d = c.to_json()
+    d.pop("source_file")  # where the file lies does not change the numbers
+    d.pop("description")
+    return d
+
+
+def batch_key(cases, summary_only, code):
+    h = hashlib.sha256()
+    h.update(json.dumps([_case_inputs(c) for c in cases], sort_keys=True).encode())
+    h.update(f"|summary_only={bool(summary_only)}|code={code}".encode())
+    return h.hexdigest()[:16]
+
+
+def plan(cases, batch_size=BATCH_SIZE):
+    """Fixed batches: consecutive cases, ``batch_size`` each."""
+    if batch_size < 1:
+        raise ValueError("batch_size must be >= 1")
+    return [cases[i:i + batch_size] for i in range(0, len(cases), batch_size)]
+
+
+def compute_batch(cases, summary_only):
+    """Run one batch; the unit of work an executor receives (picklable in and out).
+
+    Returns one dict per case: ``row`` (summary.csv), ``checks`` and, unless
+    ``summary_only``, ``result`` (the arrays for the case files).
+    """
+    from .engine import run_batch
+    out = []
+    for r in run_batch(cases):
+        out.append({"row": summary_row(r), "checks": check_rows(r),
+                    "result": None if summary_only else r})
+    return out
+
+
+class Progress:
+    """A one-line progress bar on stderr; silent unless enabled."""
+
+    def __init__(self, total, enabled, stream=None):
+        self.total, self.enabled = total, enabled
+        self.stream = stream or sys.stderr
+        self.done = 0
+        self.t0 = time.perf_counter()
+
+    def advance(self, n):
+        self.done += n
+        if not self.enabled:
+            return
+        el = time.perf_counter() - self.t0
+        frac = self.done / max(self.total, 1)
+        eta = el / frac - el if frac > 0 else float("nan")
+        bar = "#" * int(30 * frac)
+        self.stream.write(f"\r[{bar:<30}] {self.done}/{self.total} cases  {el:6.1f} s  ETA {eta:6.1f} s")
+        self.stream.flush()
+
+    def close(self):
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def progress_default():
+    """On for a terminal, off in CI (the CI variable, set by GitHub and GitLab) or a pipe."""
+    return sys.stderr.isatty() and not os.environ.get("CI")
+
+
+def _part_path(out, index, key):
+    return Path(out) / PARTS_DIR / f"batch-{index:06d}-{key}.json"
+
+
+def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, summary_only=False,
+                 progress=False):
+    """Run (or resume) a campaign into ``out``. Returns a dict of counts.
+
+    ``executor``: a concurrent.futures.Executor, or None to run in this
+    process. Finished batches of an earlier, interrupted campaign with the
+    same inputs are kept and not recomputed.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "manifest.json").unlink(missing_ok=True)  # incomplete until the end
+    code = _code_fingerprint()
+    batches = plan(cases, batch_size)
+    keys = [batch_key(b, summary_only, code) for b in batches]
+    todo = [i for i, k in enumerate(keys) if not _part_path(out, i, k).is_file()]
+    reused = len(batches) - len(todo)
+    bar = Progress(len(cases), progress)
+    todo_set = set(todo)
+    bar.advance(sum(len(b) for i, b in enumerate(batches) if i not in todo_set))
+
+    def finish(i, results):
+        for res in results:
+            if res["result"] is not None:
+                write_case(out, res["result"])
+        part = {"batch": i, "key": keys[i], "code": code, "summary_only": bool(summary_only),
+                "case_ids": [c.case_id for c in batches[i]],
+                "rows": [r["row"] for r in results],
+                "checks": [ch for r in results for ch in r["checks"]]}
+        atomic_write_text(_part_path(out, i, keys[i]), json.dumps(part) + "\n")
+        bar.advance(len(results))
+
+    t0 = time.perf_counter()
+    if executor is None:
+        for i in todo:
+            finish(i, compute_batch(batches[i], summary_only))
+    else:
+        # At most two batches in flight per worker: memory stays flat.
+        pending, queue = {}, list(todo)
+        limit = max(1, 2 * workers)
+        while queue or pending:
+            while queue and len(pending) < limit:
+                i = queue.pop(0)
+                pending[executor.submit(compute_batch, batches[i], summary_only)] = i
+            done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+            for f in done:
+                finish(pending.pop(f), f.result())
+    compute_s = time.perf_counter() - t0
+    bar.close()
+
+    # Assemble summary.csv and checks.csv from the parts, in plan order,
+    # streaming part by part.
+    n_fail = 0
+
+    def rows(kind):
+        nonlocal n_fail
+        for i, k in enumerate(keys):
+            part = json.loads(_part_path(out, i, k).read_text())
+            if kind == "rows":
+                n_fail += sum(not r["passed"] for r in part["rows"])
+            yield from part[kind]
+
+    write_csv(out / "summary.csv", SUMMARY_COLUMNS, rows("rows"))
+    write_csv(out / "checks.csv", CHECK_COLUMNS, rows("checks"))
+    return {"batches": len(batches), "computed_batches": len(todo), "reused_batches": reused,
+            "cases": len(cases), "failed": n_fail, "compute_s": compute_s}
+
+
+def make_executor(jobs, scheduler=None, n_batches=None):
+    """(executor or None, workers, close) for ``--jobs`` / ``--scheduler``."""
+    if scheduler:
+        try:
+            from dask.distributed import Client
+        except ImportError as exc:
+            raise RuntimeError("--scheduler needs Dask: python3 -m pip install -e '.[dask]'") from exc
+        client = Client(scheduler)
+        workers = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()))
+        return client.get_executor(), workers, client.close
+    if n_batches is not None:
+        jobs = min(jobs, n_batches)
+    if jobs <= 1:
+        return None, 1, lambda: None
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    return ex, jobs, ex.shutdown
