@@ -55,7 +55,41 @@ def _parser():
     g.add_argument("--progress", dest="progress", action="store_true", default=None,
                    help="show a progress bar (default: on a terminal, off in CI)")
     g.add_argument("--no-progress", dest="progress", action="store_false")
+    pg = sub.add_parser("gate", help="check a finished run against its thresholds")
+    pg.add_argument("run_dir", metavar="RUN_DIR")
+    pg.add_argument("--junit", metavar="FILE", help="write a JUnit XML report")
+    pg.add_argument("--summary-md", metavar="FILE", help="write a markdown table (CI step summary)")
+    pm = sub.add_parser("compare", help="compare two runs, or a run against the committed baselines")
+    pm.add_argument("runs", nargs="+", metavar="RUN", help="RUN_A RUN_B, or one RUN with --baseline")
+    pm.add_argument("--out", metavar="DIR", default="compare", help="output directory (default: compare)")
+    pm.add_argument("--baseline", action="store_true",
+                    help="check RUN's error curves against the baseline curves; exit 1 on a regression")
+    pm.add_argument("--baseline-dir", metavar="DIR", default="results/baseline",
+                    help="baseline curves (default: results/baseline)")
+    pm.add_argument("--update-baseline", action="store_true",
+                    help="with --baseline: rewrite the baseline curves from RUN")
     return p
+
+
+def _cmd_compare(args):
+    from .compare import baseline_check, compare_runs
+    from .gate import RunError
+    if args.update_baseline and not args.baseline:
+        raise RunError("--update-baseline goes with --baseline: `compare --baseline RUN --update-baseline`")
+    if args.baseline:
+        if len(args.runs) != 1:
+            raise RunError(f"--baseline takes one run, got {len(args.runs)}: `compare --baseline RUN`")
+        regressions, _ = baseline_check(args.runs[0], args.baseline_dir, update=args.update_baseline)
+        return EXIT_FAILED if regressions else EXIT_OK
+    if len(args.runs) != 2:
+        raise RunError(f"compare takes two runs, got {len(args.runs)}: `compare RUN_A RUN_B`")
+    compare_runs(args.runs[0], args.runs[1], args.out)
+    return EXIT_OK
+
+
+def _cmd_gate(args):
+    from .gate import gate
+    return EXIT_FAILED if gate(args.run_dir, junit=args.junit, summary_md=args.summary_md) else EXIT_OK
 
 
 def _cmd_cases(args):
@@ -126,10 +160,13 @@ def _cmd_run(args):
 def main(argv=None):
     args = _parser().parse_args(argv)
     from .registry import RegistryError
+    from .gate import RunError
+    commands = {"cases": _cmd_cases, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare}
     try:
-        if args.command == "cases":
-            return _cmd_cases(args)
-        return _cmd_run(args)
+        return commands[args.command](args)
+    except RunError as exc:
+        print(f"vtxo-validate {args.command}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except RegistryError as exc:
         print(f"vtxo-validate: {len(exc.problems)} problem(s) in the case files:", file=sys.stderr)
         for p in exc.problems:

@@ -88,3 +88,25 @@ def run_figures(run_dir, case_ids_by_family):
         paths += [str(q.relative_to(run_dir)) for q in
                   family_figures(fam, rs, run_dir / "figures", n_total=len(ids))]
     return paths
+
+
+def compare_figure(family, case_ids, run_a, run_b, out_dir):
+    """Error curves of run A (solid) and run B (dashed) for a family's shared cases."""
+    from .results import load_result
+    ids = list(case_ids)[:MAX_CASES_PER_FIGURE]
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for k, i in enumerate(ids):
+        a, b = load_result(run_a, i), load_result(run_b, i)
+        col = f"C{k % 10}"
+        ax.plot(a["t_s"] / 3600.0, a["error_percent"], "-", color=col, lw=1.3, label=a["case"].orbit)
+        ax.plot(b["t_s"] / 3600.0, b["error_percent"], "--", color=col, lw=1.0)
+    ax.set_xlabel("time (h)")
+    ax.set_ylabel("error (% of separation)")
+    more = f" (first {len(ids)} of {len(case_ids)})" if len(case_ids) > len(ids) else ""
+    ax.set_title(f"{family}: run A (solid) against run B (dashed){more}")
+    ax.legend(fontsize=8, ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = Path(out_dir) / f"{family}-compare.png"
+    _save(fig, path)
+    return path

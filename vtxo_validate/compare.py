@@ -1,0 +1,169 @@
+"""``vtxo-validate compare``: two runs side by side, and baseline regression.
+
+``compare RUN_A RUN_B``: for the cases both runs hold, max and final error in
+each and the difference (B - A), overlay figures of the error curves per
+family, and the cases found in one run only. Writes ``compare.csv``,
+``compare.md`` and ``figures/<family>-compare.png`` into ``--out``.
+
+``compare --baseline RUN``: each case's error curve against the committed
+reference ``<baseline-dir>/<case_id>.csv`` (columns ``t_s, error_percent``
+on the case grid). A curve that moved by more than the case's
+``gate.baseline_tolerance_percent`` (percentage points, anywhere on the
+grid), or whose grid changed, is a regression: the obtained curve is written
+beside the reference as ``<case_id>.obtained.csv`` and the command exits 1.
+``--update-baseline`` rewrites the references from the run, on purpose.
+"""
+
+import csv
+import io
+from pathlib import Path
+
+import numpy as np
+
+from .gate import RunError, load_run
+from .results import atomic_write_text, read_case_json, read_timeseries, write_csv
+
+COMPARE_COLUMNS = ["case_id", "family", "max_error_percent_a", "max_error_percent_b",
+                   "max_error_diff", "final_error_percent_a", "final_error_percent_b",
+                   "final_error_diff"]
+BASELINE_COLUMNS = ["t_s", "error_percent"]
+
+
+def _has_series(run_dir, case_id):
+    return (Path(run_dir) / "cases" / case_id / "timeseries.parquet").is_file()
+
+
+def compare_runs(run_a, run_b, out, stream=None):
+    import sys
+    stream = stream or sys.stdout
+    _, sa, _ = load_run(run_a)
+    _, sb, _ = load_run(run_b)
+    a = {r["case_id"]: r for r in sa}
+    b = {r["case_id"]: r for r in sb}
+    shared = [i for i in a if i in b]
+    only_a = [i for i in a if i not in b]
+    only_b = [i for i in b if i not in a]
+    rows = []
+    for i in shared:
+        ma, mb = float(a[i]["max_error_percent"]), float(b[i]["max_error_percent"])
+        fa, fb = float(a[i]["final_error_percent"]), float(b[i]["final_error_percent"])
+        rows.append({"case_id": i, "family": a[i]["family"], "max_error_percent_a": ma,
+                     "max_error_percent_b": mb, "max_error_diff": mb - ma,
+                     "final_error_percent_a": fa, "final_error_percent_b": fb,
+                     "final_error_diff": fb - fa})
+    out = Path(out)
+    write_csv(out / "compare.csv", COMPARE_COLUMNS, rows)
+    figures = []
+    fams = {}
+    for r in rows:
+        if _has_series(run_a, r["case_id"]) and _has_series(run_b, r["case_id"]):
+            fams.setdefault(r["family"], []).append(r["case_id"])
+    if fams:
+        from .plots import compare_figure
+        for fam, ids in fams.items():
+            figures.append(compare_figure(fam, ids, run_a, run_b, out / "figures"))
+
+    md = [f"### vtxo-validate compare: A = `{run_a}`, B = `{run_b}`", "",
+          f"{len(shared)} shared cases, {len(only_a)} only in A, {len(only_b)} only in B.", ""]
+    if rows:
+        md += ["| case | max A (%) | max B (%) | B - A | final A (%) | final B (%) | B - A |",
+               "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        md += [f"| `{r['case_id']}` | {r['max_error_percent_a']:.4f} | {r['max_error_percent_b']:.4f} | "
+               f"{r['max_error_diff']:+.2e} | {r['final_error_percent_a']:.4f} | "
+               f"{r['final_error_percent_b']:.4f} | {r['final_error_diff']:+.2e} |" for r in rows]
+    for name, ids in (("only in A", only_a), ("only in B", only_b)):
+        if ids:
+            md += ["", f"**{name}** ({len(ids)}): " + ", ".join(f"`{i}`" for i in ids)]
+    atomic_write_text(out / "compare.md", "\n".join(md) + "\n")
+
+    if rows:
+        w = max(len(r["case_id"]) for r in rows)
+        print(f"{'case_id':<{w}}  {'max_A_%':>9}  {'max_B_%':>9}  {'B-A':>10}  "
+              f"{'final_A_%':>9}  {'final_B_%':>9}  {'B-A':>10}", file=stream)
+        for r in rows:
+            print(f"{r['case_id']:<{w}}  {r['max_error_percent_a']:9.4f}  {r['max_error_percent_b']:9.4f}  "
+                  f"{r['max_error_diff']:+10.2e}  {r['final_error_percent_a']:9.4f}  "
+                  f"{r['final_error_percent_b']:9.4f}  {r['final_error_diff']:+10.2e}", file=stream)
+    for name, ids in (("only in A", only_a), ("only in B", only_b)):
+        if ids:
+            print(f"{name} ({len(ids)}): {', '.join(ids)}", file=stream)
+    print(f"compare: {len(shared)} shared cases, {len(only_a)} only in A, {len(only_b)} only in B; "
+          f"tables and {len(figures)} figure(s) in {out}/", file=stream)
+    return {"shared": shared, "only_a": only_a, "only_b": only_b, "rows": rows, "figures": figures}
+
+
+def _curve_csv(t, e):
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(BASELINE_COLUMNS)
+    w.writerows((repr(float(x)), repr(float(y))) for x, y in zip(t, e))
+    return buf.getvalue()
+
+
+def read_baseline(path):
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+        if not rows or rows[0] != BASELINE_COLUMNS:
+            raise ValueError(f"header is {rows[0] if rows else 'missing'}, expected {BASELINE_COLUMNS}")
+        a = np.array(rows[1:], dtype=float)
+        if a.ndim != 2 or a.shape[1] != 2 or not len(a):
+            raise ValueError("expected rows of two numbers")
+    except (ValueError, UnicodeDecodeError, csv.Error) as exc:
+        raise RunError(f"{path}: not a baseline curve ({exc}); rewrite it with "
+                       "`vtxo-validate compare --baseline RUN --update-baseline`") from None
+    return a[:, 0], a[:, 1]
+
+
+def baseline_check(run_dir, baseline_dir, update=False, stream=None):
+    """Returns (regressions, missing): lists of case ids. RunError on bad input."""
+    import sys
+    stream = stream or sys.stdout
+    _, summary, _ = load_run(run_dir)
+    ids = [r["case_id"] for r in summary]
+    no_series = [i for i in ids if not _has_series(run_dir, i)]
+    if no_series:
+        raise RunError(f"{run_dir}: no time series for {len(no_series)} case(s) (e.g. {no_series[0]}); "
+                       "baselines compare error curves: re-run without --summary-only")
+    base = Path(baseline_dir)
+    tols = {i: read_case_json(run_dir, i)["thresholds"].get("baseline_tolerance_percent") for i in ids}
+    if not update:
+        no_tol = [i for i in ids if tols[i] is None]
+        if no_tol:
+            raise RunError(f"{len(no_tol)} case(s) have no tolerance (e.g. {no_tol[0]}): add "
+                           "`baseline_tolerance_percent = <percentage points>` to [gate] in the case file")
+    regressions, missing = [], []
+    for i in ids:
+        ts = read_timeseries(run_dir, i)
+        t, e = ts["t_s"].to_numpy(), ts["error_percent"].to_numpy()
+        ref_p, got_p = base / f"{i}.csv", base / f"{i}.obtained.csv"
+        if update:
+            atomic_write_text(ref_p, _curve_csv(t, e))
+            got_p.unlink(missing_ok=True)
+            print(f"updated   {i}  ({len(t)} samples)", file=stream)
+            continue
+        if not ref_p.is_file():
+            missing.append(i)
+            print(f"no baseline  {i}  (add it with --update-baseline)", file=stream)
+            continue
+        tb, eb = read_baseline(ref_p)
+        if len(tb) != len(t) or np.max(np.abs(tb - t)) > 1e-6 * max(1.0, float(t[-1])):
+            why = f"grid changed ({len(tb)} samples to {tb[-1]:.1f} s -> {len(t)} to {t[-1]:.1f} s)"
+            bad = True
+        else:
+            d = np.abs(e - eb)
+            k = int(np.argmax(d))
+            why = (f"max |change| {d[k]:.3e} pp at t = {t[k]:.1f} s "
+                   f"({eb[k]:.6f} -> {e[k]:.6f} %), tolerance {tols[i]:g} pp")
+            bad = bool(d[k] > tols[i])
+        if bad:
+            atomic_write_text(got_p, _curve_csv(t, e))
+            regressions.append(i)
+            print(f"REGRESSED {i}  {why}; obtained curve in {got_p}", file=stream)
+        else:
+            got_p.unlink(missing_ok=True)
+            print(f"ok        {i}  {why}", file=stream)
+    if not update:
+        print(f"baseline: {len(ids) - len(regressions) - len(missing)} within tolerance, "
+              f"{len(regressions)} regressed, {len(missing)} without baseline ({base}/)", file=stream)
+    return regressions, missing
