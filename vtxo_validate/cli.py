@@ -1,4 +1,4 @@
-"""Command-line interface: ``vtxo-validate cases`` and ``vtxo-validate run``.
+"""Command-line interface: ``vtxo-validate cases | run | gate | compare | report``.
 
 Exit codes follow pytest's: 0 success, 1 a threshold violated, 2 a usage or
 input error (one-line reason on stderr), 3 an internal error.
@@ -68,7 +68,17 @@ def _parser():
                     help="baseline curves (default: results/baseline)")
     pm.add_argument("--update-baseline", action="store_true",
                     help="with --baseline: rewrite the baseline curves from RUN")
+    pp = sub.add_parser("report", help="write a self-contained HTML report of a finished run")
+    pp.add_argument("run_dir", metavar="RUN_DIR")
+    pp.add_argument("--out", metavar="FILE", help="output file (default: RUN_DIR/report.html)")
     return p
+
+
+def _cmd_report(args):
+    from .report import write_report
+    path, n_fail = write_report(args.run_dir, args.out)
+    print(f"report: {path} ({'all cases pass' if not n_fail else f'{n_fail} case(s) fail'})")
+    return EXIT_OK
 
 
 def _cmd_compare(args):
@@ -161,7 +171,8 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     from .registry import RegistryError
     from .gate import RunError
-    commands = {"cases": _cmd_cases, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare}
+    commands = {"cases": _cmd_cases, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare,
+                "report": _cmd_report}
     try:
         return commands[args.command](args)
     except RunError as exc:

@@ -31,6 +31,16 @@ TIMESERIES_COLUMNS = ["t_s", "leader_x_km", "leader_y_km", "leader_z_km",
                       "separation_km", "error_km", "error_percent"]
 
 
+def _umask():
+    u = os.umask(0o022)
+    os.umask(u)
+    return u
+
+
+#: Mode of the files we write: what open() would give (mkstemp's is 0600).
+_FILE_MODE = 0o666 & ~_umask()
+
+
 def atomic_write_bytes(path, data):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -40,6 +50,7 @@ def atomic_write_bytes(path, data):
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -141,6 +152,7 @@ def write_csv(path, columns, rows):
                 w.writerow({k: _cell(row[k]) for k in columns})
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

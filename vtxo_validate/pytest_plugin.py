@@ -1,0 +1,121 @@
+"""pytest plugin (entry point ``pytest11``): case files as tests.
+
+``pytest cases/`` (or ``pytest --vtxo-cases DIR``) collects one test item
+per case of every case file, runs the file's cases as one batch through
+truth, the linear model and the comparator, and fails an item with its
+threshold message. A team gates CI with the pytest it already runs, and
+pytest's own ``--junitxml`` gives the JUnit report.
+
+A ``*.toml`` file is taken for a case file when it has a top-level
+``family`` key and an ``[[orbit]]`` table (so ``pyproject.toml`` and other
+TOML files are left alone). A case file with bad input is a collection
+error that lists every problem, as ``vtxo-validate run`` does.
+"""
+
+from pathlib import Path
+
+import pytest
+
+
+def pytest_addoption(parser):
+    g = parser.getgroup("vtxo-validate")
+    g.addoption("--vtxo-cases", metavar="DIR", action="append", default=[],
+                help="collect the case files of DIR as tests (repeatable)")
+
+
+def pytest_configure(config):
+    for d in config.getoption("vtxo_cases"):
+        if not Path(d).is_dir():
+            raise pytest.UsageError(f"--vtxo-cases {d}: no such directory; "
+                                    "give a directory of *.toml case files")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Add the items of every --vtxo-cases directory not already collected."""
+    have = {str(getattr(i, "path", "")) for i in items}
+    for d in config.getoption("vtxo_cases"):
+        for f in sorted(Path(d).resolve().glob("*.toml")):
+            if str(f) in have or not _looks_like_case_file(f):
+                continue
+            cf = CaseFile.from_parent(session, path=f)
+            try:
+                items.extend(cf.collect())
+            except CaseFileError as exc:
+                raise pytest.UsageError(f"bad case file {f}:\n{exc}") from None
+
+
+def _looks_like_case_file(path):
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return False
+    return "[[orbit]]" in text and any(line.lstrip().startswith("family") for line in text.splitlines())
+
+
+def pytest_collect_file(file_path, parent):
+    if file_path.suffix == ".toml" and _looks_like_case_file(file_path):
+        return CaseFile.from_parent(parent, path=file_path)
+    return None
+
+
+class CaseFileError(Exception):
+    pass
+
+
+class ThresholdFailure(Exception):
+    pass
+
+
+class CaseFile(pytest.File):
+    """One case file: its cases are the items, run together on first use."""
+
+    def collect(self):
+        from .registry import _file_cases
+        cases, problems = _file_cases(self.path)
+        if problems:
+            raise CaseFileError("\n".join(problems))
+        self._cases = cases
+        self._results = None
+        for c in cases:
+            yield CaseItem.from_parent(self, name=c.case_id, case=c)
+
+    def results(self):
+        if self._results is None:
+            from .engine import run_cases
+            self._results = {r["case"].case_id: r for r in run_cases(self._cases)}
+        return self._results
+
+    def repr_failure(self, excinfo):
+        if excinfo.errisinstance(CaseFileError):
+            return f"bad case file {self.path}:\n{excinfo.value}"
+        return super().repr_failure(excinfo)
+
+
+class CaseItem(pytest.Item):
+    def __init__(self, *, case, **kw):
+        super().__init__(**kw)
+        self.case = case
+
+    def runtest(self):
+        r = self.parent.results()[self.case.case_id]
+        lines, bad = [], []
+        for name, t, v, thr in r["checks"]:
+            what = {"max_error": "max error", "final_error": "final error",
+                    "error_at": f"error at t = {t:.1f} s"}[name]
+            ok = v <= thr
+            d = (f"{what} {v:.4f} % {'<=' if ok else '>'} threshold {thr:g} % "
+                 f"(margin {thr - v:+.4f} percentage points)")
+            lines.append(d)
+            if not ok:
+                bad.append(d)
+        self.user_properties.append(("max_error_percent", r["summary"]["max_error_percent"]))
+        if bad:
+            raise ThresholdFailure(f"{self.case.case_id}: " + "; ".join(bad))
+
+    def repr_failure(self, excinfo):
+        if excinfo.errisinstance(ThresholdFailure):
+            return str(excinfo.value)
+        return super().repr_failure(excinfo)
+
+    def reportinfo(self):
+        return self.path, None, f"vtxo case {self.case.case_id}"

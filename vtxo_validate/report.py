@@ -1,0 +1,90 @@
+"""``vtxo-validate report``: one self-contained HTML page for a finished run.
+
+The page holds the gate's verdict per case (every threshold check, with its
+margin), the summary table, the run's figures embedded as base64 PNG (no
+file beside the page is needed), and the manifest's provenance: tool version,
+git commit, library versions, platform, case-file hashes and settings.
+"""
+
+import base64
+import html
+from pathlib import Path
+
+from .gate import evaluate, load_run
+from .results import SUMMARY_COLUMNS, atomic_write_text
+
+_CSS = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
+h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 2em; }
+table { border-collapse: collapse; font-size: 0.85em; }
+th, td { border: 1px solid #ccc; padding: 3px 7px; text-align: right; }
+th { background: #f2f2f2; } td.l, th.l { text-align: left; }
+tr.fail td { background: #fde2e2; } .pass { color: #11702f; font-weight: bold; }
+.failtxt { color: #b00020; font-weight: bold; }
+img { max-width: 100%; border: 1px solid #ddd; margin: 0.5em 0; }
+code { font-size: 0.9em; }
+"""
+
+
+def _fmt(v):
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return html.escape(str(v))
+    return f"{f:.6g}"
+
+
+def render(run_dir):
+    run_dir = Path(run_dir)
+    man, summary, checks = load_run(run_dir)
+    verdicts = evaluate(summary, checks)
+    n_fail = sum(not v[2] for v in verdicts)
+    e = html.escape
+    parts = [f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
+             f"<title>vtxo-validate report {e(man.get('run_id', ''))}</title><style>{_CSS}</style></head><body>",
+             f"<h1>vtxo-validate report: run <code>{e(man.get('run_id', '?'))}</code></h1>",
+             f"<p id='verdict' class='{'pass' if not n_fail else 'failtxt'}'>"
+             f"{'PASSED' if not n_fail else 'FAILED'}: {len(verdicts) - n_fail} of {len(verdicts)} "
+             f"cases within their thresholds.</p>",
+             "<h2>Gate</h2><table id='gate'><tr><th class='l'>case</th><th class='l'>result</th>"
+             "<th class='l'>checks</th></tr>"]
+    for case_id, _, passed, cs, _ in verdicts:
+        parts.append(f"<tr class='{'pass' if passed else 'fail'}'><td class='l'>{e(case_id)}</td>"
+                     f"<td class='l'>{'pass' if passed else 'FAIL'}</td><td class='l'>"
+                     + "<br>".join(e(d) for _, d in cs) + "</td></tr>")
+    parts.append("</table>")
+    parts.append("<h2>Summary</h2><table id='summary'><tr>"
+                 + "".join(f"<th>{e(c)}</th>" for c in SUMMARY_COLUMNS) + "</tr>")
+    for r in summary:
+        cls = "" if r["passed"] == "True" else " class='fail'"
+        parts.append(f"<tr{cls}>" + "".join(
+            f"<td class='l'>{e(r[c])}</td>" if c in ("case_id", "family", "orbit", "passed")
+            else f"<td>{_fmt(r[c])}</td>" for c in SUMMARY_COLUMNS) + "</tr>")
+    parts.append("</table>")
+    figs = [f for f in man.get("settings", {}).get("figures", []) if (run_dir / f).is_file()]
+    parts.append("<h2>Figures</h2>")
+    if not figs:
+        parts.append("<p>No figures in this run (it ran with --summary-only or --no-figures).</p>")
+    for f in figs:
+        data = base64.b64encode((run_dir / f).read_bytes()).decode("ascii")
+        parts.append(f"<figure><img alt='{e(Path(f).stem)}' src='data:image/png;base64,{data}'>"
+                     f"<figcaption>{e(Path(f).name)}</figcaption></figure>")
+    parts.append("<h2>Provenance</h2><table id='provenance'>")
+    for k in ("run_id", "started_utc", "finished_utc", "tool_version", "git_commit", "git_dirty",
+              "python", "numpy", "scipy", "platform"):
+        parts.append(f"<tr><th class='l'>{e(k)}</th><td class='l'>{e(str(man.get(k)))}</td></tr>")
+    for cf in man.get("case_files", []):
+        parts.append(f"<tr><th class='l'>case file</th><td class='l'>{e(cf['path'])}<br>"
+                     f"<code>sha256 {e(cf['sha256'])}</code></td></tr>")
+    for k, v in man.get("settings", {}).items():
+        if k != "figures":
+            parts.append(f"<tr><th class='l'>settings.{e(k)}</th><td class='l'>{e(str(v))}</td></tr>")
+    parts.append("</table></body></html>\n")
+    return "".join(parts), n_fail
+
+
+def write_report(run_dir, out=None):
+    page, n_fail = render(run_dir)
+    out = Path(out) if out else Path(run_dir) / "report.html"
+    atomic_write_text(out, page)
+    return out, n_fail
