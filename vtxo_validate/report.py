@@ -79,7 +79,12 @@ def render(run_dir):
     for k, v in man.get("settings", {}).items():
         if k != "figures":
             parts.append(f"<tr><th class='l'>settings.{e(k)}</th><td class='l'>{e(str(v))}</td></tr>")
-    parts.append("</table></body></html>\n")
+    # Records on <body> how many embedded figures decoded (checked by
+    # tools/check_report_chromium.sh); the page needs no script to read.
+    parts.append("</table><script>window.addEventListener('load',function(){var i=[].slice.call("
+                 "document.images);document.body.setAttribute('data-images',i.filter(function(x)"
+                 "{return x.complete&&x.naturalWidth>0;}).length+'/'+i.length);});</script>"
+                 "</body></html>\n")
     return "".join(parts), n_fail
 
 

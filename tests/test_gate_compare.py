@@ -1,0 +1,277 @@
+"""gate, compare, baseline regression and report, on real runs; every bad
+input with its exit code and message."""
+
+import base64
+import csv
+import json
+import shutil
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import pytest
+
+from vtxo_validate.cli import main
+
+from .campaign_cases import PAIR, SWEEP, write_cases
+
+
+def _run(cases, out, *extra):
+    return main(["run", "--cases", str(cases), "--out", str(out), "--no-progress", "--jobs", "1", *extra])
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("g")
+    a_cases = write_cases(base / "ca", pair=PAIR, sweep=SWEEP)
+    # Run B: the same ids with a changed separation on one family, plus a
+    # family A does not have; A has one B lacks.
+    b_cases = write_cases(base / "cb", pair=PAIR.replace("[0.3, -0.2, 0.4]", "[0.6, -0.4, 0.8]"))
+    (b_cases / "extra.toml").write_text(SWEEP.replace('family = "sweep"', 'family = "extra"'))
+    a, b = base / "a", base / "b"
+    assert _run(a_cases, a) == 1  # pair-gto-tight fails its 0.01 % gate by design
+    assert _run(b_cases, b) == 1
+    return a, b, base
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_gate_fails_on_the_failing_case_with_junit_and_markdown(runs, tmp_path, capsys):
+    a, _, _ = runs
+    junit, md = tmp_path / "j.xml", tmp_path / "s.md"
+    assert main(["gate", str(a), "--junit", str(junit), "--summary-md", str(md)]) == 1
+    out = capsys.readouterr().out
+    assert "FAIL  pair-gto-tight" in out and "gate: 7 of 8 cases pass, 1 fail" in out
+    root = ET.parse(junit).getroot()
+    assert root.tag == "testsuites" and root.get("tests") == "8" and root.get("failures") == "1"
+    cases = root.findall("./testsuite/testcase")
+    assert len(cases) == 8 and len({c.get("name") for c in cases}) == 8
+    fails = [c for c in cases if c.find("failure") is not None]
+    assert [c.get("name") for c in fails] == ["pair-gto-tight"]
+    msg = fails[0].find("failure").get("message")
+    # The figure, the threshold and the margin, all read back from the run.
+    row = [r for r in _rows(a / "checks.csv") if r["case_id"] == "pair-gto-tight"][0]
+    v, thr = float(row["value_percent"]), float(row["threshold_percent"])
+    assert f"max error {v:.4f} % > threshold 0.01 %" in msg
+    assert f"margin {thr - v:+.4f} percentage points" in msg
+    text = md.read_text()
+    assert "FAILED (7/8 cases pass)" in text and "| `pair-gto-tight` | **FAIL** |" in text
+
+
+def test_gate_checks_final_and_timed_thresholds(runs, capsys):
+    a, _, _ = runs
+    rows = [r for r in _rows(a / "checks.csv") if r["case_id"].startswith("sweep-")]
+    assert {r["check"] for r in rows} == {"max_error", "final_error", "error_at"}
+    assert len(rows) == 6 * 3
+
+
+def test_gate_passes_a_clean_run(runs, tmp_path, capsys):
+    _, _, base = runs
+    cases = write_cases(tmp_path / "c", sweep=SWEEP)
+    assert _run(cases, tmp_path / "r") == 0
+    capsys.readouterr()
+    assert main(["gate", str(tmp_path / "r")]) == 0
+    assert "gate: 6 of 6 cases pass" in capsys.readouterr().out
+
+
+def _copy(run, tmp_path, name="r"):
+    d = tmp_path / name
+    shutil.copytree(run, d)
+    return d
+
+
+@pytest.mark.parametrize("damage,message", [
+    ("nodir", "no such run directory"),
+    ("no-manifest", "no manifest.json, so the run did not finish"),
+    ("no-summary", "summary.csv: missing"),
+    ("garbage-summary", "not a summary file (missing columns"),
+    ("truncated-summary", "is truncated"),
+    ("non-number", "is not a number"),
+    ("empty", "zero cases; a gate over zero cases never passes"),
+    ("no-threshold", "has no threshold"),
+    ("no-checks", "has no threshold checks"),
+    ("manifest-mismatch", "does not match manifest.json"),
+])
+def test_gate_bad_input_exits_2(runs, tmp_path, capsys, damage, message):
+    a, _, _ = runs
+    d = _copy(a, tmp_path)
+    s = d / "summary.csv"
+    lines = s.read_text().splitlines(keepends=True)
+    if damage == "nodir":
+        d = tmp_path / "nowhere"
+    elif damage == "no-manifest":
+        (d / "manifest.json").unlink()
+    elif damage == "no-summary":
+        s.unlink()
+    elif damage == "garbage-summary":
+        s.write_bytes(b"\x00\x01 not,a,csv\n")
+    elif damage == "truncated-summary":
+        s.write_text("".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 3])
+    elif damage == "non-number":
+        s.write_text(s.read_text().replace(",5.0,", ",five,", 1))
+    elif damage == "empty":
+        s.write_text(lines[0])
+        (d / "checks.csv").write_text((d / "checks.csv").read_text().splitlines(keepends=True)[0])
+        m = json.loads((d / "manifest.json").read_text())
+        m["case_ids"] = []
+        (d / "manifest.json").write_text(json.dumps(m))
+    elif damage == "no-threshold":
+        s.write_text(s.read_text().replace(",5.0,", ",,", 1))
+    elif damage == "no-checks":
+        c = d / "checks.csv"
+        c.write_text("".join(x for x in c.read_text().splitlines(keepends=True) if "pair-meo" not in x))
+    elif damage == "manifest-mismatch":
+        s.write_text("".join(lines[:-1]))
+    capsys.readouterr()
+    assert main(["gate", str(d)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_compare_two_runs(runs, tmp_path, capsys):
+    a, b, _ = runs
+    out = tmp_path / "cmp"
+    assert main(["compare", str(a), str(b), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    rows = _rows(out / "compare.csv")
+    assert [r["case_id"] for r in rows] == ["pair-meo", "pair-gto-tight"]
+    for r in rows:  # doubled separation: the error percent roughly doubles (second order)
+        ratio = float(r["max_error_percent_b"]) / float(r["max_error_percent_a"])
+        assert 1.8 < ratio < 2.2
+        assert float(r["max_error_diff"]) == pytest.approx(
+            float(r["max_error_percent_b"]) - float(r["max_error_percent_a"]), rel=1e-12)
+    assert "only in A (6): sweep-heo-inc_deg10-separation_km0" in text
+    assert "only in B (6): extra-heo-inc_deg10-separation_km0" in text
+    assert (out / "figures" / "pair-compare.png").stat().st_size > 10_000
+    assert "**only in A** (6)" in (out / "compare.md").read_text()
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["compare", "ONE"], "compare takes two runs, got 1"),
+    (["compare", "A", "B", "--baseline"], "--baseline takes one run, got 2"),
+    (["compare", "A", "--update-baseline"], "--update-baseline goes with --baseline"),
+    (["compare", "NOWHERE", "A"], "no such run directory"),
+])
+def test_compare_usage_errors_exit_2(runs, tmp_path, capsys, argv, message):
+    a, _, _ = runs
+    argv = [str(a) if x == "A" else (str(tmp_path / "x") if x == "NOWHERE" else x) for x in argv]
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_compare_incomplete_run_exits_2(runs, tmp_path, capsys):
+    a, b, _ = runs
+    d = _copy(b, tmp_path)
+    (d / "manifest.json").unlink()
+    assert main(["compare", str(a), str(d), "--out", str(tmp_path / "o")]) == 2
+    assert "did not finish" in capsys.readouterr().err
+
+
+def test_baseline_regression_cycle(runs, tmp_path, capsys):
+    a, _, _ = runs
+    bl = tmp_path / "baseline"
+    assert main(["compare", "--baseline", str(a), "--baseline-dir", str(bl), "--update-baseline"]) == 0
+    assert len(list(bl.glob("*.csv"))) == 8
+    assert main(["compare", "--baseline", str(a), "--baseline-dir", str(bl)]) == 0
+    # Move one curve by 1e-5 percentage points, ten times the tolerance.
+    p = bl / "pair-meo.csv"
+    rows = p.read_text().splitlines()
+    t, e = rows[20].split(",")
+    rows[20] = f"{t},{float(e) + 1e-5!r}"
+    p.write_text("\n".join(rows) + "\n")
+    capsys.readouterr()
+    assert main(["compare", "--baseline", str(a), "--baseline-dir", str(bl)]) == 1
+    out = capsys.readouterr().out
+    assert "REGRESSED pair-meo" in out and "tolerance 1e-06 pp" in out and "1 regressed" in out
+    obtained = bl / "pair-meo.obtained.csv"
+    assert obtained.is_file() and obtained.read_text().splitlines()[20] != rows[20]
+    assert main(["compare", "--baseline", str(a), "--baseline-dir", str(bl), "--update-baseline"]) == 0
+    assert not obtained.exists()
+    assert main(["compare", "--baseline", str(a), "--baseline-dir", str(bl)]) == 0
+
+
+@pytest.mark.parametrize("damage,message", [
+    ("summary-only", "re-run without --summary-only"),
+    ("no-tolerance", "have no tolerance"),
+    ("corrupt-baseline", "not a baseline curve"),
+])
+def test_baseline_bad_input_exits_2(runs, tmp_path, capsys, damage, message):
+    _, _, base = runs
+    bl = tmp_path / "bl"
+    if damage == "summary-only":
+        run = tmp_path / "s"
+        assert _run(base / "ca", run, "--summary-only") == 1
+    elif damage == "no-tolerance":
+        c = write_cases(tmp_path / "c", pair=PAIR.replace("baseline_tolerance_percent = 1e-6\n", ""))
+        run = tmp_path / "n"
+        _run(c, run)
+    else:
+        run = base / "a"
+        assert main(["compare", "--baseline", str(run), "--baseline-dir", str(bl), "--update-baseline"]) == 0
+        (bl / "pair-meo.csv").write_text("t,err\n1,2\n")
+    capsys.readouterr()
+    assert main(["compare", "--baseline", str(run), "--baseline-dir", str(bl)]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_committed_baselines_match_the_registry(tmp_path, capsys):
+    """results/baseline/ holds the registry's curves: a fresh run reproduces them."""
+    run = tmp_path / "reg"
+    assert main(["run", "--out", str(run), "--no-figures", "--no-progress", "--jobs", "1"]) == 0
+    capsys.readouterr()
+    from vtxo_validate.registry import default_cases_dir
+    bl = default_cases_dir().parent / "results" / "baseline"
+    assert main(["compare", "--baseline", str(run), "--baseline-dir", str(bl)]) == 0
+    assert "14 within tolerance, 0 regressed, 0 without baseline" in capsys.readouterr().out
+
+
+class _Page(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.ids, self.imgs, self.text = set(), [], []
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if "id" in a:
+            self.ids.add(a["id"])
+        if tag == "img":
+            self.imgs.append(a["src"])
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+def test_report_is_self_contained(runs, tmp_path, capsys):
+    a, _, _ = runs
+    d = _copy(a, tmp_path)
+    man = json.loads((d / "manifest.json").read_text())
+    assert main(["report", str(d)]) == 0
+    page = _Page()
+    page.feed((d / "report.html").read_text())
+    text = "".join(page.text)
+    assert {"verdict", "gate", "summary", "provenance"} <= page.ids
+    assert "FAILED: 7 of 8 cases within their thresholds." in text
+    assert man["git_commit"] is None or man["git_commit"] in text
+    for cid in man["case_ids"]:
+        assert cid in text
+    assert len(page.imgs) == len(man["settings"]["figures"]) == 4  # two per family
+    for src in page.imgs:
+        assert src.startswith("data:image/png;base64,")
+        assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.skipif(not shutil.which("chromium"), reason="headless Chromium not installed "
+                    "(apt-get install chromium; see tools/check_report_chromium.sh)")
+def test_report_renders_in_headless_chromium(runs, tmp_path):
+    a, _, _ = runs
+    d = _copy(a, tmp_path)
+    assert main(["report", str(d)]) == 0
+    script = Path(__file__).resolve().parent.parent / "tools" / "check_report_chromium.sh"
+    r = subprocess.run(["bash", str(script), str(d / "report.html")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "report renders" in r.stdout

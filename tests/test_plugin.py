@@ -1,0 +1,39 @@
+"""The pytest plugin: case files collected as tests, in a real pytest run."""
+
+import subprocess
+import sys
+from xml.etree import ElementTree as ET
+
+from .campaign_cases import PAIR, write_cases
+
+
+def _pytest(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", *args],
+                          capture_output=True, text=True, timeout=600, cwd=cwd)
+
+
+def test_pytest_collects_case_files_and_fails_with_the_threshold(tmp_path):
+    cases = write_cases(tmp_path / "cases", pair=PAIR)
+    (cases / "unrelated.toml").write_text('[tool.x]\nname = "not a case file"\n')
+    junit = tmp_path / "j.xml"
+    r = _pytest(str(cases), "-v", f"--junitxml={junit}", cwd=tmp_path)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "pair.toml::pair-meo PASSED" in r.stdout
+    assert "pair.toml::pair-gto-tight FAILED" in r.stdout
+    assert "pair-gto-tight: max error" in r.stdout and "> threshold 0.01 %" in r.stdout
+    root = ET.parse(junit).getroot()
+    tcs = root.findall(".//testcase")
+    assert sorted(t.get("name") for t in tcs) == ["pair-gto-tight", "pair-meo"]
+    fail = [t for t in tcs if t.find("failure") is not None]
+    assert len(fail) == 1 and "margin -" in fail[0].find("failure").get("message")
+
+
+def test_vtxo_cases_option_and_bad_case_file(tmp_path):
+    good = write_cases(tmp_path / "good", pair=PAIR.replace("max_error_percent = 0.01", "max_error_percent = 20"))
+    r = _pytest(f"--vtxo-cases={good}", "-q", cwd=tmp_path / "good")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "2 passed" in r.stdout
+    bad = write_cases(tmp_path / "bad", pair=PAIR.replace("ecc = 0.05", "ecc = 1.5"))
+    r = _pytest(str(bad), "-q", cwd=tmp_path)
+    assert r.returncode == 2  # pytest's exit code for collection errors
+    assert "orbit[0] (meo).ecc: ecc = 1.5 is not an ellipse" in r.stdout
