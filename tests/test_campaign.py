@@ -153,3 +153,38 @@ def test_bad_jobs_and_missing_dask_scheduler_are_usage_errors(sweep_dir, tmp_pat
         main(["run", "--cases", str(sweep_dir), "--jobs", "0"])
     assert ei.value.code == 2
     assert "must be >= 1" in capsys.readouterr().err
+
+
+def test_unreachable_scheduler_is_a_usage_error(sweep_dir, tmp_path, capsys):
+    pytest.importorskip("distributed")
+    import dask
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
+        assert _run(sweep_dir, tmp_path / "o", "--scheduler", "tcp://127.0.0.1:1") == 2
+    assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+
+
+def test_progress_bar_draws_on_a_stream_and_stays_quiet_when_off():
+    import io
+
+    from vtxo_validate.campaign import Progress
+    s = io.StringIO()
+    p = Progress(10, True, s)
+    p.advance(5)
+    p.advance(5)
+    p.close()
+    assert "\r[###############               ] 5/10 cases" in s.getvalue()
+    assert "10/10 cases" in s.getvalue() and s.getvalue().endswith("\n")
+    q = io.StringIO()
+    p = Progress(10, False, q)
+    p.advance(10)
+    p.close()
+    assert q.getvalue() == ""
+
+
+def test_stale_temporary_files_of_a_killed_run_are_cleared(sweep_dir, tmp_path):
+    out = tmp_path / "o"
+    (out / ".campaign").mkdir(parents=True)
+    stale = out / ".campaign" / ".batch-000000-0.json.abc.tmp"
+    stale.write_text("half a file")
+    assert _run(sweep_dir, out, "--jobs", "1", "--no-figures") == 0
+    assert not stale.exists() and not list(out.rglob("*.tmp"))

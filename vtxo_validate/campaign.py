@@ -129,6 +129,10 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "manifest.json").unlink(missing_ok=True)  # incomplete until the end
+    # Temporary files of a killed run were never renamed into place, so
+    # nothing reads them; clear them away.
+    for tmp in out.rglob(".*.tmp"):
+        tmp.unlink(missing_ok=True)
     code = _code_fingerprint()
     batches = plan(cases, batch_size)
     keys = [batch_key(b, summary_only, code) for b in batches]
@@ -192,7 +196,12 @@ def make_executor(jobs, scheduler=None, n_batches=None):
             from dask.distributed import Client
         except ImportError as exc:
             raise RuntimeError("--scheduler needs Dask: python3 -m pip install -e '.[dask]'") from exc
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler)  # waits distributed.comm.timeouts.connect (Dask config)
+        except (OSError, TimeoutError, ValueError) as exc:
+            from .gate import RunError
+            raise RunError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc}); "
+                           "check the address (tcp://host:8786) and that the scheduler runs") from None
         workers = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()))
         return client.get_executor(), workers, client.close
     if n_batches is not None:
