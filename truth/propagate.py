@@ -51,9 +51,19 @@ _SAMPLE_WINDOW = 64
 _MAX_STEPS = 2_000_000
 
 
-def encke_rhs(y, mu):
+def pd_thrust(y, ctl):
+    """The FollowerSat's commanded acceleration, component-major (3, n):
+    u = -Kd rho_dot - Kp (rho - R_ref), the stabilizing PD law, fed with the
+    true relative state. ctl = (Kp (3, 3, n), Kd (3, 3, n), R_ref (3, n))."""
+    kp, kd, r_ref = ctl
+    e = y[6:9] - r_ref
+    return -(np.einsum("ijn,jn->in", kd, y[9:12]) + np.einsum("ijn,jn->in", kp, e))
+
+
+def encke_rhs(y, mu, ctl=None):
     """Time derivative of the pair state, component-major: y is (12, n) with
-    rows [r (3), v (3), rho (3), rho_dot (3)]; mu is (n,)."""
+    rows [r (3), v (3), rho (3), rho_dot (3)]; mu is (n,). With ``ctl`` the
+    follower also feels the PD thrust of :func:`pd_thrust`."""
     x, yy, z = y[0], y[1], y[2]
     px, py, pz = y[6], y[7], y[8]
     r2 = x * x + yy * yy + z * z
@@ -68,6 +78,8 @@ def encke_rhs(y, mu):
     out[3:6] = -k * y[0:3]
     out[6:9] = y[9:12]
     out[9:12] = kf * y[0:3] - ks * y[6:9]
+    if ctl is not None:
+        out[9:12] += pd_thrust(y, ctl)
     return out
 
 
@@ -77,7 +89,7 @@ def _combine(coef, K, s, n):
 
 
 def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
-              atol_leader_km=ATOL_LEADER_KM, atol_rho_km=ATOL_RHO_KM):
+              atol_leader_km=ATOL_LEADER_KM, atol_rho_km=ATOL_RHO_KM, control=None):
     """Propagate a batch of leader/follower pairs under point-mass gravity.
 
     Parameters
@@ -89,6 +101,11 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
         Entries past ``n_eval[i]`` are ignored.
     mu : float or (N,) array, km^3/s^2
     n_eval : (N,) int array, optional; default every column.
+    control : optional (Kp (N, 3, 3) s^-2, Kd (N, 3, 3) s^-1, R_ref (N, 3) km)
+        Close the PD loop on the truth: the follower thrusts
+        u = -Kd rho_dot - Kp (rho - R_ref) (see :func:`pd_thrust`). Gains
+        of 1 s^-2 hold the explicit steps near the stability limit, about
+        5 s: fine for hours, slow for many orbits.
 
     Returns
     -------
@@ -120,8 +137,19 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
 
     atol = np.array([atol_leader_km] * 3 + [atol_leader_km * 1e-3] * 3
                     + [atol_rho_km] * 3 + [atol_rho_km * 1e-3] * 3)[:, None]
+    if control is not None:
+        kp, kd, r_ref = (np.broadcast_to(np.asarray(a, dtype=float), s) for a, s in
+                         zip(control, ((N, 3, 3), (N, 3, 3), (N, 3))))
+        ctl_all = (np.ascontiguousarray(np.moveaxis(kp, 0, -1)), np.ascontiguousarray(np.moveaxis(kd, 0, -1)),
+                   np.ascontiguousarray(r_ref.T))
+    else:
+        ctl_all = None
+
+    def ctl_of(idx):
+        return None if ctl_all is None else tuple(a[..., idx] for a in ctl_all)
+
     t = np.zeros(N)
-    f = encke_rhs(y, mu_all)
+    f = encke_rhs(y, mu_all, ctl_all)
     # First step: a fraction of the local orbital time scale sqrt(r^3/mu);
     # the controller corrects it within a step or two.
     h = 0.01 * np.sqrt(np.sum(y[0:3] ** 2, axis=0) ** 1.5 / mu_all)
@@ -135,14 +163,14 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
         if active.size == 0:
             break
         n = active.size
-        ya, ta, mua = y[:, active], t[active], mu_all[active]
+        ya, ta, mua, ctla = y[:, active], t[active], mu_all[active], ctl_of(active)
         ha = np.minimum(h[active], t_end[active] - ta)
         K = np.empty((_dop.N_STAGES_EXTENDED, 12, n))
         K[0] = f[:, active]
         for s in range(1, _NS):
-            K[s] = encke_rhs(ya + _combine(_A[s], K, s, n) * ha, mua)
+            K[s] = encke_rhs(ya + _combine(_A[s], K, s, n) * ha, mua, ctla)
         y_new = ya + _combine(_B, K, _NS, n) * ha
-        K[_NS] = encke_rhs(y_new, mua)
+        K[_NS] = encke_rhs(y_new, mua, ctla)
         nfev += _NS
         scale = atol + np.maximum(np.abs(ya), np.abs(y_new)) * rtol
         err5 = _combine(_E5, K, _NS + 1, n) / scale
@@ -179,7 +207,8 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
             Kd = K[:, :, sel[hs]]
             yo, hh = ya[:, sel[hs]], h_acc[hs]
             for s_, a in enumerate(_A_EXTRA, start=_NS + 1):  # autonomous: no stage times
-                Kd[s_] = encke_rhs(yo + _combine(a, Kd, s_, m) * hh, mua[sel[hs]])
+                Kd[s_] = encke_rhs(yo + _combine(a, Kd, s_, m) * hh, mua[sel[hs]],
+                                   None if ctla is None else tuple(c[..., sel[hs]] for c in ctla))
             nfev += 3
             dlt = y_new[:, sel[hs]] - yo
             F = np.empty((_dop.INTERPOLATOR_POWER, 12, m))

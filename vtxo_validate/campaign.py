@@ -18,7 +18,7 @@ Results store (design.md) plus the campaign's own bookkeeping::
 A batch is finished when its part file exists; the part file is written
 atomically, and only after the batch's case files, so a killed campaign never
 leaves a batch that looks finished but is not. ``<key>`` is a hash of the
-batch's resolved inputs, the mode (summary-only or not) and the code version,
+batch's resolved inputs, the mode (summary-only or not) and a hash of the source,
 so changed inputs or code are recomputed, never reused. ``manifest.json`` is
 removed when a campaign starts and written when it ends: a run directory
 without it is incomplete.
@@ -42,10 +42,15 @@ PARTS_DIR = ".campaign"
 
 
 def _code_fingerprint():
+    """The version and a hash of the numerics' source (vtxo_validate/ and
+    truth/): any edit, committed or not, invalidates earlier batches."""
     from . import __version__
-    from .results import _git_info
-    commit, _ = _git_info()
-    return f"{__version__}+{commit or 'nogit'}"
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for pkg in (root, root.parent / "truth"):
+        for f in sorted(pkg.glob("*.py")):
+            h.update(f.name.encode() + b"\0" + f.read_bytes())
+    return f"{__version__}+{h.hexdigest()[:16]}"
 
 
 def _case_inputs(c):

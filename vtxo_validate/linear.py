@@ -52,6 +52,18 @@ GL3_A = np.array([
 GL3_B = np.array([5 / 18, 4 / 9, 5 / 18])
 GL3_C = np.array([0.5 - _S15 / 10, 0.5, 0.5 + _S15 / 10])
 
+_S6 = np.sqrt(6.0)
+#: Radau IIA s = 3 Butcher tableau (order 5, L-stable, stiffly accurate;
+#: Hairer and Wanner, *Solving ODEs II*, sec. IV.5, Table 5.6).
+RADAU_A = np.array([
+    [(88 - 7 * _S6) / 360, (296 - 169 * _S6) / 1800, (-2 + 3 * _S6) / 225],
+    [(296 + 169 * _S6) / 1800, (88 + 7 * _S6) / 360, (-2 - 3 * _S6) / 225],
+    [(16 - _S6) / 36, (16 + _S6) / 36, 1 / 9],
+])
+RADAU_B = RADAU_A[2].copy()
+RADAU_C = np.array([(4 - _S6) / 10, (4 + _S6) / 10, 1.0])
+_TABLEAUS = {"gl3": (GL3_A, GL3_B, GL3_C), "radau": (RADAU_A, RADAU_B, RADAU_C)}
+
 #: Default steps per orbit, evenly spaced in eccentric anomaly. With 480 the
 #: integration error over four orbits of an e = 0.72 GTO is 3e-10 of the
 #: separation (self-convergence against 4,000 steps per orbit, whose own
@@ -59,6 +71,8 @@ GL3_C = np.array([0.5 - _S15 / 10, 0.5, 0.5 + _S15 / 10])
 #: the harness measures; tests/test_linear.py checks it against the two-body
 #: state transition matrix.
 STEPS_PER_ORBIT = 480
+#: Growth factor of the graded start-up steps of a run with gains.
+_GROWTH = 1.5
 
 
 def gravity_gradient(r, mu):
@@ -98,8 +112,12 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
 
     ``method``: "exact" (free drift only: the closed-form solution
     ``delta = Phi(t, 0) [R_ref + delta0_p; delta0_v] - [R_ref; 0]``, see
-    :func:`free_drift_exact`), "gl3" (the Gauss-Legendre integrator, any
-    gains), or "auto": exact when there are no gains, else gl3.
+    :func:`free_drift_exact`), "gl3" (Gauss-Legendre, order 6, A-stable),
+    "radau" (Radau IIA, order 5, L-stable), or "auto": exact when there are
+    no gains, else radau. With gains of 1 the PD poles (s^2 + s + 1 = 0, time
+    constant 2 s) are far faster than any step in E; an L-stable method damps
+    their unresolved transient, while Gauss-Legendre (|R(inf)| = 1) would
+    carry it along undamped.
 
     Parameters
     ----------
@@ -129,13 +147,14 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
     has_kd = bool(np.any(kd))
     free = not (has_kd or np.any(kp))
     if method == "auto":
-        method = "exact" if free else "gl3"
+        method = "exact" if free else "radau"
     if method == "exact":
         if not free:
             raise ValueError("propagate_linear: method 'exact' holds for free drift only (zero gains)")
         return free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval, velocity)
-    if method != "gl3":
-        raise ValueError(f"propagate_linear: unknown method {method!r}; use 'auto', 'exact' or 'gl3'")
+    if method not in _TABLEAUS:
+        raise ValueError(f"propagate_linear: unknown method {method!r}; "
+                         "use 'auto', 'exact', 'gl3' or 'radau'")
     t_end = t_eval[np.arange(N), n_eval - 1]
 
     # The independent variable is the leader's eccentric-anomaly increment
@@ -151,18 +170,33 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
     consts = (r0v, v0v, r0, a, n, sig)
     dE_end = _dE_at_time(consts, t_end)
     H = 2.0 * np.pi / steps_per_orbit
-    L = int(np.ceil(dE_end.max() / H * (1.0 - 1e-14)))
     # Steps of size H, the last one partial, zero-length steps as padding so
-    # that the whole batch moves in lockstep.
-    Hs = np.clip(dE_end[:, None] - H * np.arange(L)[None, :], 0.0, H)  # (N, L)
+    # that the whole batch moves in lockstep. With gains, the first steps
+    # grow geometrically from 1/40 of the PD loop's fastest time scale, so
+    # that the start-up transient is resolved, not just damped.
+    if free:
+        pre = np.zeros((N, 0))
+    else:
+        rate = np.max(np.abs(np.linalg.eigvals(np.block([[np.zeros((N, 3, 3)), np.broadcast_to(
+            np.eye(3), (N, 3, 3))], [-kp, -kd]]))), axis=1)  # fastest PD pole, 1/s
+        h0 = np.minimum(0.025 / np.maximum(rate, 1e-300) * n * a / r0, H)  # in E
+        K = int(np.ceil(np.log(H / h0.min()) / np.log(_GROWTH))) + 1
+        pre = np.minimum(h0[:, None] * _GROWTH ** np.arange(K)[None, :], H)
+        before = np.concatenate([np.zeros((N, 1)), np.cumsum(pre, axis=1)[:, :-1]], axis=1)
+        pre = np.clip(dE_end[:, None] - before, 0.0, pre)
+    rest = dE_end - pre.sum(axis=1)
+    L2 = int(np.ceil(max(rest.max(), 0.0) / H * (1.0 - 1e-14)))
+    Hs = np.concatenate([pre, np.clip(rest[:, None] - H * np.arange(L2)[None, :], 0.0, H)], axis=1)
+    L = Hs.shape[1]
     E_nodes = np.concatenate([np.zeros((N, 1)), np.cumsum(Hs, axis=1)], axis=1)
-    E_nodes[:, -1] = dE_end
+    last = np.count_nonzero(Hs, axis=1)  # real steps come first, padding after
+    E_nodes = np.where(np.arange(L + 1)[None, :] >= last[:, None], dE_end[:, None], E_nodes)
     pos_n, t_nodes, _ = _leader_at_dE(consts, E_nodes)
     t_nodes[:, 0] = 0.0
-    t_nodes[np.arange(N), np.minimum(np.ceil(dE_end / H * (1 - 1e-14)).astype(int), L)] = t_end
+    t_nodes[np.arange(N), last] = t_end
     G_nodes = gravity_gradient(pos_n, mu[:, None])
 
-    A, B, C = GL3_A, GL3_B, GL3_C
+    A, B, C = _TABLEAUS[method]
     xp = delta0[:, 0:3].copy()
     xv = delta0[:, 3:6].copy()
     Xp = np.empty((N, L + 1, 3))

@@ -74,6 +74,7 @@ class CaseFile(pytest.File):
         cases, problems = _file_cases(self.path)
         if problems:
             raise CaseFileError("\n".join(problems))
+        cases = [c for c in cases if c.analysis is None]  # analysis families are not gated
         self._cases = cases
         self._results = None
         for c in cases:

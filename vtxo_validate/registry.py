@@ -20,13 +20,18 @@ import numpy as np
 from .constants import MU_EARTH_km3_s2, R_EARTH_EQ_km
 from .orbit import elements_to_state, period_s
 
-_TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit", "sweep"}
+_TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit", "sweep", "analysis"}
 _SECTION_KEYS = {
     "formation": {"separation_km", "relative_velocity_km_s"},
     "control": {"kp_s2", "kd_s"},
     "run": {"orbits", "sample_step_s", "mu_km3_s2"},
     "gate": {"max_error_percent", "final_error_percent", "at", "baseline_tolerance_percent"},
+    "analysis": {"focal_m", "window_h", "sample_step_s", "apogee", "search_h"},
 }
+#: [analysis] defaults: the paper's 1 km focal length, a 1 h window at the
+#: second apogee, 10 s samples, best window centre searched within +-3 h.
+ANALYSIS_DEFAULTS = {"focal_m": 1000.0, "window_h": 1.0, "sample_step_s": 10.0, "apogee": 2,
+                     "search_h": 3.0}
 _AT_KEYS = {"t_s", "orbits", "max_error_percent"}
 #: Sweep keys: "<section>.<key>" for these sections (orbit keys apply to every orbit).
 _SWEEPABLE = {"formation": {"separation_km", "relative_velocity_km_s"},
@@ -99,6 +104,7 @@ class Case:
     error_at: tuple = ()                         # ((t_s, max_error_percent), ...)
     baseline_tolerance_percent: float | None = None  # for `compare --baseline`
     sweep: tuple = ()                            # ((key, value), ...) that made this case
+    analysis: dict | None = None                 # [analysis] settings: an analysis family
 
     def time_grid(self):
         """Samples from t = 0 every sample_step_s, plus the final instant."""
@@ -117,6 +123,8 @@ class Case:
                            "error_at": [{"t_s": t, "max_error_percent": m} for t, m in d.pop("error_at")],
                            "baseline_tolerance_percent": d.pop("baseline_tolerance_percent")}
         d["sweep"] = {k: v for k, v in d["sweep"]}
+        if d["analysis"] is None:
+            d.pop("analysis")
         for k in ("leader_state0_km_kms", "follower_state0_km_kms", "separation_km",
                   "relative_velocity_km_s"):
             d[k] = list(d[k])
@@ -329,6 +337,27 @@ def _gate_at(chk, gate):
     return out
 
 
+def _analysis_settings(chk, doc):
+    """The [analysis] table with defaults filled in, or None when absent."""
+    if "analysis" not in doc:
+        return None
+    a = doc["analysis"] if isinstance(doc["analysis"], dict) else {}
+    out = dict(ANALYSIS_DEFAULTS)
+    for k in ("focal_m", "window_h", "sample_step_s"):
+        v = chk.number(a, k, "analysis", required=False, default=ANALYSIS_DEFAULTS[k], positive=True)
+        out[k] = ANALYSIS_DEFAULTS[k] if v is None else v
+    v = chk.number(a, "search_h", "analysis", required=False, default=ANALYSIS_DEFAULTS["search_h"],
+                   nonneg=True)
+    out["search_h"] = ANALYSIS_DEFAULTS["search_h"] if v is None else v
+    ap = a.get("apogee", ANALYSIS_DEFAULTS["apogee"])
+    if isinstance(ap, bool) or not isinstance(ap, int) or ap < 1:
+        chk.bad("analysis.apogee", f"expected a whole number >= 1, got {ap!r}",
+                "give which apogee of the run the windows centre on, e.g. `apogee = 2`")
+    else:
+        out["apogee"] = ap
+    return out
+
+
 def _doc_cases(path, sha, doc, suffix="", given=()):
     """Check one (sweep-expanded) document and resolve its cases."""
     chk = _Checker(path)
@@ -347,9 +376,14 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
                 "use lower-case letters, digits, '-', '_' or '.'")
         family = None
     desc = doc.get("description", "")
+    analysis = _analysis_settings(chk, doc)
     form = doc.get("formation", {})
-    if "formation" not in doc:
+    if "formation" not in doc and analysis is None:
         chk.bad("formation", "missing", "add a [formation] table with separation_km = [x, y, z]")
+    if analysis is not None and "formation" not in doc:
+        # An analysis family's R_ref: the focal length along the orbit normal
+        # of an equatorial orbit (the analyses set their own axes).
+        form = {"separation_km": [0.0, 0.0, analysis["focal_m"] / 1000.0]}
     sep = chk.vector3(form, "separation_km", "formation")
     if sep is not None and not any(sep):
         chk.bad("formation.separation_km", "zero separation: the error percent is undefined",
@@ -366,8 +400,10 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
     step = chk.number(run, "sample_step_s", "run", positive=True)
     mu = chk.number(run, "mu_km3_s2", "run", required=False, default=MU_EARTH_km3_s2, positive=True)
     gate = doc.get("gate", {})
-    if "gate" not in doc:
+    if "gate" not in doc and analysis is None:
         chk.bad("gate", "missing", "add a [gate] table with max_error_percent")
+    if analysis is not None and "max_error_percent" not in gate:
+        gate = dict(gate, max_error_percent=100.0)  # analysis families are not gated
     thr = chk.number(gate, "max_error_percent", "gate", positive=True)
     final_thr = chk.number(gate, "final_error_percent", "gate", required=False, positive=True)
     base_tol = chk.number(gate, "baseline_tolerance_percent", "gate", required=False, positive=True)
@@ -472,7 +508,7 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             separation_km=sep, relative_velocity_km_s=relv, orbits=orbits, period_s=per,
             duration_s=duration, sample_step_s=step, kp_s2=kp, kd_s=kd,
             max_error_percent=case_thr, final_error_percent=final_thr, error_at=tuple(error_at),
-            baseline_tolerance_percent=base_tol, sweep=tuple(given)))
+            baseline_tolerance_percent=base_tol, sweep=tuple(given), analysis=analysis))
     return cases, chk.problems
 
 
@@ -481,8 +517,11 @@ def default_cases_dir():
     return Path(__file__).resolve().parent.parent / "cases"
 
 
-def load_registry(cases_dir=None):
-    """Load and check every ``*.toml`` of a directory; raise RegistryError listing all problems."""
+def load_registry(cases_dir=None, analysis=False):
+    """Load and check every ``*.toml`` of a directory; raise RegistryError listing all problems.
+
+    Validation cases by default; ``analysis=True`` returns the analysis
+    families' cases (files with an [analysis] table) instead."""
     d = Path(cases_dir) if cases_dir is not None else default_cases_dir()
     if not d.is_dir():
         raise RegistryError([f"{d}: no such case directory; pass --cases DIR with your *.toml files"])
@@ -502,7 +541,7 @@ def load_registry(cases_dir=None):
                 cases.append(case)
     if problems:
         raise RegistryError(problems)
-    return cases
+    return [c for c in cases if (c.analysis is not None) == analysis]
 
 
 def select(cases, ids):
