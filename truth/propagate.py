@@ -103,9 +103,9 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
     n_eval : (N,) int array, optional; default every column.
     control : optional (Kp (N, 3, 3) s^-2, Kd (N, 3, 3) s^-1, R_ref (N, 3) km)
         Close the PD loop on the truth: the follower thrusts
-        u = -Kd rho_dot - Kp (rho - R_ref) (see :func:`pd_thrust`). Gains
-        of 1 s^-2 hold the explicit steps near the stability limit, about
-        5 s: fine for hours, slow for many orbits.
+        u = -Kd rho_dot - Kp (rho - R_ref) (see :func:`pd_thrust`). Steps
+        are capped at 2 / |fastest PD pole| (2 s for Kp = Kd = I): fine for
+        hours, slow for many orbits.
 
     Returns
     -------
@@ -142,8 +142,16 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
                          zip(control, ((N, 3, 3), (N, 3, 3), (N, 3))))
         ctl_all = (np.ascontiguousarray(np.moveaxis(kp, 0, -1)), np.ascontiguousarray(np.moveaxis(kd, 0, -1)),
                    np.ascontiguousarray(r_ref.T))
+        # The PD poles (s^2 + Kd s + Kp = 0) make the problem stiff against the
+        # orbit. An explicit step near its stability limit lets the step-size
+        # controller feed a parasitic oscillation (seen: 3 % noise on |u|);
+        # steps within 2/|lambda_max| resolve the loop and keep it clean.
+        Z = np.zeros((N, 3, 3))
+        lam = np.abs(np.linalg.eigvals(np.block([[Z, np.broadcast_to(np.eye(3), (N, 3, 3))], [-kp, -kd]])))
+        h_max = np.where(lam.max(axis=1) > 0, 2.0 / np.maximum(lam.max(axis=1), 1e-300), np.inf)
     else:
         ctl_all = None
+        h_max = np.full(N, np.inf)
 
     def ctl_of(idx):
         return None if ctl_all is None else tuple(a[..., idx] for a in ctl_all)
@@ -164,7 +172,7 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
             break
         n = active.size
         ya, ta, mua, ctla = y[:, active], t[active], mu_all[active], ctl_of(active)
-        ha = np.minimum(h[active], t_end[active] - ta)
+        ha = np.minimum(np.minimum(h[active], h_max[active]), t_end[active] - ta)
         K = np.empty((_dop.N_STAGES_EXTENDED, 12, n))
         K[0] = f[:, active]
         for s in range(1, _NS):

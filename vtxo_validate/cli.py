@@ -1,4 +1,4 @@
-"""Command-line interface: ``vtxo-validate cases | run | gate | compare | report``.
+"""Command-line interface: ``vtxo-validate cases | run | gate | compare | report | analyze``.
 
 Exit codes follow pytest's: 0 success, 1 a threshold violated, 2 a usage or
 input error (one-line reason on stderr), 3 an internal error.
@@ -71,7 +71,14 @@ def _parser():
     pp = sub.add_parser("report", help="write a self-contained HTML report of a finished run")
     pp.add_argument("run_dir", metavar="RUN_DIR")
     pp.add_argument("--out", metavar="FILE", help="output file (default: RUN_DIR/report.html)")
+    from .analyze import add_parser as add_analyze
+    add_analyze(sub, _Parser)
     return p
+
+
+def _cmd_analyze(args):
+    from .analyze import run
+    return run(args)
 
 
 def _cmd_report(args):
@@ -172,7 +179,7 @@ def main(argv=None):
     from .registry import RegistryError
     from .gate import RunError
     commands = {"cases": _cmd_cases, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare,
-                "report": _cmd_report}
+                "report": _cmd_report, "analyze": _cmd_analyze}
     try:
         return commands[args.command](args)
     except RunError as exc:

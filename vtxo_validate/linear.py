@@ -71,8 +71,11 @@ _TABLEAUS = {"gl3": (GL3_A, GL3_B, GL3_C), "radau": (RADAU_A, RADAU_B, RADAU_C)}
 #: the harness measures; tests/test_linear.py checks it against the two-body
 #: state transition matrix.
 STEPS_PER_ORBIT = 480
-#: Growth factor of the graded start-up steps of a run with gains.
-_GROWTH = 1.5
+#: Growth factor of the graded start-up steps of a run with gains: 1.1
+#: holds the start-up transient to 2e-6 of |u| against SciPy's Radau (1.5: 1.5e-3).
+_GROWTH = 1.1
+#: First start-up step, as a fraction of the fastest PD time scale.
+_H0_FRACTION = 0.025
 
 
 def gravity_gradient(r, mu):
@@ -179,7 +182,7 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
     else:
         rate = np.max(np.abs(np.linalg.eigvals(np.block([[np.zeros((N, 3, 3)), np.broadcast_to(
             np.eye(3), (N, 3, 3))], [-kp, -kd]]))), axis=1)  # fastest PD pole, 1/s
-        h0 = np.minimum(0.025 / np.maximum(rate, 1e-300) * n * a / r0, H)  # in E
+        h0 = np.minimum(_H0_FRACTION / np.maximum(rate, 1e-300) * n * a / r0, H)  # in E
         K = int(np.ceil(np.log(H / h0.min()) / np.log(_GROWTH))) + 1
         pre = np.minimum(h0[:, None] * _GROWTH ** np.arange(K)[None, :], H)
         before = np.concatenate([np.zeros((N, 1)), np.cumsum(pre, axis=1)[:, :-1]], axis=1)

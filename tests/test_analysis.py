@@ -1,0 +1,191 @@
+"""The Delta-V analyses: the controlled linear model against independent
+oracles (SciPy's Radau on eqs. 1-4, the truth's closed loop), the
+reconfiguration manoeuvre on truth, and the subcommands' outputs."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from vtxo_validate import analysis as an
+from vtxo_validate.cli import main
+from vtxo_validate.linear import gravity_gradient, propagate_linear
+from vtxo_validate.orbit import kepler_states
+from vtxo_validate.registry import load_registry
+
+from .conftest import MU, ORBITS, leader_state
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return an.Setup.from_case(load_registry(analysis=True)[0])
+
+
+def _skewed():
+    """An inclined eccentric orbit, every angle nonzero, Kp and Kd not diagonal."""
+    l0 = leader_state(*ORBITS["skewed-gto"])
+    kp = np.array([[1.0, 0.1, 0.0], [0.1, 0.8, 0.05], [0.0, 0.05, 1.2]])
+    kd = np.array([[1.1, 0.0, 0.1], [0.0, 0.9, 0.0], [0.1, 0.0, 1.0]])
+    P = 2 * np.pi * np.sqrt(24471.0 ** 3 / MU)
+    return an.Setup(case_id="skewed", leader0=l0, mu=MU, period_s=P, orbits=1.0, kp=kp, kd=kd,
+                    focal_m=600.0, window_h=1.0, sample_step_s=30.0, apogee=1, search_h=1.0)
+
+
+def test_controlled_model_matches_scipy_radau():
+    """The Radau IIA integrator (with its graded start) against SciPy's
+    adaptive Radau at rtol 1e-10 on the same eqs. 1-4, one orbit of a skewed
+    GTO with non-diagonal gains. |u| agrees within 1e-5 of itself: our
+    integrator's error is ~1e-7 of u at 480 steps per orbit (measured), and
+    the start-up transient is resolved (the first minute is included)."""
+    s = _skewed()
+    R = np.array([0.3, -0.4, 0.35])
+    t = np.concatenate([np.arange(0.0, 60.0, 0.5), np.arange(60.0, s.period_s, 120.0)])
+    d = propagate_linear(s.leader0[None], R[None], np.zeros((1, 6)), t[None], MU,
+                         kp=s.kp[None], kd=s.kd[None])[0]
+    u = -(d[:, 3:] @ s.kd.T + d[:, :3] @ s.kp.T)
+
+    def rhs(tt, x):
+        G = gravity_gradient(kepler_states(s.leader0[None], np.array([[tt]]), MU)[0, 0, :3], MU)
+        return np.concatenate([x[3:], G @ (x[:3] + R) - s.kd @ x[3:] - s.kp @ x[:3]])
+
+    ref = solve_ivp(rhs, (0.0, t[-1]), np.zeros(6), method="Radau", t_eval=t, rtol=1e-10, atol=1e-17)
+    u_ref = -(ref.y[3:].T @ s.kd.T + ref.y[:3].T @ s.kp.T)
+    n = np.linalg.norm(u_ref, axis=1)
+    rel = np.linalg.norm(u - u_ref, axis=1)[1:] / n[1:]
+    assert rel.max() < 1e-5, f"max relative |u| error {rel.max():.2e}"
+
+
+def test_acceleration_matrix_is_the_response_for_any_axis(paper):
+    """Linearity in R_ref: U(t) R equals a direct run with that R (round-off)."""
+    t = paper.grid()[::20]
+    U = an.acceleration_matrix(paper, t)
+    R = an.r_ref_km(an.radec_axis(37.0, -22.0), 750.0)
+    d = propagate_linear(paper.leader0[None], R[None], np.zeros((1, 6)), t[None], MU,
+                         kp=paper.kp[None], kd=paper.kd[None])[0]
+    u = -(d[:, 3:] + d[:, :3])
+    assert np.abs(U @ R - u).max() < 1e-12 * np.abs(u).max()
+
+
+def test_quasi_static_cross_check(paper):
+    """With Kp = Kd = I the loop holds delta ~ Gamma R / Kp, so |u| is
+    |Gamma_GG R_ref| to ~|Gamma|/Kp ~ 1e-6 after the start-up (a cross-check,
+    not the answer)."""
+    t = paper.grid()
+    t = t[t > 120.0]
+    U = an.acceleration_matrix(paper, np.concatenate([[0.0], t]))[1:]
+    R = an.r_ref_km([0.0, 0.6, 0.8], 1000.0)
+    G = gravity_gradient(kepler_states(paper.leader0[None], t[None], MU)[0, :, :3], MU)
+    qs = np.linalg.norm(G @ R, axis=1)
+    assert np.max(np.abs(np.linalg.norm(U @ R, axis=1) / qs - 1)) < 1e-5
+
+
+@pytest.mark.parametrize("focal_m", [100.0, 1000.0])
+def test_delta_v_on_truth_matches_the_linear_model(paper, focal_m):
+    """Issue: within 1 % over a one-hour window at apogee. Measured: 1e-8 to
+    1e-6. The bound 1e-4 holds the gravity nonlinearity, (rho/r)^2 ~ 6e-10
+    at 1 km from 42,000 km for the normal axis and rho/r ~ 2e-5 for in-plane
+    axes, plus the truth's tolerance (1e-12 km on a PD error of 1e-6 R)."""
+    ta = paper.apogee_time()
+    R = np.array([an.r_ref_km(a, focal_m) for a in
+                  ([0, 0, 1.0], [1.0, 0, 0], an.radec_axis(50.0, 35.0))])
+    lin = an.linear_window_dv(paper, R, ta - 1800.0, ta + 1800.0)
+    tru = an.truth_window_dv(paper, R, ta - 1800.0, ta + 1800.0)
+    rel = np.abs(tru - lin) / lin
+    assert rel.max() < 1e-4, f"truth vs linear Delta-V: {rel} (linear {lin * 1e6} mm/s)"
+
+
+def test_stm_inverse_and_composition(paper):
+    P = an.stm(paper.leader0, MU, [3000.0, 20000.0])
+    assert np.abs(an.stm_inverse(P) @ P - np.eye(6)).max() < 1e-8
+    # Phi(t2, t1) from two Phis from 0 equals a tangent started at t1.
+    x1 = kepler_states(paper.leader0[None], np.array([[3000.0]]), MU)[0, 0]
+    P21 = an.stm(x1, MU, [17000.0])[0]
+    ref = P[1] @ an.stm_inverse(P[0])
+    assert np.abs(P21 - ref).max() < 1e-9 * np.abs(ref).max()
+
+
+def test_reconfiguration_hits_the_formation_on_truth(paper):
+    """The two-impulse plan from the linear model's STM, flown on the truth:
+    the miss at the next window grows as the square of the focal length
+    (it is the gravity nonlinearity); at 1 km it is a few cm, under 0.1 % of
+    the focal length."""
+    out = {}
+    for f in (100.0, 1000.0):
+        s = an.Setup(**{**paper.__dict__, "focal_m": f})
+        out[f] = an.lifetime(s, 100.0)["reconfiguration"]
+    assert out[1000.0]["truth_arrival_miss_m"] < 1e-3 * 1000.0
+    ratio = out[1000.0]["truth_arrival_miss_m"] / out[100.0]["truth_arrival_miss_m"]
+    assert 80 < ratio < 120, ratio
+    # The impulses scale linearly with the focal length (the STM is linear).
+    assert out[1000.0]["dv1_mm_s"] == pytest.approx(10 * out[100.0]["dv1_mm_s"], rel=1e-9)
+
+
+def test_named_axes_are_perifocal():
+    l0 = leader_state(*ORBITS["skewed-gto"])
+    ax = an.named_axes(l0, MU)
+    P, Q, W = ax["apse"], ax["inplane"], ax["normal"]
+    assert np.allclose(np.array([P, Q, W]) @ np.array([P, Q, W]).T, np.eye(3), atol=1e-14)
+    h = np.cross(l0[:3], l0[3:])
+    assert np.allclose(W, h / np.linalg.norm(h), atol=1e-14)
+    assert np.allclose(ax["diagonal"], (P + Q + W) / np.sqrt(3), atol=1e-14)
+
+
+def _csv(path):
+    with open(path, newline="") as fh:
+        r = list(csv.DictReader(fh))
+    return r[0].keys() if r else [], r
+
+
+def test_subcommands_write_their_columns(tmp_path, capsys):
+    out = tmp_path / "a"
+    assert main(["analyze", "accel", "--out", str(out)]) == 0
+    cols, rows = _csv(out / "accel.csv")
+    assert list(cols) == ["t_s"] + [f"accel_{n}_m_s2" for n in an.AXIS_NAMES]
+    assert (out / "accel-orbits.png").is_file() and (out / "accel-apogee.png").is_file()
+
+    assert main(["analyze", "pointing", "--out", str(out), "--step-deg", "30", "--window-h", "1"]) == 0
+    cols, rows = _csv(out / "pointing.csv")
+    assert list(cols) == ["ra_deg", "dec_deg", "dv_mm_s", "dv_per_hour_mm_s", "best_center_offset_s",
+                          "best_dv_per_hour_mm_s"]
+    assert len(rows) == 12 * 7
+    d = {(float(r["ra_deg"]), float(r["dec_deg"])): float(r["dv_mm_s"]) for r in rows}
+    for (ra, dec), v in d.items():  # antipodal axes cost the same (|u| is odd in R_ref)
+        assert v == pytest.approx(d[((ra + 180.0) % 360.0, -dec)], rel=1e-9)
+    assert min(d, key=d.get)[1] in (-90.0, 90.0)  # the orbit normal of the equatorial GTO
+    for r in rows:
+        assert float(r["best_dv_per_hour_mm_s"]) <= float(r["dv_per_hour_mm_s"]) * (1 + 1e-12)
+
+    assert main(["analyze", "window", "--out", str(out), "--windows-h", "1,2,4"]) == 0
+    cols, rows = _csv(out / "window.csv")
+    assert list(cols) == ["axis", "window_h", "dv_per_hour_mm_s"] and len(rows) == 3 * len(an.AXIS_NAMES)
+
+    assert main(["analyze", "focal", "--out", str(out), "--focal-list-m", "100,500,1000"]) == 0
+    cols, rows = _csv(out / "focal.csv")
+    assert list(cols)[:2] == ["focal_m", "dv_per_hour_mm_s"]
+    fit = json.loads((out / "focal-fit.json").read_text())
+    assert fit["max_relative_residual"] < 1e-10  # the linear model is linear in R_ref
+    assert fit["truth_vs_linear_max_relative"] < 1e-4
+
+    assert main(["analyze", "lifetime", "--out", str(out), "--budget-m-s", "100"]) == 0
+    res = json.loads((out / "lifetime.json").read_text())
+    for k in ("keeping_dv_per_window_mm_s", "reconfiguration_dv_per_orbit_mm_s",
+              "hours_without_reconfiguration", "hours_with_reconfiguration"):
+        assert res[k] > 0
+    assert res["hours_with_reconfiguration"] < res["hours_without_reconfiguration"]
+    assert res["hours_without_reconfiguration"] == pytest.approx(
+        100e3 / res["keeping_dv_per_hour_mm_s"], rel=1e-12)
+    cols, rows = _csv(out / "lifetime.csv")
+    assert "hours_with_reconfiguration" in cols and (out / "lifetime.png").is_file()
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["analyze", "accel", "--family", "nope"], "no analysis family 'nope'"),
+    (["analyze", "accel", "--focal-m", "-5"], "--focal-m must be a positive number"),
+    (["analyze", "pointing", "--window-h", "30"], "falls outside the run"),
+    (["analyze", "pointing", "--step-deg", "0"], "--step-deg must be in (0, 90]"),
+])
+def test_analyze_bad_input_exits_2(tmp_path, capsys, argv, message):
+    assert main(argv + ["--out", str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err

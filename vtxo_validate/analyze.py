@@ -1,0 +1,334 @@
+"""``vtxo-validate analyze``: the paper's ANALYSIS figures and the mission
+lifetime, each subcommand writing a CSV, a figure and a headline to stdout.
+
+Settings come from an analysis family (a case file with an [analysis]
+table, default ``cases/analysis-gto.toml``); command-line options override
+its focal length, window and gains.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import analysis as an
+from .gate import RunError
+from .results import atomic_write_text, write_csv
+
+DEFAULT_FAMILY = "analysis-gto"
+DEFAULT_WINDOWS_H = [0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0]
+DEFAULT_FOCAL_M = [100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0, 900.0, 1000.0]
+
+
+def add_parser(sub, parser_class):
+    pa = sub.add_parser("analyze", help="formation-keeping Delta-V analyses (paper Figs. 6-11, lifetime)")
+    asub = pa.add_subparsers(dest="analysis", required=True, parser_class=parser_class)
+
+    def common(p):
+        p.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
+        p.add_argument("--family", default=DEFAULT_FAMILY, help=f"analysis family (default {DEFAULT_FAMILY})")
+        p.add_argument("--orbit", help="orbit of the family (default: its first)")
+        p.add_argument("--out", metavar="DIR", default="results/analysis",
+                       help="output directory (default: results/analysis)")
+        p.add_argument("--focal-m", type=float, metavar="F", help="focal length |R_ref|, m")
+        p.add_argument("--kp", type=float, metavar="K", help="proportional gain, s^-2 (times I)")
+        p.add_argument("--kd", type=float, metavar="K", help="derivative gain, s^-1 (times I)")
+        return p
+
+    common(asub.add_parser("accel", help="|u(t)| over four orbits and near apogee for the named axes"))
+    p = common(asub.add_parser("pointing", help="Delta-V sky map over a window centred at apogee"))
+    p.add_argument("--window-h", type=float, metavar="H")
+    p.add_argument("--step-deg", type=float, default=5.0, metavar="S", help="sky grid step (default 5)")
+    p = common(asub.add_parser("window", help="Delta-V per hour against window length"))
+    p.add_argument("--windows-h", type=_float_list, default=DEFAULT_WINDOWS_H, metavar="LIST",
+                   help="comma-separated window lengths, h")
+    p = common(asub.add_parser("focal", help="Delta-V per hour against focal length (orbit normal)"))
+    p.add_argument("--focal-list-m", "--focal-m-list", dest="focal_list", type=_float_list,
+                   default=DEFAULT_FOCAL_M, metavar="LIST", help="comma-separated focal lengths, m")
+    p.add_argument("--window-h", type=float, metavar="H")
+    p.add_argument("--no-truth", action="store_true", help="skip the truth closed-loop column")
+    p = common(asub.add_parser("lifetime", help="observation hours a Delta-V budget buys"))
+    p.add_argument("--budget-m-s", type=float, default=100.0, metavar="B", help="Delta-V budget, m/s")
+    p.add_argument("--window-h", type=float, metavar="H")
+    return pa
+
+
+def _float_list(s):
+    import argparse
+    try:
+        v = [float(x) for x in s.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {s!r}") from None
+    if not v or any(not np.isfinite(x) or x <= 0 for x in v):
+        raise argparse.ArgumentTypeError(f"expected positive numbers, got {s!r}")
+    return v
+
+
+def _setup(args):
+    from .registry import load_registry
+    cases = [c for c in load_registry(args.cases, analysis=True) if c.family == args.family]
+    if not cases:
+        fams = sorted({c.family for c in load_registry(args.cases, analysis=True)})
+        raise RunError(f"no analysis family {args.family!r} (an analysis family is a case file with an "
+                       f"[analysis] table); found: {', '.join(fams) or 'none'}")
+    if args.orbit:
+        cases = [c for c in cases if c.orbit == args.orbit]
+        if not cases:
+            raise RunError(f"family {args.family!r} has no orbit {args.orbit!r}")
+    for k in ("focal_m", "window_h", "kp", "kd"):
+        v = getattr(args, k, None)
+        if v is not None and (not np.isfinite(v) or v <= 0):
+            raise RunError(f"--{k.replace('_', '-')} must be a positive number, got {v}")
+    s = an.Setup.from_case(cases[0], focal_m=args.focal_m, window_h=getattr(args, "window_h", None))
+    if args.kp is not None:
+        s.kp = args.kp * np.eye(3)
+    if args.kd is not None:
+        s.kd = args.kd * np.eye(3)
+    if not (np.any(s.kp) or np.any(s.kd)):
+        raise RunError(f"{cases[0].source_file}: the analysis needs gains; add [control] kp_s2 and kd_s")
+    return s
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path):
+    from .plots import _save as save
+    save(fig, path)
+    return path
+
+
+def cmd_accel(args):
+    s = _setup(args)
+    t = s.grid()
+    U = an.acceleration_matrix(s, t)
+    axes = an.named_axes(s.leader0, s.mu)
+    acc = {n: an.accel_norm(U, an.r_ref_km(a, s.focal_m)) * an.KM_S2_TO_M_S2 for n, a in axes.items()}
+    out = Path(args.out)
+    cols = ["t_s"] + [f"accel_{n}_m_s2" for n in axes]
+    rows = ({"t_s": t[k], **{f"accel_{n}_m_s2": acc[n][k] for n in axes}} for k in range(len(t)))
+    write_csv(out / "accel.csv", cols, rows)
+    ta = s.apogee_time()
+    per = s.period_s
+    # Perigee passes at whole periods from the first perigee; skip the
+    # start-up transient (the first 60 s) when taking maxima.
+    tp = (ta - 0.5 * per) % per
+    near_p = (np.abs(((t - tp + 0.5 * per) % per) - 0.5 * per) < 600.0) & (t > 60.0)
+    k_a = int(np.argmin(np.abs(t - ta)))
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for n in axes:
+        ax.semilogy(t / 3600.0, np.maximum(acc[n], 1e-30), lw=1.0, label=n)
+    ax.set_xlabel("time (h)")
+    ax.set_ylabel("|u| (m/s^2)")
+    ax.set_title(f"{s.case_id}: commanded acceleration, focal {s.focal_m:g} m, Kp = Kd = "
+                 f"{s.kp[0, 0]:g}, {s.orbits:g} orbits (paper Fig. 7)")
+    ax.legend(fontsize=8, ncol=4)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    f1 = _save(fig, out / "accel-orbits.png")
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    m = np.abs(t - ta) <= 3 * 3600
+    for n in axes:
+        ax.plot((t[m] - ta) / 3600.0, acc[n][m] * 1e9, lw=1.2, label=n)
+    ax.set_xlabel(f"time from apogee {s.apogee} (h)")
+    ax.set_ylabel("|u| (nm/s^2)")
+    ax.set_title(f"{s.case_id}: acceleration near apogee (paper Fig. 8)")
+    ax.legend(fontsize=8, ncol=4)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    f2 = _save(fig, out / "accel-apogee.png")
+    print(f"accel: {s.case_id}, focal {s.focal_m:g} m; |u| at apogee {s.apogee} and its largest near perigee:")
+    for n in axes:
+        print(f"  {n:<15} apogee {acc[n][k_a]:.3e} m/s^2   perigee {acc[n][near_p].max():.3e} m/s^2   "
+              f"ratio {acc[n][near_p].max() / acc[n][k_a]:6.1f}")
+    print(f"accel: wrote {out / 'accel.csv'}, {f1}, {f2}")
+    return 0
+
+
+def cmd_pointing(args):
+    s = _setup(args)
+    if not 0 < args.step_deg <= 90:
+        raise RunError(f"--step-deg must be in (0, 90], got {args.step_deg}")
+    p = an.pointing(s, args.step_deg)
+    out = Path(args.out)
+    cols = ["ra_deg", "dec_deg", "dv_mm_s", "dv_per_hour_mm_s", "best_center_offset_s", "best_dv_per_hour_mm_s"]
+    write_csv(out / "pointing.csv", cols, ({c: p[c][k] for c in cols} for k in range(len(p["ra_deg"]))))
+    ra = np.unique(p["ra_deg"])
+    dec = np.unique(p["dec_deg"])
+    Z = p["dv_per_hour_mm_s"].reshape(len(dec), len(ra))
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 4.8))
+    im = ax.pcolormesh(ra, dec, Z, shading="nearest", cmap="viridis")
+    fig.colorbar(im, ax=ax, label="Delta-V per hour (mm/s/h)")
+    named = an.named_axes(s.leader0, s.mu)
+    for n, a in named.items():
+        for sign in (1, -1):
+            v = sign * a
+            ax.plot(np.degrees(np.arctan2(v[1], v[0])) % 360, np.degrees(np.arcsin(np.clip(v[2], -1, 1))),
+                    "w+", ms=7)
+        v = a
+        ax.annotate(n, (np.degrees(np.arctan2(v[1], v[0])) % 360, np.degrees(np.arcsin(np.clip(v[2], -1, 1)))),
+                    color="w", fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set_xlabel("right ascension of the telescope axis (deg)")
+    ax.set_ylabel("declination (deg)")
+    ax.set_title(f"{s.case_id}: Delta-V per hour, {s.window_h:g} h window at apogee, focal {s.focal_m:g} m "
+                 "(paper Fig. 9)", fontsize=9)
+    fig.tight_layout()
+    f = _save(fig, out / "pointing.png")
+    k = int(np.argmin(p["dv_per_hour_mm_s"]))
+    j = int(np.argmax(p["dv_per_hour_mm_s"]))
+    ax_n = named["normal"]
+    off = np.abs(p["best_center_offset_s"])
+    print(f"pointing: {len(ra) * len(dec)} directions, {s.window_h:g} h window at apogee, focal {s.focal_m:g} m")
+    print(f"  minimum {p['dv_per_hour_mm_s'][k]:.4f} mm/s/h at RA {p['ra_deg'][k]:g}, Dec {p['dec_deg'][k]:g} "
+          f"(orbit normal: RA {np.degrees(np.arctan2(ax_n[1], ax_n[0])) % 360:.4g}, "
+          f"Dec {np.degrees(np.arcsin(np.clip(ax_n[2], -1, 1))):.4g})")
+    print(f"  maximum {p['dv_per_hour_mm_s'][j]:.4f} mm/s/h at RA {p['ra_deg'][j]:g}, Dec {p['dec_deg'][j]:g}")
+    print(f"  best window centre off apogee in {np.count_nonzero(off > 0)} of {len(off)} directions "
+          f"(largest offset {off.max():.0f} s; best Delta-V up to "
+          f"{100 * np.max(1 - p['best_dv_per_hour_mm_s'] / p['dv_per_hour_mm_s']):.2f} % below centred)")
+    print(f"pointing: wrote {out / 'pointing.csv'}, {f}")
+    return 0
+
+
+def cmd_window(args):
+    s = _setup(args)
+    w = an.windows(s, args.windows_h)
+    out = Path(args.out)
+    rows = [{"axis": n, "window_h": h, "dv_per_hour_mm_s": v[k]} for n, v in w.items()
+            for k, h in enumerate(args.windows_h)]
+    write_csv(out / "window.csv", ["axis", "window_h", "dv_per_hour_mm_s"], rows)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for n, v in w.items():
+        ax.plot(args.windows_h, v, "o-", ms=3, label=n)
+    ax.set_xlabel("observation window, centred at apogee (h)")
+    ax.set_ylabel("Delta-V per hour (mm/s/h)")
+    ax.set_title(f"{s.case_id}: Delta-V per hour of observation, focal {s.focal_m:g} m (paper Fig. 10)")
+    ax.legend(fontsize=8, ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    f = _save(fig, out / "window.png")
+    ws = np.asarray(args.windows_h)
+    print(f"window: Delta-V per hour against window length, focal {s.focal_m:g} m")
+    ref = int(np.argmin(np.abs(ws - 1.0)))
+    for n, v in w.items():
+        print(f"  {n:<15} " + "  ".join(f"{h:g} h {x:.3f}" for h, x in zip(ws, v))
+              + f"   (vs {ws[ref]:g} h: " + ", ".join(f"{h:g} h {100 * (x / v[ref] - 1):+.1f} %"
+                                                     for h, x in zip(ws, v) if h > ws[ref]) + ")")
+    print(f"window: wrote {out / 'window.csv'}, {f}")
+    return 0
+
+
+def cmd_focal(args):
+    s = _setup(args)
+    fl = np.asarray(args.focal_list, dtype=float)
+    ax = an.named_axes(s.leader0, s.mu)["normal"]
+    H = s.window_h * 3600.0
+    ta = s.apogee_time()
+    R = np.array([an.r_ref_km(ax, f) for f in fl])
+    lin = an.linear_window_dv(s, R, ta - H / 2, ta + H / 2) * an.KM_S_TO_MM_S / s.window_h
+    tru = None if args.no_truth else an.truth_window_dv(s, R, ta - H / 2, ta + H / 2) * an.KM_S_TO_MM_S / s.window_h
+    slope, icpt = np.polyfit(fl, lin, 1)
+    resid = lin - (slope * fl + icpt)
+    out = Path(args.out)
+    cols = ["focal_m", "dv_per_hour_mm_s"] + ([] if tru is None else ["dv_per_hour_truth_mm_s"])
+    rows = [{"focal_m": f, "dv_per_hour_mm_s": lin[k], **({} if tru is None else {"dv_per_hour_truth_mm_s": tru[k]})}
+            for k, f in enumerate(fl)]
+    write_csv(out / "focal.csv", cols, rows)
+    fit = {"slope_mm_s_per_h_per_m": slope, "intercept_mm_s_per_h": icpt,
+           "max_abs_residual_mm_s_per_h": float(np.abs(resid).max()),
+           "max_relative_residual": float(np.max(np.abs(resid) / lin))}
+    if tru is not None:
+        st, it = np.polyfit(fl, tru, 1)
+        rt = tru - (st * fl + it)
+        fit.update(truth_slope_mm_s_per_h_per_m=st, truth_max_relative_residual=float(np.max(np.abs(rt) / tru)),
+                   truth_vs_linear_max_relative=float(np.max(np.abs(tru - lin) / lin)))
+    atomic_write_text(out / "focal-fit.json", json.dumps(fit, indent=2) + "\n")
+    plt = _plt()
+    fig, axp = plt.subplots(figsize=(7, 4.5))
+    axp.plot(fl, lin, "o", label="linear model")
+    if tru is not None:
+        axp.plot(fl, tru, "x", ms=8, label="truth, closed loop")
+    axp.plot(fl, slope * fl + icpt, "k-", lw=0.8,
+             label=f"fit {slope * 1000:.4f} mm/s/h per km, max residual {fit['max_relative_residual']:.1e}")
+    axp.set_xlabel("focal length (m)")
+    axp.set_ylabel("Delta-V per hour (mm/s/h)")
+    axp.set_title(f"{s.case_id}: orbit-normal axis, {s.window_h:g} h at apogee (paper Fig. 11)")
+    axp.legend(fontsize=8)
+    axp.grid(alpha=0.3)
+    fig.tight_layout()
+    f = _save(fig, out / "focal.png")
+    print(f"focal: Delta-V per hour, orbit-normal axis, {s.window_h:g} h window at apogee")
+    for k, x in enumerate(fl):
+        print(f"  {x:7.1f} m  {lin[k]:.5f} mm/s/h" + ("" if tru is None else f"   truth {tru[k]:.5f}"))
+    print(f"  linear fit: {slope * 1000:.5f} mm/s/h per km + {icpt:.2e}, max relative residual "
+          f"{fit['max_relative_residual']:.1e}"
+          + ("" if tru is None else f"; truth's max relative residual {fit['truth_max_relative_residual']:.1e}, "
+             f"truth vs linear {fit['truth_vs_linear_max_relative']:.1e}"))
+    print(f"focal: wrote {out / 'focal.csv'}, {out / 'focal-fit.json'}, {f}")
+    return 0
+
+
+def cmd_lifetime(args):
+    s = _setup(args)
+    if not np.isfinite(args.budget_m_s) or args.budget_m_s <= 0:
+        raise RunError(f"--budget-m-s must be a positive number, got {args.budget_m_s}")
+    res = an.lifetime(s, args.budget_m_s)
+    out = Path(args.out)
+    atomic_write_text(out / "lifetime.json", json.dumps(res, indent=2) + "\n")
+    # The same for a range of window lengths: which window buys the most hours.
+    rows = []
+    for h in sorted({0.5, 1.0, 1.5, 2.0, 3.0, 4.0, s.window_h}):
+        sh = an.Setup(**{**s.__dict__, "window_h": h})
+        try:
+            r = res if h == s.window_h else an.lifetime(sh, args.budget_m_s)
+        except ValueError:
+            continue
+        rows.append({"window_h": h, "keeping_dv_per_window_mm_s": r["keeping_dv_per_window_mm_s"],
+                     "reconfiguration_dv_per_orbit_mm_s": r["reconfiguration_dv_per_orbit_mm_s"],
+                     "hours_without_reconfiguration": r["hours_without_reconfiguration"],
+                     "hours_with_reconfiguration": r["hours_with_reconfiguration"]})
+    cols = list(rows[0])
+    write_csv(out / "lifetime.csv", cols, rows)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    x = [r["window_h"] for r in rows]
+    ax.plot(x, [r["hours_without_reconfiguration"] for r in rows], "o-", label="keeping only")
+    ax.plot(x, [r["hours_with_reconfiguration"] for r in rows], "s-", label="keeping + reconfiguration")
+    ax.axhline(res["paper"]["hours"], color="k", ls="--", lw=0.8, label="paper: 100 mm/s per hour assumed")
+    ax.set_xlabel("observation window per orbit (h)")
+    ax.set_ylabel(f"observation hours on {args.budget_m_s:g} m/s")
+    ax.set_title(f"{s.case_id}: mission lifetime, orbit-normal axis, focal {s.focal_m:g} m", fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    f = _save(fig, out / "lifetime.png")
+    rc = res["reconfiguration"]
+    print(f"lifetime: {args.budget_m_s:g} m/s, orbit-normal axis, focal {s.focal_m:g} m, "
+          f"one {s.window_h:g} h window per orbit at apogee")
+    print(f"  keeping {res['keeping_dv_per_window_mm_s']:.3f} mm/s per window; reconfiguration "
+          f"{res['reconfiguration_dv_per_orbit_mm_s']:.3f} mm/s per orbit (dv1 {rc['dv1_mm_s']:.3f} after "
+          f"{rc['coast_after_window_s']:.0f} s of coast, dv2 {rc['dv2_mm_s']:.3f} at the next window; on truth "
+          f"the plan arrives {rc['truth_arrival_miss_m'] * 1000:.2f} mm off)")
+    print(f"  {res['hours_without_reconfiguration']:,.0f} h without reconfiguration, "
+          f"{res['hours_with_reconfiguration']:,.0f} h with it (paper: about {res['paper']['hours']:,.0f} h "
+          f"assuming 100 mm/s per hour)")
+    print(f"lifetime: wrote {out / 'lifetime.json'}, {out / 'lifetime.csv'}, {f}")
+    return 0
+
+
+COMMANDS = {"accel": cmd_accel, "pointing": cmd_pointing, "window": cmd_window, "focal": cmd_focal,
+            "lifetime": cmd_lifetime}
+
+
+def run(args):
+    try:
+        return COMMANDS[args.analysis](args)
+    except ValueError as exc:  # e.g. a window outside the run
+        raise RunError(str(exc)) from None
