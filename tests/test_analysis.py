@@ -161,7 +161,7 @@ def test_subcommands_write_their_columns(tmp_path, capsys):
     cols, rows = _csv(out / "window.csv")
     assert list(cols) == ["axis", "window_h", "dv_per_hour_mm_s"] and len(rows) == 3 * len(an.AXIS_NAMES)
 
-    assert main(["analyze", "focal", "--out", str(out), "--focal-list-m", "100,500,1000"]) == 0
+    assert main(["analyze", "focal", "--out", str(out), "--focal-m", "100,500,1000"]) == 0
     cols, rows = _csv(out / "focal.csv")
     assert list(cols)[:2] == ["focal_m", "dv_per_hour_mm_s"]
     fit = json.loads((out / "focal-fit.json").read_text())

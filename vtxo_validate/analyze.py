@@ -24,13 +24,17 @@ def add_parser(sub, parser_class):
     pa = sub.add_parser("analyze", help="formation-keeping Delta-V analyses (paper Figs. 6-11, lifetime)")
     asub = pa.add_subparsers(dest="analysis", required=True, parser_class=parser_class)
 
-    def common(p):
+    def common(p, focal_list=False):
         p.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
         p.add_argument("--family", default=DEFAULT_FAMILY, help=f"analysis family (default {DEFAULT_FAMILY})")
         p.add_argument("--orbit", help="orbit of the family (default: its first)")
         p.add_argument("--out", metavar="DIR", default="results/analysis",
                        help="output directory (default: results/analysis)")
-        p.add_argument("--focal-m", type=float, metavar="F", help="focal length |R_ref|, m")
+        if focal_list:
+            p.add_argument("--focal-m", dest="focal_list", type=_float_list, default=DEFAULT_FOCAL_M,
+                           metavar="LIST", help="comma-separated focal lengths, m (default 100,200,...,1000)")
+        else:
+            p.add_argument("--focal-m", type=float, metavar="F", help="focal length |R_ref|, m")
         p.add_argument("--kp", type=float, metavar="K", help="proportional gain, s^-2 (times I)")
         p.add_argument("--kd", type=float, metavar="K", help="derivative gain, s^-1 (times I)")
         return p
@@ -42,9 +46,8 @@ def add_parser(sub, parser_class):
     p = common(asub.add_parser("window", help="Delta-V per hour against window length"))
     p.add_argument("--windows-h", type=_float_list, default=DEFAULT_WINDOWS_H, metavar="LIST",
                    help="comma-separated window lengths, h")
-    p = common(asub.add_parser("focal", help="Delta-V per hour against focal length (orbit normal)"))
-    p.add_argument("--focal-list-m", "--focal-m-list", dest="focal_list", type=_float_list,
-                   default=DEFAULT_FOCAL_M, metavar="LIST", help="comma-separated focal lengths, m")
+    p = common(asub.add_parser("focal", help="Delta-V per hour against focal length (orbit normal)"),
+               focal_list=True)
     p.add_argument("--window-h", type=float, metavar="H")
     p.add_argument("--no-truth", action="store_true", help="skip the truth closed-loop column")
     p = common(asub.add_parser("lifetime", help="observation hours a Delta-V budget buys"))
@@ -79,7 +82,8 @@ def _setup(args):
         v = getattr(args, k, None)
         if v is not None and (not np.isfinite(v) or v <= 0):
             raise RunError(f"--{k.replace('_', '-')} must be a positive number, got {v}")
-    s = an.Setup.from_case(cases[0], focal_m=args.focal_m, window_h=getattr(args, "window_h", None))
+    s = an.Setup.from_case(cases[0], focal_m=getattr(args, "focal_m", None),
+                           window_h=getattr(args, "window_h", None))
     if args.kp is not None:
         s.kp = args.kp * np.eye(3)
     if args.kd is not None:
@@ -186,7 +190,7 @@ def cmd_pointing(args):
     off = np.abs(p["best_center_offset_s"])
     print(f"pointing: {len(ra) * len(dec)} directions, {s.window_h:g} h window at apogee, focal {s.focal_m:g} m")
     print(f"  minimum {p['dv_per_hour_mm_s'][k]:.4f} mm/s/h at RA {p['ra_deg'][k]:g}, Dec {p['dec_deg'][k]:g} "
-          f"(orbit normal: RA {np.degrees(np.arctan2(ax_n[1], ax_n[0])) % 360:.4g}, "
+          f"(orbit normal, or its antipode at the same cost: RA {np.degrees(np.arctan2(ax_n[1], ax_n[0])) % 360:.4g}, "
           f"Dec {np.degrees(np.arcsin(np.clip(ax_n[2], -1, 1))):.4g})")
     print(f"  maximum {p['dv_per_hour_mm_s'][j]:.4f} mm/s/h at RA {p['ra_deg'][j]:g}, Dec {p['dec_deg'][j]:g}")
     print(f"  best window centre off apogee in {np.count_nonzero(off > 0)} of {len(off)} directions "
