@@ -19,6 +19,7 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from _timing import best_of
 from vtxo_validate import analysis as an
 from vtxo_validate.linear import gravity_gradient, propagate_linear
 from vtxo_validate.orbit import kepler_states
@@ -50,12 +51,7 @@ def main():
     s = an.Setup.from_case(load_registry(analysis=True)[0])
 
     def best(fn):
-        ts = []
-        for _ in range(a.repeat):
-            t0 = time.perf_counter()
-            out = fn()
-            ts.append(time.perf_counter() - t0)
-        return out, min(ts)
+        return best_of(fn, a.repeat)
 
     t60 = np.arange(0.0, s.orbits * s.period_s, 60.0)
     R1 = an.r_ref_km([0.0, 0.0, 1.0], s.focal_m)

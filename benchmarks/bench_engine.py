@@ -19,6 +19,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import truth
+from _timing import best_of
 from vtxo_validate.engine import padded_grids, run_batch
 from vtxo_validate.linear import gravity_gradient, propagate_linear
 from vtxo_validate.orbit import kepler_states
@@ -81,13 +82,9 @@ def main():
     run_batch(cases[:2])  # warm-up (imports, caches)
 
     def best(fn):
-        """Best of --repeat runs, ms/case: the least disturbed by other load."""
-        ts = []
-        for _ in range(a.repeat):
-            t0 = time.perf_counter()
-            out = fn()
-            ts.append(time.perf_counter() - t0)
-        return out, min(ts) / a.n * 1e3
+        """Best of --repeat runs, ms/case."""
+        out, t = best_of(fn, a.repeat)
+        return out, t / a.n * 1e3
 
     res, eng = best(lambda: run_batch(cases))
     l0 = np.array([c.leader_state0_km_kms for c in cases])

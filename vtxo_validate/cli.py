@@ -7,7 +7,6 @@ input error (one-line reason on stderr), 3 an internal error.
 import argparse
 import os
 import sys
-import time
 import traceback
 from pathlib import Path
 

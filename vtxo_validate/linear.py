@@ -309,7 +309,6 @@ def _dE_at_time(consts, t):
 def _hermite_samples(tn, Xp, Xv, Xa, t_eval, n_eval, velocity=True):
     """Quintic Hermite interpolation of (p, v, a) node data onto the samples."""
     N, T = t_eval.shape
-    L = tn.shape[1]
     idx = np.empty((N, T), dtype=int)
     for i in range(N):
         # Padded zero-length steps sit at the end; searching the strictly

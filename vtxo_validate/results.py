@@ -5,6 +5,7 @@ into place, so a killed run never leaves a half-written file under a final
 name.
 """
 
+import contextlib
 import csv
 import datetime as _dt
 import hashlib
@@ -41,13 +42,17 @@ def _umask():
 _FILE_MODE = 0o666 & ~_umask()
 
 
-def atomic_write_bytes(path, data):
+@contextlib.contextmanager
+def atomic_open(path, mode="wb", **kw):
+    """Open a temporary file beside ``path``; on a clean exit it is flushed,
+    fsynced, given the umask's mode and renamed onto ``path``; on any error
+    it is removed, and ``path`` is untouched."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+        with os.fdopen(fd, mode, **kw) as fh:
+            yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, _FILE_MODE)
@@ -55,6 +60,11 @@ def atomic_write_bytes(path, data):
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write_bytes(path, data):
+    with atomic_open(path, "wb") as fh:
+        fh.write(data)
 
 
 def atomic_write_text(path, text):
@@ -141,22 +151,11 @@ def write_csv(path, columns, rows):
     """Stream rows (an iterable of dicts) into a CSV, atomically: a
     temporary file in the same directory, renamed into place when complete.
     Floats are written with repr, so they read back bit-identical."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
-            w = csv.DictWriter(fh, fieldnames=columns, lineterminator="\n")
-            w.writeheader()
-            for row in rows:
-                w.writerow({k: _cell(row[k]) for k in columns})
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, _FILE_MODE)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=columns, lineterminator="\n")
+        w.writeheader()
+        for row in rows:
+            w.writerow({k: _cell(row[k]) for k in columns})
 
 
 def write_summary(path, rows):
