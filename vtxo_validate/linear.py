@@ -28,11 +28,16 @@ two-body variational equation and rho_lin = R_ref + delta.
 Free drift (no gains) has a closed form: w = R_ref + delta obeys the two-body
 variational equation, so w(t) = Phi(t, 0) w(0) (:func:`free_drift_exact`).
 
-Integrator, for any gains: three-stage Gauss-Legendre collocation (order 6, A-stable;
-Hairer, Norsett and Wanner, *Solving ODEs I*, sec. II.7, Table 7.4). The
-system is linear, so each step is one batched 9x9 linear solve, no
-iteration. Steps are evenly spaced in the leader's eccentric anomaly, which
-follows the time scale of Gamma_GG along an eccentric orbit. Samples between
+Integrators, for any gains: three-stage collocation, Gauss-Legendre (order 6,
+A-stable; Hairer, Norsett and Wanner, *Solving ODEs I*, sec. II.7, Table 7.4)
+or Radau IIA (order 5, L-stable; Hairer and Wanner, *Solving ODEs II*, sec.
+IV.5), the default with gains. The system is linear, so each step is one
+batched 9x9 linear system for the stage accelerations (:func:`_stage_matrices`),
+solved by a fixed-point sweep when the step is non-stiff and directly when the
+gains make it stiff. Steps are evenly spaced in the leader's eccentric
+anomaly, which follows the time scale of Gamma_GG along an eccentric orbit;
+with gains the first steps grow geometrically from a fraction of the PD
+loop's time constant, so its start-up transient is resolved. Samples between
 nodes come from quintic Hermite interpolation on delta, delta_dot and
 delta_ddot at the two nodes.
 """
@@ -209,35 +214,9 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
     chunk = 128
     for j0 in range(0, L, chunk):
         j1 = min(L, j0 + chunk)
-        Hc = Hs[:, j0:j1]  # (N, l)
-        E_st = E_nodes[:, j0:j1, None] + Hc[..., None] * C  # (N, l, 3)
-        pos_s, _, tau = _leader_at_dE(consts, E_st)
-        Gs = gravity_gradient(pos_s, mu[:, None, None])  # (N, l, 3, 3, 3)
-        Gi = Gs - kp[:, None, None]
-        tG = tau[..., None, None] * Gi
-        At = np.einsum("ij,nlj,jk->nlik", A, tau, A)  # A diag(tau) A
-        ct = np.einsum("ij,nlj->nli", A, tau)
-        btau = np.einsum("j,nlj->nl", B, tau)
-        bta = np.einsum("j,nlj,jk->nlk", B, tau, A)
+        J, P, q, U, Hb = _stage_matrices(consts, mu, kp, kd, R_ref, (A, B, C), E_nodes[:, j0:j1],
+                                         Hs[:, j0:j1], has_kd)
         l = j1 - j0
-        # Stage accelerations Ka = P [xp; xv] + q + J Ka (see module docstring).
-        J = (Hc[..., None, None, None, None] ** 2 * At[:, :, :, None, :, None] * tG[:, :, :, :, None, :])
-        if has_kd:
-            J = J - (Hc[..., None, None, None, None] * (tau[..., None] * A)[:, :, :, None, :, None]
-                     * kd[:, None, None, :, None, :])
-        J = J.reshape(N, l, 9, 9)
-        P = np.empty((N, l, 3, 3, 6))
-        P[..., 0:3] = tG
-        P[..., 3:6] = (Hc[..., None] * ct)[..., None, None] * tG
-        if has_kd:
-            P[..., 3:6] -= tau[..., None, None] * kd[:, None, None]
-        P = P.reshape(N, l, 9, 6)
-        q = (tau[..., None] * np.einsum("nlsab,nb->nlsa", Gs, R_ref)).reshape(N, l, 9, 1)
-        U = np.empty((N, l, 6, 3, 3))
-        U[:, :, 0:3] = (Hc[..., None] ** 2 * bta)[..., None, :, None] * np.eye(3)[:, None, :]
-        U[:, :, 3:6] = (Hc[..., None] * B)[..., None, :, None] * np.eye(3)[:, None, :]
-        U = U.reshape(N, l, 6, 9)
-        Hb = Hc * btau
         rho_c = np.abs(J).sum(axis=-1).max(axis=(0, 2))  # contraction bound per step
         x = np.concatenate([xp, xv], axis=1)[..., None]  # (N, 6, 1)
         for jj in range(l):
@@ -287,6 +266,46 @@ def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=T
         w[..., 3:6] = np.nan
     w[np.arange(T)[None, :] >= n_eval[:, None]] = np.nan
     return w
+
+
+def _stage_matrices(consts, mu, kp, kd, R_ref, tableau, E0, Hc, has_kd):
+    """The linear maps of one chunk of collocation steps, for every case.
+
+    Steps start at eccentric-anomaly offsets E0 (N, l) with sizes Hc (N, l).
+    With stage accelerations Ka (9 = 3 stages x 3 axes), each step solves
+    Ka = P [xp; xv] + q + J Ka and advances x by U Ka (+ Hb xv on the
+    position). Returns J (N, l, 9, 9), P (N, l, 9, 6), q (N, l, 9, 1),
+    U (N, l, 6, 9), Hb (N, l).
+    """
+    A, B, C = tableau
+    N, l = Hc.shape
+    E_st = E0[..., None] + Hc[..., None] * C  # (N, l, 3)
+    pos_s, _, tau = _leader_at_dE(consts, E_st)
+    Gs = gravity_gradient(pos_s, mu[:, None, None])  # (N, l, 3, 3, 3)
+    Gi = Gs - kp[:, None, None]
+    tG = tau[..., None, None] * Gi
+    At = np.einsum("ij,nlj,jk->nlik", A, tau, A)  # A diag(tau) A
+    ct = np.einsum("ij,nlj->nli", A, tau)
+    btau = np.einsum("j,nlj->nl", B, tau)
+    bta = np.einsum("j,nlj,jk->nlk", B, tau, A)
+    J = (Hc[..., None, None, None, None] ** 2 * At[:, :, :, None, :, None] * tG[:, :, :, :, None, :])
+    if has_kd:
+        J = J - (Hc[..., None, None, None, None] * (tau[..., None] * A)[:, :, :, None, :, None]
+                 * kd[:, None, None, :, None, :])
+    J = J.reshape(N, l, 9, 9)
+    P = np.empty((N, l, 3, 3, 6))
+    P[..., 0:3] = tG
+    P[..., 3:6] = (Hc[..., None] * ct)[..., None, None] * tG
+    if has_kd:
+        P[..., 3:6] -= tau[..., None, None] * kd[:, None, None]
+    P = P.reshape(N, l, 9, 6)
+    q = (tau[..., None] * np.einsum("nlsab,nb->nlsa", Gs, R_ref)).reshape(N, l, 9, 1)
+    U = np.empty((N, l, 6, 3, 3))
+    U[:, :, 0:3] = (Hc[..., None] ** 2 * bta)[..., None, :, None] * np.eye(3)[:, None, :]
+    U[:, :, 3:6] = (Hc[..., None] * B)[..., None, :, None] * np.eye(3)[:, None, :]
+    U = U.reshape(N, l, 6, 9)
+    Hb = Hc * btau
+    return J, P, q, U, Hb
 
 
 def _dE_at_time(consts, t):
