@@ -189,3 +189,41 @@ def test_subcommands_write_their_columns(tmp_path, capsys):
 def test_analyze_bad_input_exits_2(tmp_path, capsys, argv, message):
     assert main(argv + ["--out", str(tmp_path)]) == 2
     assert message in capsys.readouterr().err
+
+
+CONTROLLED_CASE = """\
+family = "ctl"
+description = "a controlled validation case: PD loop on both sides"
+[formation]
+separation_km = [0.3, -0.2, 0.4]
+relative_velocity_km_s = [1e-5, -2e-5, 5e-6]
+[control]
+kp_s2 = [1.0, 0.8, 1.2]
+kd_s = 1.0
+[run]
+orbits = 0.25
+sample_step_s = 60.0
+[gate]
+max_error_percent = 1e-4
+[[orbit]]
+name = "gto"
+perigee_radius_km = 6778.0
+apogee_radius_km = 42164.0
+inc_deg = 20.0
+raan_deg = 30.0
+aop_deg = 40.0
+ta_deg = 170.0
+"""
+
+
+def test_controlled_validation_case_closes_the_loop_on_both_sides(tmp_path):
+    """`run` on a case with [control]: truth flies the same PD law, so the
+    model error is the linearization's alone. With the loop holding the
+    error at ~1e-6 of R_ref it is far below 1e-4 % (measured 3e-8 %); an
+    uncontrolled truth would be hundreds of percent off."""
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "ctl.toml").write_text(CONTROLLED_CASE)
+    assert main(["run", "--cases", str(tmp_path / "c"), "--out", str(tmp_path / "o"), "--no-figures",
+                 "--jobs", "1", "--no-progress"]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "o" / "summary.csv")))
+    assert float(rows[0]["max_error_percent"]) < 1e-4
