@@ -225,5 +225,5 @@ def test_controlled_validation_case_closes_the_loop_on_both_sides(tmp_path):
     (tmp_path / "c" / "ctl.toml").write_text(CONTROLLED_CASE)
     assert main(["run", "--cases", str(tmp_path / "c"), "--out", str(tmp_path / "o"), "--no-figures",
                  "--jobs", "1", "--no-progress"]) == 0
-    rows = list(csv.DictReader(open(tmp_path / "o" / "summary.csv")))
+    _, rows = _csv(tmp_path / "o" / "summary.csv")
     assert float(rows[0]["max_error_percent"]) < 1e-4
