@@ -193,6 +193,16 @@ def cmd_pointing(args):
           f"(orbit normal, or its antipode at the same cost: RA {np.degrees(np.arctan2(ax_n[1], ax_n[0])) % 360:.4g}, "
           f"Dec {np.degrees(np.arcsin(np.clip(ax_n[2], -1, 1))):.4g})")
     print(f"  maximum {p['dv_per_hour_mm_s'][j]:.4f} mm/s/h at RA {p['ra_deg'][j]:g}, Dec {p['dec_deg'][j]:g}")
+    # The paper's grouping: axes in the plane normal to the apse line are the
+    # near-optimum ones. Bands by the angle out of that plane.
+    d = an.radec_axis(p["ra_deg"], p["dec_deg"])
+    off_plane = np.degrees(np.arcsin(np.clip(np.abs(d @ named["apse"]), 0, 1)))
+    for lo_, hi_ in ((0, 1), (1, 10), (10, 30), (30, 60), (60, 90.01)):
+        m = (off_plane >= lo_) & (off_plane < hi_)
+        if m.any():
+            v = p["dv_per_hour_mm_s"][m]
+            print(f"  {lo_:2g}-{min(hi_, 90):2.0f} deg out of the plane normal to the apse line: "
+                  f"{v.min():.3f} - {v.max():.3f} mm/s/h ({m.sum()} directions)")
     print(f"  best window centre off apogee in {np.count_nonzero(off > 0)} of {len(off)} directions "
           f"(largest offset {off.max():.0f} s; best Delta-V up to "
           f"{100 * np.max(1 - p['best_dv_per_hour_mm_s'] / p['dv_per_hour_mm_s']):.2f} % below centred)")
