@@ -227,3 +227,21 @@ def test_controlled_validation_case_closes_the_loop_on_both_sides(tmp_path):
                  "--jobs", "1", "--no-progress"]) == 0
     _, rows = _csv(tmp_path / "o" / "summary.csv")
     assert float(rows[0]["max_error_percent"]) < 1e-4
+
+
+def test_custom_axes_by_right_ascension_and_declination(tmp_path, capsys, paper):
+    """--axis RA,DEC: the column is named after it, and its |u| is the
+    response to R_ref = -focal * axis (here the orbit normal written as
+    RA/Dec must equal the named axis exactly)."""
+    out = tmp_path / "x"
+    assert main(["analyze", "accel", "--axis", "normal", "--axis", "0,90", "--axis", "83.63,-22.01",
+                 "--out", str(out)]) == 0
+    cols, rows = _csv(out / "accel.csv")
+    assert list(cols) == ["t_s", "accel_normal_m_s2", "accel_ra0_dec90_m_s2", "accel_ra83.63_decm22.01_m_s2"]
+    a = np.array([[float(r["accel_normal_m_s2"]), float(r["accel_ra0_dec90_m_s2"])] for r in rows])
+    assert np.abs(a[:, 0] - a[:, 1]).max() <= 1e-12 * a[:, 0].max()
+    assert main(["analyze", "lifetime", "--axis", "83.63,-22.01", "--out", str(out)]) == 0
+    assert json.loads((out / "lifetime.json").read_text())["axis"] == "ra83.63_decm22.01"
+    capsys.readouterr()
+    assert main(["analyze", "window", "--axis", "12,95", "--out", str(out)]) == 2
+    assert "declination must be within [-90, 90]" in capsys.readouterr().err

@@ -326,10 +326,26 @@ def truth_coast(setup, x_start, t_start, t_burn, dv1, t_end):
     return r2[0, -1]
 
 
+def resolve_axis(setup, spec):
+    """(label, unit vector) for a named axis or "RA,DEC" in degrees (ECI)."""
+    named = named_axes(setup.leader0, setup.mu)
+    if spec in named:
+        return spec, named[spec]
+    try:
+        ra, dec = (float(x) for x in spec.split(","))
+    except ValueError:
+        raise ValueError(f"axis {spec!r}: give a named axis ({', '.join(AXIS_NAMES)}) or RA,DEC "
+                         "in degrees, e.g. 83.63,22.01") from None
+    if not (np.isfinite(ra) and np.isfinite(dec) and -90.0 <= dec <= 90.0):
+        raise ValueError(f"axis {spec!r}: declination must be within [-90, 90] degrees")
+    return f"ra{ra:g}_dec{dec:g}".replace("-", "m"), radec_axis(ra, dec)
+
+
 def lifetime(setup, budget_m_s, axis="normal"):
     """Observation hours a Delta-V budget buys, with and without the
-    reconfiguration between windows; one window per orbit at apogee."""
-    ax = named_axes(setup.leader0, setup.mu)[axis]
+    reconfiguration between windows; one window per orbit at apogee.
+    ``axis``: a named axis or "RA,DEC" (see :func:`resolve_axis`)."""
+    axis, ax = resolve_axis(setup, axis)
     R = r_ref_km(ax, setup.focal_m)
     H = setup.window_h * 3600.0
     ta = setup.apogee_time()

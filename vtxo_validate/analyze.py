@@ -39,18 +39,24 @@ def add_parser(sub, parser_class):
         p.add_argument("--kd", type=float, metavar="K", help="derivative gain, s^-1 (times I)")
         return p
 
-    common(asub.add_parser("accel", help="|u(t)| over four orbits and near apogee for the named axes"))
+    def axis_opt(p, many=True):
+        h = ("named axis or RA,DEC in degrees (ECI, towards the source)"
+             + ("; repeatable (default: the seven named axes)" if many else " (default: normal)"))
+        p.add_argument("--axis", action="append" if many else "store", metavar="AXIS", help=h)
+        return p
+
+    axis_opt(common(asub.add_parser("accel", help="|u(t)| over four orbits and near apogee for the named axes")))
     p = common(asub.add_parser("pointing", help="Delta-V sky map over a window centred at apogee"))
     p.add_argument("--window-h", type=float, metavar="H")
     p.add_argument("--step-deg", type=float, default=5.0, metavar="S", help="sky grid step (default 5)")
-    p = common(asub.add_parser("window", help="Delta-V per hour against window length"))
+    p = axis_opt(common(asub.add_parser("window", help="Delta-V per hour against window length")))
     p.add_argument("--windows-h", type=_float_list, default=DEFAULT_WINDOWS_H, metavar="LIST",
                    help="comma-separated window lengths, h")
     p = common(asub.add_parser("focal", help="Delta-V per hour against focal length (orbit normal)"),
                focal_list=True)
     p.add_argument("--window-h", type=float, metavar="H")
     p.add_argument("--no-truth", action="store_true", help="skip the truth closed-loop column")
-    p = common(asub.add_parser("lifetime", help="observation hours a Delta-V budget buys"))
+    p = axis_opt(common(asub.add_parser("lifetime", help="observation hours a Delta-V budget buys")), many=False)
     p.add_argument("--budget-m-s", type=float, default=100.0, metavar="B", help="Delta-V budget, m/s")
     p.add_argument("--window-h", type=float, metavar="H")
     return pa
@@ -93,6 +99,13 @@ def _setup(args):
     return s
 
 
+def _axes(args, s):
+    """{label: unit vector}: the --axis values, or the seven named axes."""
+    if not getattr(args, "axis", None):
+        return an.named_axes(s.leader0, s.mu)
+    return dict(an.resolve_axis(s, spec) for spec in args.axis)
+
+
 def _plt():
     import matplotlib
     matplotlib.use("Agg")
@@ -109,8 +122,8 @@ def _save(fig, path):
 def cmd_accel(args):
     s = _setup(args)
     t = s.grid()
+    axes = _axes(args, s)
     U = an.acceleration_matrix(s, t)
-    axes = an.named_axes(s.leader0, s.mu)
     acc = {n: an.accel_norm(U, an.r_ref_km(a, s.focal_m)) * an.KM_S2_TO_M_S2 for n, a in axes.items()}
     out = Path(args.out)
     cols = ["t_s"] + [f"accel_{n}_m_s2" for n in axes]
@@ -212,7 +225,7 @@ def cmd_pointing(args):
 
 def cmd_window(args):
     s = _setup(args)
-    w = an.windows(s, args.windows_h)
+    w = an.windows(s, args.windows_h, _axes(args, s))
     out = Path(args.out)
     rows = [{"axis": n, "window_h": h, "dv_per_hour_mm_s": v[k]} for n, v in w.items()
             for k, h in enumerate(args.windows_h)]
@@ -293,7 +306,8 @@ def cmd_lifetime(args):
     s = _setup(args)
     if not np.isfinite(args.budget_m_s) or args.budget_m_s <= 0:
         raise RunError(f"--budget-m-s must be a positive number, got {args.budget_m_s}")
-    res = an.lifetime(s, args.budget_m_s)
+    axis = args.axis or "normal"
+    res = an.lifetime(s, args.budget_m_s, axis)
     out = Path(args.out)
     atomic_write_text(out / "lifetime.json", json.dumps(res, indent=2) + "\n")
     # The same for a range of window lengths: which window buys the most hours.
@@ -301,7 +315,7 @@ def cmd_lifetime(args):
     for h in sorted({0.5, 1.0, 1.5, 2.0, 3.0, 4.0, s.window_h}):
         sh = an.Setup(**{**s.__dict__, "window_h": h})
         try:
-            r = res if h == s.window_h else an.lifetime(sh, args.budget_m_s)
+            r = res if h == s.window_h else an.lifetime(sh, args.budget_m_s, axis)
         except ValueError:
             continue
         rows.append({"window_h": h, "keeping_dv_per_window_mm_s": r["keeping_dv_per_window_mm_s"],
@@ -318,13 +332,13 @@ def cmd_lifetime(args):
     ax.axhline(res["paper"]["hours"], color="k", ls="--", lw=0.8, label="paper: 100 mm/s per hour assumed")
     ax.set_xlabel("observation window per orbit (h)")
     ax.set_ylabel(f"observation hours on {args.budget_m_s:g} m/s")
-    ax.set_title(f"{s.case_id}: mission lifetime, orbit-normal axis, focal {s.focal_m:g} m", fontsize=9)
+    ax.set_title(f"{s.case_id}: mission lifetime, axis {res['axis']}, focal {s.focal_m:g} m", fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     f = _save(fig, out / "lifetime.png")
     rc = res["reconfiguration"]
-    print(f"lifetime: {args.budget_m_s:g} m/s, orbit-normal axis, focal {s.focal_m:g} m, "
+    print(f"lifetime: {args.budget_m_s:g} m/s, axis {res['axis']}, focal {s.focal_m:g} m, "
           f"one {s.window_h:g} h window per orbit at apogee")
     print(f"  keeping {res['keeping_dv_per_window_mm_s']:.3f} mm/s per window; reconfiguration "
           f"{res['reconfiguration_dv_per_orbit_mm_s']:.3f} mm/s per orbit (dv1 {rc['dv1_mm_s']:.3f} after "

@@ -121,6 +121,9 @@ def _cmd_cases(args):
               f"{c.elements['sma_km']:9.1f}  {c.elements['ecc']:6.4f}  "
               f"{float(c.elements['inc_deg']):7.2f}  {c.orbits:6g}  {c.max_error_percent:6g}")
     print(f"{len(cases)} cases in {len({c.source_file for c in cases})} files")
+    for a in load_registry(args.cases, analysis=True):
+        print(f"analysis family {a.family} (orbit {a.orbit}, {a.orbits:g} orbits, focal "
+              f"{a.analysis['focal_m']:g} m): `vtxo-validate analyze ... --family {a.family}`")
     return EXIT_OK
 
 
