@@ -245,3 +245,15 @@ def test_custom_axes_by_right_ascension_and_declination(tmp_path, capsys, paper)
     capsys.readouterr()
     assert main(["analyze", "window", "--axis", "12,95", "--out", str(out)]) == 2
     assert "declination must be within [-90, 90]" in capsys.readouterr().err
+
+
+def test_sky_minimum_is_the_orbit_normal_on_an_inclined_orbit():
+    """Not only on the equatorial GTO: on the skewed GTO (28.5 deg, every
+    angle nonzero, non-diagonal gains) the cheapest direction of a 5-deg sky
+    grid lies within one grid step of the orbit normal or its antipode."""
+    s = _skewed()
+    p = an.pointing(s, 5.0)
+    k = int(np.argmin(p["dv_per_hour_mm_s"]))
+    d = an.radec_axis(p["ra_deg"][k], p["dec_deg"][k])
+    W = an.named_axes(s.leader0, MU)["normal"]
+    assert np.degrees(np.arccos(min(1.0, abs(d @ W)))) < 5.0 * np.sqrt(2)
