@@ -83,16 +83,20 @@ def test_quasi_static_cross_check(paper):
 
 @pytest.mark.parametrize("focal_m", [100.0, 1000.0])
 def test_delta_v_on_truth_matches_the_linear_model(paper, focal_m):
-    """Issue: within 1 % over a one-hour window at apogee. Measured: 1e-8 to
-    1e-6. The bound 1e-4 holds the gravity nonlinearity, (rho/r)^2 ~ 6e-10
-    at 1 km from 42,000 km for the normal axis and rho/r ~ 2e-5 for in-plane
-    axes, plus the truth's tolerance (1e-12 km on a PD error of 1e-6 R)."""
+    """Issue: within 1 % over a one-hour window at apogee. Measured (normal,
+    apse, a skew axis): 5e-9, 3.6e-6, 1.1e-6 at 100 m; 1.3e-9, 3.6e-5,
+    1.1e-5 at 1 km. The difference is the gravity nonlinearity the linear
+    model leaves out: first order in rho/r (2.4e-5 at 1 km from 42,000 km)
+    for axes with a radial component, second order for the orbit normal.
+    The bound 1e-4 holds it with room to spare."""
     ta = paper.apogee_time()
     R = np.array([an.r_ref_km(a, focal_m) for a in
                   ([0, 0, 1.0], [1.0, 0, 0], an.radec_axis(50.0, 35.0))])
     lin = an.linear_window_dv(paper, R, ta - 1800.0, ta + 1800.0)
     tru = an.truth_window_dv(paper, R, ta - 1800.0, ta + 1800.0)
     rel = np.abs(tru - lin) / lin
+    # The measured difference, shown by `pytest -rP` (and in a failure).
+    print(f"focal {focal_m:g} m: linear Delta-V {lin * 1e6} mm/s, truth vs linear {rel}")
     assert rel.max() < 1e-4, f"truth vs linear Delta-V: {rel} (linear {lin * 1e6} mm/s)"
 
 
@@ -115,6 +119,7 @@ def test_reconfiguration_hits_the_formation_on_truth(paper):
     for f in (100.0, 1000.0):
         s = an.Setup(**{**paper.__dict__, "focal_m": f})
         out[f] = an.lifetime(s, 100.0)["reconfiguration"]
+    print("truth arrival miss (m):", {f: out[f]["truth_arrival_miss_m"] for f in out})
     assert out[1000.0]["truth_arrival_miss_m"] < 1e-3 * 1000.0
     ratio = out[1000.0]["truth_arrival_miss_m"] / out[100.0]["truth_arrival_miss_m"]
     assert 80 < ratio < 120, ratio
