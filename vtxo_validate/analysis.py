@@ -352,6 +352,8 @@ def lifetime(setup, budget_m_s, axis="normal"):
     t1, t2 = ta + H / 2, ta + setup.period_s - H / 2
     setup.check_window(ta - H / 2, t2)
     keep = float(linear_window_dv(setup, R[None], ta - H / 2, t1)[0])
+    # For comparison: holding the formation between the windows too.
+    hold = float(linear_window_dv(setup, R[None], t1, t2)[0])
     d1 = controlled_state(setup, R, [t1])[0]
     x1 = np.concatenate([R + d1[:3], d1[3:]])
     target = np.concatenate([R, np.zeros(3)])
@@ -369,6 +371,7 @@ def lifetime(setup, budget_m_s, axis="normal"):
         "keeping_dv_per_window_mm_s": keep_mm,
         "keeping_dv_per_hour_mm_s": keep_mm / setup.window_h,
         "reconfiguration_dv_per_orbit_mm_s": rec_mm,
+        "holding_between_windows_dv_mm_s": hold * KM_S_TO_MM_S,
         "reconfiguration": {
             "coast_after_window_s": rec["coast_s"], "burn1_time_s": rec["burn_time_s"],
             "transfer_s": rec["transfer_s"], "burn2_time_s": t2,

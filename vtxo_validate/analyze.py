@@ -344,6 +344,8 @@ def cmd_lifetime(args):
           f"{res['reconfiguration_dv_per_orbit_mm_s']:.3f} mm/s per orbit (dv1 {rc['dv1_mm_s']:.3f} after "
           f"{rc['coast_after_window_s']:.0f} s of coast, dv2 {rc['dv2_mm_s']:.3f} at the next window; on truth "
           f"the plan arrives {rc['truth_arrival_miss_m'] * 1000:.2f} mm off)")
+    print(f"  (holding the formation between windows instead would cost "
+          f"{res['holding_between_windows_dv_mm_s']:.1f} mm/s per orbit)")
     print(f"  {res['hours_without_reconfiguration']:,.0f} h without reconfiguration, "
           f"{res['hours_with_reconfiguration']:,.0f} h with it (paper: about {res['paper']['hours']:,.0f} h "
           f"assuming 100 mm/s per hour)")
