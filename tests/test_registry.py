@@ -37,6 +37,10 @@ def test_template_is_valid(tmp_path):
     ("orbits = 4\n", "", "run.orbits", "add `orbits"),
     ("max_error_percent = 2.5", "max_error_percent = -1.0", "max_error_percent", "positive"),
     ('separation_km = [0.1, 0.0, 0.0]', 'separation_km = [0.1, 0.0]', "separation_km", "[x, y, z]"),
+    ("[run]", '[truth]\nperturbations = ["j3"]\n[run]', "truth.perturbations", "['j2']"),
+    ("[run]", '[truth]\nperturbation = ["j2"]\n[run]', "truth.perturbation", "did you mean `perturbations`?"),
+    ("max_error_percent = 2.5", "max_error_percent = 2.5\n[[gate.at]]\nt_s = 1e9\nmax_error_percent = 1.0",
+     "gate.at[0]", "within run.orbits"),
 ])
 def test_each_bad_input_names_file_key_and_fix(tmp_path, old, new, key, fix):
     assert old in TEMPLATE
@@ -96,3 +100,10 @@ def test_shipped_registry_is_valid_and_complete():
         assert sum(c.family == fam for c in cases) >= 7
     for c in cases:
         assert c.orbits == 4 and math.isfinite(c.max_error_percent)
+
+
+def test_j2_perturbation_is_recorded_in_the_case(tmp_path):
+    _write(tmp_path, "a.toml", TEMPLATE.replace("[run]", '[truth]\nperturbations = ["j2"]\n[run]'))
+    (c,) = load_registry(tmp_path)
+    assert c.perturbations == ("j2",)
+    assert c.to_json()["truth"] == {"force_model": "point-mass Earth + J2", "perturbations": ["j2"]}

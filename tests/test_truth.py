@@ -77,3 +77,75 @@ def test_cancellation_safe_at_one_metre():
     _, krho = _exact(l0, f0, t, MU)
     # 1 um at a 1 m offset; a naive difference of two absolute states loses ~1e-9 km to round-off.
     assert np.linalg.norm(rho[0, :, :3] - krho[0, :, :3], axis=1).max() < 1e-9
+
+
+def _j2_potential(r, mu):
+    """The J2 part of the potential energy per unit mass, from its definition
+    U = -(mu / r) [1 - J2 (R_e / r)^2 P2(z / r)] (Vallado, eq. 8-19):
+    U_J2 = (mu / r) J2 (R_e / r)^2 P2(z / r), independent of the acceleration
+    formula in truth.propagate."""
+    from truth.constants import J2_EARTH_EGM2008 as J2, R_EARTH_EGM2008_km as RE
+    rn = np.linalg.norm(r)
+    s = r[2] / rn
+    return mu / rn * J2 * (RE / rn) ** 2 * 0.5 * (3 * s * s - 1)
+
+
+def test_j2_acceleration_is_the_gradient_of_the_j2_potential():
+    from truth.constants import J2_EARTH_EGM2008 as J2, R_EARTH_EGM2008_km as RE
+    from truth.propagate import j2_acceleration
+    r = np.array([5000.0, -3000.0, 4000.0])
+    a = j2_acceleration(r[:, None], np.array([MU]), np.array([J2 * RE ** 2]))[:, 0]
+    h = 1e-2  # km; central differences, Richardson-extrapolated: error ~h^4
+    def grad(h):
+        return np.array([(_j2_potential(r + h * e, MU) - _j2_potential(r - h * e, MU)) / (2 * h)
+                         for e in np.eye(3)])
+    g = (4 * grad(h / 2) - grad(h)) / 3
+    # a = -grad U_J2. 1e-9 relative is far above the extrapolated difference
+    # error and far below any wrong term.
+    assert np.abs(a + g).max() < 1e-9 * np.abs(a).max()
+
+
+def test_j2_truth_against_scipy_on_absolute_states():
+    """J2 has no exact solution, so the oracle is SciPy's DOP853 on the two
+    spacecraft's absolute states (12 components, tolerance 1e-13), a separate
+    implementation and formulation. 1 mm over four orbits of an inclined,
+    eccentric orbit with a skew offset: SciPy's own error on 40,000 km radii
+    at rtol 1e-13 is ~1e-8 km; the difference measured is 8.5e-9 km."""
+    from scipy.integrate import solve_ivp
+
+    from truth.constants import J2_EARTH_EGM2008 as J2, R_EARTH_EGM2008_km as RE
+    l0 = leader_state(*ORBITS["skewed-gto"])
+    f0 = l0 + np.array([0.3, -0.2, 0.25, 1e-6, 2e-6, -1e-6])
+    t = grid(l0)
+
+    def acc(r):
+        rn = np.linalg.norm(r)
+        z2 = (r[2] / rn) ** 2
+        k = -1.5 * J2 * RE ** 2 * MU / rn ** 5
+        return -MU * r / rn ** 3 + k * np.array([r[0] * (1 - 5 * z2), r[1] * (1 - 5 * z2), r[2] * (3 - 5 * z2)])
+
+    ref = solve_ivp(lambda tt, y: np.concatenate([y[3:6], acc(y[:3]), y[9:12], acc(y[6:9])]),
+                    (0, t[-1]), np.concatenate([l0, f0]), method="DOP853", rtol=1e-13, atol=1e-10,
+                    t_eval=t)
+    rho_ref = (ref.y[6:9] - ref.y[0:3]).T
+    _, rho, _ = truth.propagate(l0[None], f0[None], t[None], MU, j2=True)
+    assert np.linalg.norm(rho[0, :, :3] - rho_ref, axis=1).max() < 1e-6
+    # And J2 does act: the pair ends far from its point-mass motion.
+    _, rho_pm, _ = truth.propagate(l0[None], f0[None], t[None], MU)
+    assert np.linalg.norm(rho_pm[0, -1, :3] - rho[0, -1, :3]) > 1.0
+
+
+def test_j2_truth_conserves_energy_and_polar_angular_momentum():
+    """J2 is axisymmetric and static: v^2/2 - mu/r + U_J2 and h_z are
+    constant along each orbit. 1e-11 relative: the integrator's tolerance
+    (rtol 1e-13) accumulated over four orbits."""
+    l0 = leader_state(*ORBITS["molniya"])
+    f0 = l0 + np.array([0.4, 0.3, -0.5, 0, 0, 0])
+    t = grid(l0)[::10]
+    lt, rho, _ = truth.propagate(l0[None], f0[None], t[None], MU, j2=True)
+    for x in (lt[0], lt[0] + rho[0]):
+        E = np.array([0.5 * v @ v - MU / np.linalg.norm(r) + _j2_potential(r, MU)
+                      for r, v in zip(x[:, :3], x[:, 3:])])
+        hz = x[:, 0] * x[:, 4] - x[:, 1] * x[:, 3]
+        assert np.ptp(E) < 1e-11 * abs(E[0])
+        assert np.ptp(hz) < 1e-11 * abs(hz[0])

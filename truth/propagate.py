@@ -60,10 +60,27 @@ def pd_thrust(y, ctl):
     return -(np.einsum("ijn,jn->in", kd, y[9:12]) + np.einsum("ijn,jn->in", kp, e))
 
 
-def encke_rhs(y, mu, ctl=None):
+def j2_acceleration(r, mu, j2re2):
+    """Acceleration of the Earth's J2 term, component-major: r (3, n) km,
+    mu (n,), j2re2 = J2 * R_e^2 (n,) km^2; z is the Earth's polar axis.
+
+    a = -(3/2) J2 mu R_e^2 / r^5 [x (1 - 5 z^2/r^2), y (1 - 5 z^2/r^2), z (3 - 5 z^2/r^2)]
+    (Vallado, eq. 8-30), the gradient of the J2 part of the geopotential.
+    """
+    x, y, z = r
+    r2 = x * x + y * y + z * z
+    k = -1.5 * j2re2 * mu / (r2 * r2 * np.sqrt(r2))
+    s = 5.0 * z * z / r2
+    return np.stack([k * x * (1.0 - s), k * y * (1.0 - s), k * z * (3.0 - s)])
+
+
+def encke_rhs(y, mu, ctl=None, j2re2=None):
     """Time derivative of the pair state, component-major: y is (12, n) with
     rows [r (3), v (3), rho (3), rho_dot (3)]; mu is (n,). With ``ctl`` the
-    follower also feels the PD thrust of :func:`pd_thrust`."""
+    follower also feels the PD thrust of :func:`pd_thrust`; with ``j2re2``
+    (n,) both spacecraft feel the Earth's J2. The relative J2 term is a plain
+    difference a_J2(r + rho) - a_J2(r): |a_J2| <= 1.3e-5 km/s^2, so its
+    round-off is 3e-21 km/s^2, 1e-11 of the differential J2 at 100 m."""
     x, yy, z = y[0], y[1], y[2]
     px, py, pz = y[6], y[7], y[8]
     r2 = x * x + yy * yy + z * z
@@ -80,6 +97,10 @@ def encke_rhs(y, mu, ctl=None):
     out[9:12] = kf * y[0:3] - ks * y[6:9]
     if ctl is not None:
         out[9:12] += pd_thrust(y, ctl)
+    if j2re2 is not None:
+        a_l = j2_acceleration(y[0:3], mu, j2re2)
+        out[3:6] += a_l
+        out[9:12] += j2_acceleration(y[0:3] + y[6:9], mu, j2re2) - a_l
     return out
 
 
@@ -89,7 +110,7 @@ def _combine(coef, K, s, n):
 
 
 def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
-              atol_leader_km=ATOL_LEADER_KM, atol_rho_km=ATOL_RHO_KM, control=None):
+              atol_leader_km=ATOL_LEADER_KM, atol_rho_km=ATOL_RHO_KM, control=None, j2=None):
     """Propagate a batch of leader/follower pairs under point-mass gravity.
 
     Parameters
@@ -106,6 +127,9 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
         u = -Kd rho_dot - Kp (rho - R_ref) (see :func:`pd_thrust`). Steps
         are capped at 2 / |fastest PD pole| (2 s for Kp = Kd = I): fine for
         hours, slow for many orbits.
+    j2 : optional bool or (N,) bools
+        Add the Earth's J2 (EGM2008) to both spacecraft, for the cases where
+        it is true.
 
     Returns
     -------
@@ -153,11 +177,21 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
         ctl_all = None
         h_max = np.full(N, np.inf)
 
+    if j2 is not None and np.any(j2):
+        from .constants import J2_EARTH_EGM2008, R_EARTH_EGM2008_km
+        j2_all = np.where(np.broadcast_to(np.asarray(j2, dtype=bool), (N,)),
+                          J2_EARTH_EGM2008 * R_EARTH_EGM2008_km ** 2, 0.0)
+    else:
+        j2_all = None
+
     def ctl_of(idx):
         return None if ctl_all is None else tuple(a[..., idx] for a in ctl_all)
 
+    def j2_of(idx):
+        return None if j2_all is None else j2_all[idx]
+
     t = np.zeros(N)
-    f = encke_rhs(y, mu_all, ctl_all)
+    f = encke_rhs(y, mu_all, ctl_all, j2_all)
     # First step: a fraction of the local orbital time scale sqrt(r^3/mu);
     # the controller corrects it within a step or two.
     h = 0.01 * np.sqrt(np.sum(y[0:3] ** 2, axis=0) ** 1.5 / mu_all)
@@ -171,14 +205,14 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
         if active.size == 0:
             break
         n = active.size
-        ya, ta, mua, ctla = y[:, active], t[active], mu_all[active], ctl_of(active)
+        ya, ta, mua, ctla, j2a = y[:, active], t[active], mu_all[active], ctl_of(active), j2_of(active)
         ha = np.minimum(np.minimum(h[active], h_max[active]), t_end[active] - ta)
         K = np.empty((_dop.N_STAGES_EXTENDED, 12, n))
         K[0] = f[:, active]
         for s in range(1, _NS):
-            K[s] = encke_rhs(ya + _combine(_A[s], K, s, n) * ha, mua, ctla)
+            K[s] = encke_rhs(ya + _combine(_A[s], K, s, n) * ha, mua, ctla, j2a)
         y_new = ya + _combine(_B, K, _NS, n) * ha
-        K[_NS] = encke_rhs(y_new, mua, ctla)
+        K[_NS] = encke_rhs(y_new, mua, ctla, j2a)
         nfev += _NS
         scale = atol + np.maximum(np.abs(ya), np.abs(y_new)) * rtol
         err5 = _combine(_E5, K, _NS + 1, n) / scale
@@ -216,7 +250,8 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
             yo, hh = ya[:, sel[hs]], h_acc[hs]
             for s_, a in enumerate(_A_EXTRA, start=_NS + 1):  # autonomous: no stage times
                 Kd[s_] = encke_rhs(yo + _combine(a, Kd, s_, m) * hh, mua[sel[hs]],
-                                   None if ctla is None else tuple(c[..., sel[hs]] for c in ctla))
+                                   None if ctla is None else tuple(c[..., sel[hs]] for c in ctla),
+                                   None if j2a is None else j2a[sel[hs]])
             nfev += 3
             dlt = y_new[:, sel[hs]] - yo
             F = np.empty((_dop.INTERPOLATOR_POWER, 12, m))

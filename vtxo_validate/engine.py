@@ -39,7 +39,9 @@ def run_batch(cases):
     # A case with gains closes the same PD loop on the truth (R_ref = the
     # initial separation), so the two sides fly the same controlled formation.
     control = (kp, kd, sep0) if (kp.any() or kd.any()) else None
-    leader_t, rho_t, _ = truth.propagate(leader0, follower0, t, mu, n_eval=n, control=control)
+    j2 = np.array(["j2" in c.perturbations for c in cases])
+    leader_t, rho_t, _ = truth.propagate(leader0, follower0, t, mu, n_eval=n, control=control,
+                                         j2=j2 if j2.any() else None)
     # Free drift: R_ref is the initial separation and delta(0) = [0, relv].
     delta0 = np.concatenate([np.zeros_like(sep0), relv], axis=1)
     delta = propagate_linear(leader0, sep0, delta0, t, mu, n_eval=n,

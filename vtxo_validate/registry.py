@@ -20,14 +20,18 @@ import numpy as np
 from .constants import MU_EARTH_km3_s2, R_EARTH_EQ_km
 from .orbit import elements_to_state, period_s
 
-_TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit", "sweep", "analysis"}
+_TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit", "sweep", "analysis",
+             "truth"}
 _SECTION_KEYS = {
     "formation": {"separation_km", "relative_velocity_km_s"},
     "control": {"kp_s2", "kd_s"},
     "run": {"orbits", "sample_step_s", "mu_km3_s2"},
     "gate": {"max_error_percent", "final_error_percent", "at", "baseline_tolerance_percent"},
     "analysis": {"focal_m", "window_h", "sample_step_s", "apogee", "search_h"},
+    "truth": {"perturbations"},
 }
+#: Perturbations the truth can add to the point-mass Earth.
+PERTURBATIONS = ("j2",)
 #: [analysis] defaults: the paper's 1 km focal length, a 1 h window at the
 #: second apogee, 10 s samples, best window centre searched within +-3 h.
 ANALYSIS_DEFAULTS = {"focal_m": 1000.0, "window_h": 1.0, "sample_step_s": 10.0, "apogee": 2,
@@ -105,6 +109,7 @@ class Case:
     baseline_tolerance_percent: float | None = None  # for `compare --baseline`
     sweep: tuple = ()                            # ((key, value), ...) that made this case
     analysis: dict | None = None                 # [analysis] settings: an analysis family
+    perturbations: tuple = ()                    # [truth] perturbations, e.g. ("j2",)
 
     def time_grid(self):
         """Samples from t = 0 every sample_step_s, plus the final instant."""
@@ -125,6 +130,8 @@ class Case:
         d["sweep"] = {k: v for k, v in d["sweep"]}
         if d["analysis"] is None:
             d.pop("analysis")
+        d["truth"] = {"force_model": "point-mass Earth" + "".join(f" + {p.upper()}" for p in d["perturbations"]),
+                      "perturbations": list(d.pop("perturbations"))}
         for k in ("leader_state0_km_kms", "follower_state0_km_kms", "separation_km",
                   "relative_velocity_km_s"):
             d[k] = list(d[k])
@@ -377,6 +384,13 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
         family = None
     desc = doc.get("description", "")
     analysis = _analysis_settings(chk, doc)
+    perturbations = ()
+    pert = doc.get("truth", {}).get("perturbations", []) if isinstance(doc.get("truth", {}), dict) else []
+    if not isinstance(pert, list) or any(p not in PERTURBATIONS for p in pert):
+        chk.bad("truth.perturbations", f"{pert!r} is not a list of known perturbations",
+                f"give a list drawn from {list(PERTURBATIONS)}, e.g. `perturbations = [\"j2\"]`")
+    else:
+        perturbations = tuple(dict.fromkeys(pert))
     form = doc.get("formation", {})
     if "formation" not in doc and analysis is None:
         chk.bad("formation", "missing", "add a [formation] table with separation_km = [x, y, z]")
@@ -508,7 +522,8 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             separation_km=sep, relative_velocity_km_s=relv, orbits=orbits, period_s=per,
             duration_s=duration, sample_step_s=step, kp_s2=kp, kd_s=kd,
             max_error_percent=case_thr, final_error_percent=final_thr, error_at=tuple(error_at),
-            baseline_tolerance_percent=base_tol, sweep=tuple(given), analysis=analysis))
+            baseline_tolerance_percent=base_tol, sweep=tuple(given), analysis=analysis,
+            perturbations=perturbations))
     return cases, chk.problems
 
 
