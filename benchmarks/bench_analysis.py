@@ -17,9 +17,9 @@ import argparse
 import time
 
 import numpy as np
+from _timing import best_of
 from scipy.integrate import solve_ivp
 
-from _timing import best_of
 from vtxo_validate import analysis as an
 from vtxo_validate.linear import gravity_gradient, propagate_linear
 from vtxo_validate.orbit import kepler_states

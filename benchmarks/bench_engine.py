@@ -13,18 +13,18 @@ Usage: python3 benchmarks/bench_engine.py [--n 200] [--naive 4] [--seed 1] [--re
 """
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
+from _timing import best_of
 from scipy.integrate import solve_ivp
 
 import truth
-from _timing import best_of
 from vtxo_validate.engine import padded_grids, run_batch
 from vtxo_validate.linear import gravity_gradient, propagate_linear
 from vtxo_validate.orbit import kepler_states
 from vtxo_validate.registry import load_registry
-import dataclasses
 
 
 def generated_cases(n, seed):

@@ -8,7 +8,6 @@ from vtxo_validate.engine import run_cases
 from vtxo_validate.registry import load_registry
 
 
-
 @pytest.fixture(scope="module")
 def paper_results():
     cases = [c for c in load_registry() if c.case_id in ("drift-100m-gto", "drift-1000m-gto")]

@@ -5,7 +5,7 @@ import math
 import pytest
 
 from vtxo_validate.cli import main
-from vtxo_validate.registry import RegistryError, TEMPLATE, load_registry, select
+from vtxo_validate.registry import TEMPLATE, RegistryError, load_registry, select
 
 
 def _write(d, name, text):

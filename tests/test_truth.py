@@ -84,14 +84,16 @@ def _j2_potential(r, mu):
     U = -(mu / r) [1 - J2 (R_e / r)^2 P2(z / r)] (Vallado, eq. 8-19):
     U_J2 = (mu / r) J2 (R_e / r)^2 P2(z / r), independent of the acceleration
     formula in truth.propagate."""
-    from truth.constants import J2_EARTH_EGM2008 as J2, R_EARTH_EGM2008_km as RE
+    from truth.constants import J2_EARTH_EGM2008 as J2
+    from truth.constants import R_EARTH_EGM2008_km as RE
     rn = np.linalg.norm(r)
     s = r[2] / rn
     return mu / rn * J2 * (RE / rn) ** 2 * 0.5 * (3 * s * s - 1)
 
 
 def test_j2_acceleration_is_the_gradient_of_the_j2_potential():
-    from truth.constants import J2_EARTH_EGM2008 as J2, R_EARTH_EGM2008_km as RE
+    from truth.constants import J2_EARTH_EGM2008 as J2
+    from truth.constants import R_EARTH_EGM2008_km as RE
     from truth.propagate import j2_acceleration
     r = np.array([5000.0, -3000.0, 4000.0])
     a = j2_acceleration(r[:, None], np.array([MU]), np.array([J2 * RE ** 2]))[:, 0]
@@ -113,7 +115,8 @@ def test_j2_truth_against_scipy_on_absolute_states():
     at rtol 1e-13 is ~1e-8 km; the difference measured is 8.5e-9 km."""
     from scipy.integrate import solve_ivp
 
-    from truth.constants import J2_EARTH_EGM2008 as J2, R_EARTH_EGM2008_km as RE
+    from truth.constants import J2_EARTH_EGM2008 as J2
+    from truth.constants import R_EARTH_EGM2008_km as RE
     l0 = leader_state(*ORBITS["skewed-gto"])
     f0 = l0 + np.array([0.3, -0.2, 0.25, 1e-6, 2e-6, -1e-6])
     t = grid(l0)

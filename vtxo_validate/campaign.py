@@ -32,8 +32,15 @@ import time
 from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 
-from .results import (CHECK_COLUMNS, SUMMARY_COLUMNS, atomic_write_text, check_rows,
-                      summary_row, write_case, write_csv)
+from .results import (
+    CHECK_COLUMNS,
+    SUMMARY_COLUMNS,
+    atomic_write_text,
+    check_rows,
+    summary_row,
+    write_case,
+    write_csv,
+)
 
 #: Cases per batch. 100 runs at 8.4 ms/case against 7.7 at 200 (this 2-core
 #: machine) and gives finer resume points and load balance.

@@ -178,8 +178,8 @@ def _cmd_run(args):
 
 def main(argv=None):
     args = _parser().parse_args(argv)
-    from .registry import RegistryError
     from .gate import RunError
+    from .registry import RegistryError
     commands = {"cases": _cmd_cases, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare,
                 "report": _cmd_report, "analyze": _cmd_analyze}
     try:

@@ -46,7 +46,6 @@ import numpy as np
 
 from .orbit import kepler_tangent
 
-
 _S15 = np.sqrt(15.0)
 #: Gauss-Legendre s = 3 Butcher tableau (Hairer-Norsett-Wanner, Table 7.4).
 GL3_A = np.array([
@@ -216,10 +215,10 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
         j1 = min(L, j0 + chunk)
         J, P, q, U, Hb = _stage_matrices(consts, mu, kp, kd, R_ref, (A, B, C), E_nodes[:, j0:j1],
                                          Hs[:, j0:j1], has_kd)
-        l = j1 - j0
+        nl = j1 - j0
         rho_c = np.abs(J).sum(axis=-1).max(axis=(0, 2))  # contraction bound per step
         x = np.concatenate([xp, xv], axis=1)[..., None]  # (N, 6, 1)
-        for jj in range(l):
+        for jj in range(nl):
             rhs = P[:, jj] @ x + q[:, jj]
             if rho_c[jj] < 0.1:
                 m = int(np.ceil(np.log(1e-17) / np.log(max(rho_c[jj], 1e-300)))) - 1
@@ -274,14 +273,14 @@ def _stage_matrices(consts, mu, kp, kd, R_ref, tableau, E0, Hc, has_kd):
     Steps start at eccentric-anomaly offsets E0 (N, l) with sizes Hc (N, l).
     With stage accelerations Ka (9 = 3 stages x 3 axes), each step solves
     Ka = P [xp; xv] + q + J Ka and advances x by U Ka (+ Hb xv on the
-    position). Returns J (N, l, 9, 9), P (N, l, 9, 6), q (N, l, 9, 1),
-    U (N, l, 6, 9), Hb (N, l).
+    position). Returns J (N, nl, 9, 9), P (N, nl, 9, 6), q (N, nl, 9, 1),
+    U (N, nl, 6, 9), Hb (N, l).
     """
     A, B, C = tableau
-    N, l = Hc.shape
-    E_st = E0[..., None] + Hc[..., None] * C  # (N, l, 3)
+    N, nl = Hc.shape
+    E_st = E0[..., None] + Hc[..., None] * C  # (N, nl, 3)
     pos_s, _, tau = _leader_at_dE(consts, E_st)
-    Gs = gravity_gradient(pos_s, mu[:, None, None])  # (N, l, 3, 3, 3)
+    Gs = gravity_gradient(pos_s, mu[:, None, None])  # (N, nl, 3, 3, 3)
     Gi = Gs - kp[:, None, None]
     tG = tau[..., None, None] * Gi
     At = np.einsum("ij,nlj,jk->nlik", A, tau, A)  # A diag(tau) A
@@ -292,18 +291,18 @@ def _stage_matrices(consts, mu, kp, kd, R_ref, tableau, E0, Hc, has_kd):
     if has_kd:
         J = J - (Hc[..., None, None, None, None] * (tau[..., None] * A)[:, :, :, None, :, None]
                  * kd[:, None, None, :, None, :])
-    J = J.reshape(N, l, 9, 9)
-    P = np.empty((N, l, 3, 3, 6))
+    J = J.reshape(N, nl, 9, 9)
+    P = np.empty((N, nl, 3, 3, 6))
     P[..., 0:3] = tG
     P[..., 3:6] = (Hc[..., None] * ct)[..., None, None] * tG
     if has_kd:
         P[..., 3:6] -= tau[..., None, None] * kd[:, None, None]
-    P = P.reshape(N, l, 9, 6)
-    q = (tau[..., None] * np.einsum("nlsab,nb->nlsa", Gs, R_ref)).reshape(N, l, 9, 1)
-    U = np.empty((N, l, 6, 3, 3))
+    P = P.reshape(N, nl, 9, 6)
+    q = (tau[..., None] * np.einsum("nlsab,nb->nlsa", Gs, R_ref)).reshape(N, nl, 9, 1)
+    U = np.empty((N, nl, 6, 3, 3))
     U[:, :, 0:3] = (Hc[..., None] ** 2 * bta)[..., None, :, None] * np.eye(3)[:, None, :]
     U[:, :, 3:6] = (Hc[..., None] * B)[..., None, :, None] * np.eye(3)[:, None, :]
-    U = U.reshape(N, l, 6, 9)
+    U = U.reshape(N, nl, 6, 9)
     Hb = Hc * btau
     return J, P, q, U, Hb
 

@@ -20,14 +20,14 @@ def elements_to_state(sma_km, ecc, inc, raan, aop, ta, mu):
 
     (Vallado, Algorithm 10, COE2RV).
     """
-    a, e, i, O, w, nu = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in
+    a, e, i, Om, w, nu = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in
                                               (sma_km, ecc, inc, raan, aop, ta)))
     p = a * (1.0 - e * e)
     r = p / (1.0 + e * np.cos(nu))
     sq = np.sqrt(mu / p)
     r_pf = np.stack([r * np.cos(nu), r * np.sin(nu), np.zeros_like(r)], axis=-1)
     v_pf = np.stack([-sq * np.sin(nu), sq * (e + np.cos(nu)), np.zeros_like(r)], axis=-1)
-    cO, sO, ci, si, cw, sw = np.cos(O), np.sin(O), np.cos(i), np.sin(i), np.cos(w), np.sin(w)
+    cO, sO, ci, si, cw, sw = np.cos(Om), np.sin(Om), np.cos(i), np.sin(i), np.cos(w), np.sin(w)
     Q = np.stack([
         np.stack([cO * cw - sO * sw * ci, -cO * sw - sO * cw * ci, sO * si], axis=-1),
         np.stack([sO * cw + cO * sw * ci, -sO * sw + cO * cw * ci, -cO * si], axis=-1),
@@ -110,7 +110,7 @@ def _kepler(state0, t, mu, chi=None, newton=_MAX_NEWTON):
     tr = t - P * np.floor(np.real(t / P))  # whole periods removed: chi stays in [0, 2 pi sqrt(a))
     if chi is None:
         chi = _starter(r0, sig0, alpha, mu, tr)
-    for k in range(newton):
+    for _ in range(newton):
         psi = alpha * chi * chi
         c2, c3 = _stumpff(psi)
         chi2 = chi * chi

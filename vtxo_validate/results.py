@@ -117,7 +117,7 @@ def manifest(cases, started, finished, settings):
 
 
 def now_utc():
-    return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0)
+    return _dt.datetime.now(_dt.UTC).replace(microsecond=0)
 
 
 def summary_row(result):
