@@ -1,8 +1,9 @@
 """Independent truth propagator for the VTXO pair.
 
 Imports numpy and scipy only, never ``vtxo_validate``; keeps its own
-constants. ``propagate`` integrates both spacecraft; ``kepler_propagate`` is
-the exact two-body oracle the integrator is tested against.
+constants. ``propagate`` integrates both spacecraft (point-mass Earth, with
+J2 and the follower's PD thrust as options); ``kepler_propagate`` is the
+exact two-body oracle the integrator is tested against.
 """
 
 from .constants import GM_EARTH_IERS2010_km3_s2

@@ -1,4 +1,4 @@
-"""Nonlinear truth: both spacecraft under the full point-mass gravity field.
+"""Nonlinear truth: both spacecraft under the full (not linearized) gravity field.
 
 The pair is integrated as one 12-component system with shared steps: the
 LeaderSat's absolute state and the FollowerSat's state relative to it,
@@ -18,6 +18,11 @@ the Encke-type form of the difference of the two exact accelerations (Battin,
 sec. 8.3, eq. 8.60 and the f(q) of eq. 8.61). It is exact, not linearized: it
 only avoids subtracting two nearly equal accelerations, so the relative state
 keeps its full precision at 100 m as at 2,000 km.
+
+Options per case, added to both spacecraft: the Earth's J2 (``j2``, EGM2008;
+the relative term is a plain difference, see :func:`encke_rhs`) and the
+FollowerSat's PD thrust (``control``, :func:`pd_thrust`), which closes the
+formation-keeping loop on the truth.
 
 The integrator is Dormand and Prince's explicit Runge-Kutta 8(5,3) with its
 7th-order dense output (Hairer, Norsett and Wanner, *Solving Ordinary
