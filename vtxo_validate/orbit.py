@@ -7,6 +7,8 @@ Stumpff functions (Vallado, *Fundamentals of Astrodynamics and Applications*,
 oracle in ``truth.kepler`` so that one bug cannot hide in both.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 
 _MAX_NEWTON = 60  # universal-variable Newton converges in < 10 steps once the period is removed
@@ -86,56 +88,91 @@ def _starter(r0, sig0, alpha, mu, tr):
     return (E - E0) / np.sqrt(alpha)
 
 
-def _kepler(state0, t, mu, chi=None, newton=_MAX_NEWTON):
-    """f and g propagation in universal variables; real or complex state0.
+class _Orbit(NamedTuple):
+    """The universal-variable set-up of a batch of initial states, shaped to
+    broadcast against the sample times t (N, ...)."""
 
-    With ``chi`` given (the converged universal anomaly of the real problem),
-    ``newton`` steps refine it in the arithmetic of state0, which is how the
-    complex-step tangent gets the implicit derivative of Kepler's equation.
-    Returns (states (N, ..., 6), chi).
-    """
+    r0v: np.ndarray
+    v0v: np.ndarray
+    r0: np.ndarray
+    smu: np.ndarray
+    sig0: np.ndarray
+    alpha: np.ndarray
+    mu: np.ndarray
+    P: np.ndarray
+    k: np.ndarray     # whole periods removed from t
+    tr: np.ndarray    # t - k P: chi stays in [0, 2 pi sqrt(a))
+
+
+def _orbit(state0, t, mu, who="kepler_states"):
     N = state0.shape[0]
     extra = (1,) * (t.ndim - 1)
     mu = np.broadcast_to(np.asarray(mu, dtype=float), (N,)).reshape((N,) + extra)
     r0v = state0[:, 0:3].reshape((N,) + extra + (3,))
     v0v = state0[:, 3:6].reshape((N,) + extra + (3,))
     r0 = np.sqrt(np.sum(r0v * r0v, axis=-1))  # no conjugate: analytic for complex step
-    v0sq = np.sum(v0v * v0v, axis=-1)
     smu = np.sqrt(mu)
     sig0 = np.sum(r0v * v0v, axis=-1) / smu
-    alpha = 2.0 / r0 - v0sq / mu
+    alpha = 2.0 / r0 - np.sum(v0v * v0v, axis=-1) / mu
     if np.any(np.real(alpha) <= 0.0):
-        raise ValueError("kepler_states: the leader orbit is not elliptic")
+        raise ValueError(f"{who}: the leader orbit is not elliptic")
     P = 2.0 * np.pi / np.sqrt(mu * alpha ** 3)
-    tr = t - P * np.floor(np.real(t / P))  # whole periods removed: chi stays in [0, 2 pi sqrt(a))
+    k = np.floor(np.real(t / P))
+    return _Orbit(r0v, v0v, r0, smu, sig0, alpha, mu, P, k, t - P * k)
+
+
+def _solve_chi(o, chi=None, newton=_MAX_NEWTON):
+    """Universal anomaly at the times of ``o`` by Newton's method.
+
+    With ``chi`` given (the converged root of the real problem), ``newton``
+    steps refine it in the arithmetic of ``o``, which is how the complex-step
+    tangent gets the implicit derivative of Kepler's equation.
+    """
     if chi is None:
-        chi = _starter(r0, sig0, alpha, mu, tr)
+        chi = _starter(o.r0, o.sig0, o.alpha, o.mu, o.tr)
     for _ in range(newton):
-        psi = alpha * chi * chi
+        psi = o.alpha * chi * chi
         c2, c3 = _stumpff(psi)
         chi2 = chi * chi
-        r = chi2 * c2 + sig0 * chi * (1.0 - psi * c3) + r0 * (1.0 - psi * c2)
-        F = sig0 * chi2 * c2 + (1.0 - r0 * alpha) * chi2 * chi * c3 + r0 * chi - smu * tr
+        r = chi2 * c2 + o.sig0 * chi * (1.0 - psi * c3) + o.r0 * (1.0 - psi * c2)
+        F = o.sig0 * chi2 * c2 + (1.0 - o.r0 * o.alpha) * chi2 * chi * c3 + o.r0 * chi - o.smu * o.tr
         d = F / r
         chi = chi - d
         if newton == _MAX_NEWTON and np.all(np.abs(d) < 1e-13 * (1.0 + np.abs(chi))):
-            break
-    else:
-        if newton == _MAX_NEWTON:
-            raise RuntimeError(f"kepler_states: universal-variable Newton did not converge "
-                               f"in {_MAX_NEWTON} steps")
-    psi = alpha * chi * chi
-    c2, c3 = _stumpff(psi)
+            return chi
+    if newton == _MAX_NEWTON:
+        raise RuntimeError(f"kepler_states: universal-variable Newton did not converge in {_MAX_NEWTON} steps")
+    return chi
+
+
+def _fg(o, chi):
+    """psi, c2, c3, r and the Lagrange coefficients f, g, f_dot, g_dot at chi."""
     chi2 = chi * chi
-    r = chi2 * c2 + sig0 * chi * (1.0 - psi * c3) + r0 * (1.0 - psi * c2)
-    f = 1.0 - chi2 * c2 / r0
-    g = tr - chi2 * chi * c3 / smu
-    fd = smu / (r * r0) * chi * (psi * c3 - 1.0)
+    psi = o.alpha * chi2
+    c2, c3 = _stumpff(psi)
+    r = chi2 * c2 + o.sig0 * chi * (1.0 - psi * c3) + o.r0 * (1.0 - psi * c2)
+    f = 1.0 - chi2 * c2 / o.r0
+    g = o.tr - chi2 * chi * c3 / o.smu
+    fd = o.smu / (r * o.r0) * chi * (psi * c3 - 1.0)
     gd = 1.0 - chi2 * c2 / r
-    out = np.empty(t.shape + (6,), dtype=np.result_type(state0, t))
-    out[..., 0:3] = f[..., None] * r0v + g[..., None] * v0v
-    out[..., 3:6] = fd[..., None] * r0v + gd[..., None] * v0v
-    return out, chi
+    return psi, c2, c3, r, f, g, fd, gd
+
+
+def _combine_fg(f, g, fd, gd, a, b):
+    """[f a + g b, fd a + gd b] (..., 6) for vectors a, b (..., 3)."""
+    out = np.empty(f.shape + (6,), dtype=np.result_type(f, a))
+    out[..., 0:3] = f[..., None] * a + g[..., None] * b
+    out[..., 3:6] = fd[..., None] * a + gd[..., None] * b
+    return out
+
+
+def _kepler(state0, t, mu, chi=None, newton=_MAX_NEWTON):
+    """f and g propagation in universal variables; real or complex state0.
+    Returns (states (N, ..., 6), chi); ``chi`` and ``newton`` as :func:`_solve_chi`."""
+    o = _orbit(state0, t, mu)
+    chi = _solve_chi(o, chi, newton)
+    _, _, _, _, f, g, fd, gd = _fg(o, chi)
+    return _combine_fg(f, g, fd, gd, o.r0v, o.v0v), chi
 
 
 def kepler_states(state0, t, mu):
@@ -185,34 +222,20 @@ def kepler_tangent(state0, dstate0, t, mu):
     state0 = np.asarray(state0, dtype=float)
     dstate0 = np.asarray(dstate0, dtype=float)
     t = np.asarray(t, dtype=float)
-    N = state0.shape[0]
-    extra = (1,) * (t.ndim - 1)
-    mu_in = mu
-    mu = np.broadcast_to(np.asarray(mu, dtype=float), (N,)).reshape((N,) + extra)
-    sh = (N,) + extra + (3,)
-    r0v, v0v = state0[:, 0:3].reshape(sh), state0[:, 3:6].reshape(sh)
-    dr0v, dv0v = dstate0[:, 0:3].reshape(sh), dstate0[:, 3:6].reshape(sh)
-    dot = lambda a, b: np.sum(a * b, axis=-1)  # noqa: E731
-    r0 = np.sqrt(dot(r0v, r0v))
-    smu = np.sqrt(mu)
-    sig0 = dot(r0v, v0v) / smu
-    alpha = 2.0 / r0 - dot(v0v, v0v) / mu
-    if np.any(alpha <= 0.0):
-        raise ValueError("kepler_tangent: the leader orbit is not elliptic")
-    P = 2.0 * np.pi / np.sqrt(mu * alpha ** 3)
-    k = np.floor(t / P)
-    tr = t - P * k
+    o = _orbit(state0, t, mu, "kepler_tangent")
+    r0v, v0v, r0, smu, sig0, alpha, mu, P, k, tr = o
+    dr0v = dstate0[:, 0:3].reshape(r0v.shape[:1] + (1,) * (t.ndim - 1) + (3,))
+    dv0v = dstate0[:, 3:6].reshape(dr0v.shape)
+    dot = lambda a, b: np.sum(a * b, axis=-1)
     d_r0 = dot(r0v, dr0v) / r0
     d_sig0 = (dot(dr0v, v0v) + dot(r0v, dv0v)) / smu
     d_alpha = -2.0 * d_r0 / (r0 * r0) - 2.0 * dot(v0v, dv0v) / mu
     d_tr = 1.5 * k * P * d_alpha / alpha  # -k dP, with dP = -1.5 P d_alpha / alpha
 
-    chi = _kepler(state0, t, mu_in)[1]
+    chi = _solve_chi(o)
     chi2 = chi * chi
-    psi = alpha * chi2
-    c2, c3 = _stumpff(psi)
+    psi, c2, c3, r, f, g, fd, gd = _fg(o, chi)
     c2p, c3p = _stumpff_prime(psi, c2, c3)
-    r = chi2 * c2 + sig0 * chi * (1.0 - psi * c3) + r0 * (1.0 - psi * c2)
     # Kepler's equation F = sig0 chi^2 c2 + (1 - r0 alpha) chi^3 c3 + r0 chi - sqrt(mu) tr = 0.
     dpsi_a = d_alpha * chi2  # psi's change at fixed chi
     dF = (d_sig0 * chi2 * c2 + sig0 * chi2 * c2p * dpsi_a
@@ -225,24 +248,15 @@ def kepler_tangent(state0, dstate0, t, mu):
     d_r = (d_chi2c2 + d_sig0 * chi * (1.0 - psi * c3) + sig0 * d_chi * (1.0 - psi * c3)
            - sig0 * chi * (d_psi * c3 + psi * d_c3) + d_r0 * (1.0 - psi * c2)
            - r0 * (d_psi * c2 + psi * d_c2))
-    f = 1.0 - chi2 * c2 / r0
-    g = tr - chi2 * chi * c3 / smu
     A = smu / (r * r0)
-    fd = A * chi * (psi * c3 - 1.0)
-    gd = 1.0 - chi2 * c2 / r
     d_f = -d_chi2c2 / r0 + chi2 * c2 * d_r0 / (r0 * r0)
     d_g = d_tr - (3.0 * chi2 * d_chi * c3 + chi2 * chi * d_c3) / smu
     d_A = -A * (d_r / r + d_r0 / r0)
     d_fd = (d_A * chi + A * d_chi) * (psi * c3 - 1.0) + A * chi * (d_psi * c3 + psi * d_c3)
     d_gd = -d_chi2c2 / r + chi2 * c2 * d_r / (r * r)
-
-    x = np.empty(t.shape + (6,))
-    dx = np.empty(t.shape + (6,))
-    x[..., 0:3] = f[..., None] * r0v + g[..., None] * v0v
-    x[..., 3:6] = fd[..., None] * r0v + gd[..., None] * v0v
-    dx[..., 0:3] = d_f[..., None] * r0v + f[..., None] * dr0v + d_g[..., None] * v0v + g[..., None] * dv0v
-    dx[..., 3:6] = d_fd[..., None] * r0v + fd[..., None] * dr0v + d_gd[..., None] * v0v + gd[..., None] * dv0v
-    return x, dx
+    # d(f r0 + g v0) = df r0 + f dr0 + dg v0 + g dv0, and the same for the velocity.
+    return (_combine_fg(f, g, fd, gd, r0v, v0v),
+            _combine_fg(d_f, d_g, d_fd, d_gd, r0v, v0v) + _combine_fg(f, g, fd, gd, dr0v, dv0v))
 
 
 def kepler_tangent_complex_step(state0, dstate0, t, mu, h=1e-100):
