@@ -124,8 +124,9 @@ def r_ref_km(axis, focal_m):
     return -np.asarray(axis) * focal_m / 1000.0
 
 
-def acceleration_matrix(setup, t):
-    """U (T, 3, 3), km/s^2 per km of R_ref: u(t) = U(t) @ R_ref.
+def controlled_response(setup, t):
+    """(U (T, 3, 3) km/s^2 per km, D (T, 6, 3) km, km/s per km) of R_ref:
+    u(t) = U(t) @ R_ref and [delta, delta_dot](t) = D(t) @ R_ref.
 
     Three controlled linear runs in one batch (R_ref = unit x, y, z km),
     L-stable Radau IIA (see vtxo_validate.linear), from delta(0) = 0.
@@ -137,7 +138,12 @@ def acceleration_matrix(setup, t):
     d = propagate_linear(l0, np.eye(3), np.zeros((3, 6)), np.repeat(t[None], 3, axis=0), setup.mu,
                          kp=kp, kd=kd, method="radau")
     u = -(np.einsum("ij,ctj->cti", setup.kd, d[..., 3:]) + np.einsum("ij,ctj->cti", setup.kp, d[..., :3]))
-    return np.moveaxis(u, 0, -1)  # (T, 3 components, 3 columns)
+    return np.moveaxis(u, 0, -1), np.moveaxis(d, 0, -1)  # columns last
+
+
+def acceleration_matrix(setup, t):
+    """U (T, 3, 3), km/s^2 per km of R_ref: u(t) = U(t) @ R_ref (see :func:`controlled_response`)."""
+    return controlled_response(setup, t)[0]
 
 
 def accel_norm(U, R):
@@ -236,14 +242,6 @@ def stm_inverse(Phi):
     return -_J6 @ np.swapaxes(Phi, -1, -2) @ _J6
 
 
-def controlled_state(setup, R, t):
-    """[delta, delta_dot] (km, km/s) of the controlled linear model at times t (increasing)."""
-    t = np.concatenate([[0.0], np.atleast_1d(t)])
-    d = propagate_linear(setup.leader0[None], R[None], np.zeros((1, 6)), t[None], setup.mu,
-                         kp=setup.kp[None], kd=setup.kd[None], method="radau")
-    return d[0, 1:]
-
-
 def reconfiguration(setup, x1, t1, t2, target, n_burn_times=240, min_transfer_s=600.0):
     """Cheapest two-impulse return to the formation between windows.
 
@@ -300,12 +298,18 @@ def truth_window_dv(setup, R, lo, hi, settle_s=120.0):
     return np.sum(0.5 * (a[:, 1:] + a[:, :-1]) * np.diff(ts), axis=1)
 
 
-def linear_window_dv(setup, R, lo, hi):
-    """Delta-V (km/s) over [lo, hi] of the controlled linear model, R (M, 3) km."""
+def _window_grid(setup, lo, hi):
+    """The sample grid up to the last window's end, with every window edge on it."""
     t = setup.grid()
-    t = np.union1d(t[t <= hi + setup.sample_step_s], [lo, hi])
-    U = acceleration_matrix(setup, t)
-    C = cumulative(t, accel_norm(U, np.atleast_2d(R)))
+    return np.union1d(t[t <= np.max(hi) + setup.sample_step_s], np.concatenate([np.atleast_1d(lo),
+                                                                                   np.atleast_1d(hi)]))
+
+
+def linear_window_dv(setup, R, lo, hi):
+    """Delta-V (km/s) over [lo, hi] of the controlled linear model, R (M, 3) km;
+    lo, hi scalars or (K,) arrays of windows, giving (M,) or (M, K)."""
+    t = _window_grid(setup, lo, hi)
+    C = cumulative(t, accel_norm(acceleration_matrix(setup, t), np.atleast_2d(R)))
     return window_dv(t, C, lo, hi)
 
 
@@ -351,10 +355,13 @@ def lifetime(setup, budget_m_s, axis="normal"):
     ta = setup.apogee_time()
     t1, t2 = ta + H / 2, ta + setup.period_s - H / 2
     setup.check_window(ta - H / 2, t2)
-    keep = float(linear_window_dv(setup, R[None], ta - H / 2, t1)[0])
-    # For comparison: holding the formation between the windows too.
-    hold = float(linear_window_dv(setup, R[None], t1, t2)[0])
-    d1 = controlled_state(setup, R, [t1])[0]
+    # One controlled run gives the keeping Delta-V, the Delta-V of holding the
+    # formation between the windows too (for comparison), and the state at t1.
+    lo, hi = np.array([ta - H / 2, t1]), np.array([t1, t2])
+    t = _window_grid(setup, lo, hi)
+    U, D = controlled_response(setup, t)
+    keep, hold = window_dv(t, cumulative(t, accel_norm(U, R)), lo, hi)
+    d1 = D[np.searchsorted(t, t1)] @ R
     x1 = np.concatenate([R + d1[:3], d1[3:]])
     target = np.concatenate([R, np.zeros(3)])
     rec = reconfiguration(setup, x1, t1, t2, target)
@@ -364,14 +371,14 @@ def lifetime(setup, budget_m_s, axis="normal"):
     miss_m = float(np.linalg.norm(x_truth[:3] - target[:3]) * 1000.0)
     resid_mm_s = float(np.linalg.norm(x_truth[3:] - x_lin_arrival[3:]) * KM_S_TO_MM_S)
     budget_mm_s = budget_m_s * 1000.0
-    keep_mm, rec_mm = keep * KM_S_TO_MM_S, rec["cost_km_s"] * KM_S_TO_MM_S
+    keep_mm, rec_mm = float(keep) * KM_S_TO_MM_S, rec["cost_km_s"] * KM_S_TO_MM_S
     return {
         "case_id": setup.case_id, "axis": axis, "axis_eci": ax.tolist(), "focal_m": setup.focal_m,
         "window_h": setup.window_h, "budget_m_s": budget_m_s,
         "keeping_dv_per_window_mm_s": keep_mm,
         "keeping_dv_per_hour_mm_s": keep_mm / setup.window_h,
         "reconfiguration_dv_per_orbit_mm_s": rec_mm,
-        "holding_between_windows_dv_mm_s": hold * KM_S_TO_MM_S,
+        "holding_between_windows_dv_mm_s": float(hold) * KM_S_TO_MM_S,
         "reconfiguration": {
             "coast_after_window_s": rec["coast_s"], "burn1_time_s": rec["burn_time_s"],
             "transfer_s": rec["transfer_s"], "burn2_time_s": t2,
