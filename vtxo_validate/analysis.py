@@ -119,6 +119,13 @@ def radec_axis(ra_deg, dec_deg):
     return np.stack([np.cos(dec) * np.cos(ra), np.cos(dec) * np.sin(ra), np.sin(dec)], axis=-1)
 
 
+def axis_radec(axis):
+    """(RA, Dec) in degrees of unit vectors (..., 3): the inverse of :func:`radec_axis`."""
+    a = np.asarray(axis)
+    return (np.degrees(np.arctan2(a[..., 1], a[..., 0])) % 360.0,
+            np.degrees(np.arcsin(np.clip(a[..., 2], -1.0, 1.0))))
+
+
 def r_ref_km(axis, focal_m):
     """R_ref = -focal * axis (detector behind the lens), km."""
     return -np.asarray(axis) * focal_m / 1000.0

@@ -107,15 +107,19 @@ def _axes(args, s):
 
 
 def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import plt  # the project's matplotlib, on the Agg backend
     return plt
 
 
-def _save(fig, path):
-    from .plots import _save as save
-    save(fig, path)
+def _finish(fig, ax, path, legend=None, grid=True):
+    """Legend (keyword arguments, or None for none), grid, layout, atomic save."""
+    from .plots import _save
+    if legend is not None:
+        ax.legend(fontsize=8, **legend)
+    if grid:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
     return path
 
 
@@ -144,10 +148,7 @@ def cmd_accel(args):
     ax.set_ylabel("|u| (m/s^2)")
     ax.set_title(f"{s.case_id}: commanded acceleration, focal {s.focal_m:g} m, Kp = Kd = "
                  f"{s.kp[0, 0]:g}, {s.orbits:g} orbits (paper Fig. 7)")
-    ax.legend(fontsize=8, ncol=4)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    f1 = _save(fig, out / "accel-orbits.png")
+    f1 = _finish(fig, ax, out / "accel-orbits.png", legend=dict(ncol=4))
     fig, ax = plt.subplots(figsize=(9, 4.5))
     m = np.abs(t - ta) <= 3 * 3600
     for n in axes:
@@ -155,10 +156,7 @@ def cmd_accel(args):
     ax.set_xlabel(f"time from apogee {s.apogee} (h)")
     ax.set_ylabel("|u| (nm/s^2)")
     ax.set_title(f"{s.case_id}: acceleration near apogee (paper Fig. 8)")
-    ax.legend(fontsize=8, ncol=4)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    f2 = _save(fig, out / "accel-apogee.png")
+    f2 = _finish(fig, ax, out / "accel-apogee.png", legend=dict(ncol=4))
     print(f"accel: {s.case_id}, focal {s.focal_m:g} m; |u| at apogee {s.apogee} and its largest near perigee:")
     for n in axes:
         print(f"  {n:<15} apogee {acc[n][k_a]:.3e} m/s^2   perigee {acc[n][near_p].max():.3e} m/s^2   "
@@ -185,26 +183,20 @@ def cmd_pointing(args):
     named = an.named_axes(s.leader0, s.mu)
     for n, a in named.items():
         for sign in (1, -1):
-            v = sign * a
-            ax.plot(np.degrees(np.arctan2(v[1], v[0])) % 360, np.degrees(np.arcsin(np.clip(v[2], -1, 1))),
-                    "w+", ms=7)
-        v = a
-        ax.annotate(n, (np.degrees(np.arctan2(v[1], v[0])) % 360, np.degrees(np.arcsin(np.clip(v[2], -1, 1)))),
-                    color="w", fontsize=7, xytext=(3, 3), textcoords="offset points")
+            ax.plot(*an.axis_radec(sign * a), "w+", ms=7)
+        ax.annotate(n, an.axis_radec(a), color="w", fontsize=7, xytext=(3, 3), textcoords="offset points")
     ax.set_xlabel("right ascension of the telescope axis (deg)")
     ax.set_ylabel("declination (deg)")
     ax.set_title(f"{s.case_id}: Delta-V per hour, {s.window_h:g} h window at apogee, focal {s.focal_m:g} m "
                  "(paper Fig. 9)", fontsize=9)
-    fig.tight_layout()
-    f = _save(fig, out / "pointing.png")
+    f = _finish(fig, ax, out / "pointing.png", grid=False)
     k = int(np.argmin(p["dv_per_hour_mm_s"]))
     j = int(np.argmax(p["dv_per_hour_mm_s"]))
-    ax_n = named["normal"]
+    ra_n, dec_n = an.axis_radec(named["normal"])
     off = np.abs(p["best_center_offset_s"])
     print(f"pointing: {len(ra) * len(dec)} directions, {s.window_h:g} h window at apogee, focal {s.focal_m:g} m")
     print(f"  minimum {p['dv_per_hour_mm_s'][k]:.4f} mm/s/h at RA {p['ra_deg'][k]:g}, Dec {p['dec_deg'][k]:g} "
-          f"(orbit normal, or its antipode at the same cost: RA {np.degrees(np.arctan2(ax_n[1], ax_n[0])) % 360:.4g}, "
-          f"Dec {np.degrees(np.arcsin(np.clip(ax_n[2], -1, 1))):.4g})")
+          f"(orbit normal, or its antipode at the same cost: RA {ra_n:.4g}, Dec {dec_n:.4g})")
     print(f"  maximum {p['dv_per_hour_mm_s'][j]:.4f} mm/s/h at RA {p['ra_deg'][j]:g}, Dec {p['dec_deg'][j]:g}")
     # The paper's grouping: axes in the plane normal to the apse line are the
     # near-optimum ones. Bands by the angle out of that plane.
@@ -237,10 +229,7 @@ def cmd_window(args):
     ax.set_xlabel("observation window, centred at apogee (h)")
     ax.set_ylabel("Delta-V per hour (mm/s/h)")
     ax.set_title(f"{s.case_id}: Delta-V per hour of observation, focal {s.focal_m:g} m (paper Fig. 10)")
-    ax.legend(fontsize=8, ncol=2)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    f = _save(fig, out / "window.png")
+    f = _finish(fig, ax, out / "window.png", legend=dict(ncol=2))
     ws = np.asarray(args.windows_h)
     print(f"window: Delta-V per hour against window length, focal {s.focal_m:g} m")
     ref = int(np.argmin(np.abs(ws - 1.0)))
@@ -287,10 +276,7 @@ def cmd_focal(args):
     axp.set_xlabel("focal length (m)")
     axp.set_ylabel("Delta-V per hour (mm/s/h)")
     axp.set_title(f"{s.case_id}: orbit-normal axis, {s.window_h:g} h at apogee (paper Fig. 11)")
-    axp.legend(fontsize=8)
-    axp.grid(alpha=0.3)
-    fig.tight_layout()
-    f = _save(fig, out / "focal.png")
+    f = _finish(fig, axp, out / "focal.png", legend={})
     print(f"focal: Delta-V per hour, orbit-normal axis, {s.window_h:g} h window at apogee")
     for k, x in enumerate(fl):
         print(f"  {x:7.1f} m  {lin[k]:.5f} mm/s/h" + ("" if tru is None else f"   truth {tru[k]:.5f}"))
@@ -333,10 +319,7 @@ def cmd_lifetime(args):
     ax.set_xlabel("observation window per orbit (h)")
     ax.set_ylabel(f"observation hours on {args.budget_m_s:g} m/s")
     ax.set_title(f"{s.case_id}: mission lifetime, axis {res['axis']}, focal {s.focal_m:g} m", fontsize=9)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    f = _save(fig, out / "lifetime.png")
+    f = _finish(fig, ax, out / "lifetime.png", legend={})
     rc = res["reconfiguration"]
     print(f"lifetime: {args.budget_m_s:g} m/s, axis {res['axis']}, focal {s.focal_m:g} m, "
           f"one {s.window_h:g} h window per orbit at apogee")
