@@ -45,3 +45,14 @@ def threshold_checks(case, t_s, error_percent):
     for t, thr in case.error_at:
         out.append(("error_at", float(t), float(np.interp(t, t_s, error_percent)), thr))
     return out
+
+
+def describe_check(name, t_s, value, threshold):
+    """One line for a threshold check: the figure, the threshold and the
+    margin (threshold - value, percentage points); used by the gate, its
+    JUnit and markdown reports, the HTML report and the pytest plugin."""
+    what = {"max_error": "max error", "final_error": "final error",
+            "error_at": f"error at t = {t_s:.1f} s"}.get(name, name)
+    margin = threshold - value
+    return (f"{what} {value:.4f} % {'<=' if margin >= 0 else '>'} threshold "
+            f"{threshold:g} % (margin {margin:+.4f} percentage points)")

@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from .comparator import describe_check
 from .results import CHECK_COLUMNS, SUMMARY_COLUMNS, atomic_write_text
 
 
@@ -99,19 +100,12 @@ def load_run(run_dir):
     return man, summary, checks
 
 
-def _describe(ch):
-    what = {"max_error": "max error", "final_error": "final error",
-            "error_at": f"error at t = {ch['t']:.1f} s"}.get(ch["check"], ch["check"])
-    margin = ch["threshold"] - ch["value"]
-    return (f"{what} {ch['value']:.4f} % {'<=' if margin >= 0 else '>'} threshold "
-            f"{ch['threshold']:g} % (margin {margin:+.4f} percentage points)")
-
-
 def evaluate(summary, checks):
     """[(case_id, family, passed, [(passed, description)], max_error)] in run order."""
     out = []
     for r in summary:
-        cs = [(ch["value"] <= ch["threshold"], _describe(ch)) for ch in checks[r["case_id"]]]
+        cs = [(ch["value"] <= ch["threshold"], describe_check(ch["check"], ch["t"], ch["value"], ch["threshold"]))
+              for ch in checks[r["case_id"]]]
         out.append((r["case_id"], r["family"], all(p for p, _ in cs), cs, float(r["max_error_percent"])))
     return out
 

@@ -98,17 +98,9 @@ class CaseItem(pytest.Item):
         self.case = case
 
     def runtest(self):
+        from .comparator import describe_check
         r = self.parent.results()[self.case.case_id]
-        lines, bad = [], []
-        for name, t, v, thr in r["checks"]:
-            what = {"max_error": "max error", "final_error": "final error",
-                    "error_at": f"error at t = {t:.1f} s"}[name]
-            ok = v <= thr
-            d = (f"{what} {v:.4f} % {'<=' if ok else '>'} threshold {thr:g} % "
-                 f"(margin {thr - v:+.4f} percentage points)")
-            lines.append(d)
-            if not ok:
-                bad.append(d)
+        bad = [describe_check(name, t, v, thr) for name, t, v, thr in r["checks"] if v > thr]
         self.user_properties.append(("max_error_percent", r["summary"]["max_error_percent"]))
         if bad:
             raise ThresholdFailure(f"{self.case.case_id}: " + "; ".join(bad))
