@@ -160,8 +160,9 @@ def _cmd_run(args):
                 "reused_batches": stats["reused_batches"], "compute_s": round(stats["compute_s"], 3)}
     write_json(out / "manifest.json", manifest(cases, started, now_utc(), settings))
 
-    rows = read_csv_rows(out / "summary.csv")
-    if len(rows) <= 60:
+    n = stats["cases"]
+    if n <= 60:  # a table for a registry; a large campaign gets only the counts
+        rows = read_csv_rows(out / "summary.csv")
         w = max(len(r["case_id"]) for r in rows)
         print(f"{'case_id':<{w}}  {'final_sep_km':>12}  {'max_err_%':>9}  {'final_err_%':>11}  "
               f"{'gate_%':>6}  result")
@@ -171,7 +172,7 @@ def _cmd_run(args):
                   f"{float(r['threshold_percent']):6g}  {'pass' if r['passed'] == 'True' else 'FAIL'}")
     n_fail = stats["failed"]
     reuse = f", {stats['reused_batches']} of {stats['batches']} batches reused" if stats["reused_batches"] else ""
-    print(f"{len(rows)} cases, {len(rows) - n_fail} passed, {n_fail} failed "
+    print(f"{n} cases, {n - n_fail} passed, {n_fail} failed "
           f"({stats['compute_s']:.2f} s compute{reuse}); results in {out}/")
     return EXIT_FAILED if n_fail else EXIT_OK
 

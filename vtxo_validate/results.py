@@ -158,10 +158,6 @@ def write_csv(path, columns, rows):
             w.writerow({k: _cell(row[k]) for k in columns})
 
 
-def write_summary(path, rows):
-    write_csv(path, SUMMARY_COLUMNS, rows)
-
-
 def timeseries_table(result):
     import pyarrow as pa
     cols = [result["t_s"], *result["leader_km"].T, *result["rho_truth_km"].T,
