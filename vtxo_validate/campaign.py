@@ -37,9 +37,9 @@ from .results import (
     SUMMARY_COLUMNS,
     atomic_write_text,
     check_rows,
+    csv_writer,
     summary_row,
     write_case,
-    write_csv,
 )
 
 #: Cases per batch. 100 runs at 8.4 ms/case against 7.7 at 200 (this 2-core
@@ -184,19 +184,17 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     bar.close()
 
     # Assemble summary.csv and checks.csv from the parts, in plan order,
-    # streaming part by part.
+    # reading each part once and streaming: memory does not grow with the cases.
     n_fail = 0
-
-    def rows(kind):
-        nonlocal n_fail
+    with csv_writer(out / "summary.csv", SUMMARY_COLUMNS) as w_sum, \
+            csv_writer(out / "checks.csv", CHECK_COLUMNS) as w_chk:
         for i, k in enumerate(keys):
             part = json.loads(_part_path(out, i, k).read_text())
-            if kind == "rows":
-                n_fail += sum(not r["passed"] for r in part["rows"])
-            yield from part[kind]
-
-    write_csv(out / "summary.csv", SUMMARY_COLUMNS, rows("rows"))
-    write_csv(out / "checks.csv", CHECK_COLUMNS, rows("checks"))
+            for row in part["rows"]:
+                w_sum(row)
+                n_fail += not row["passed"]
+            for row in part["checks"]:
+                w_chk(row)
     return {"batches": len(batches), "computed_batches": len(todo), "reused_batches": reused,
             "cases": len(cases), "failed": n_fail, "compute_s": compute_s}
 

@@ -147,15 +147,21 @@ def _cell(v):
     return repr(float(v)) if isinstance(v, (float, np.floating)) else v
 
 
-def write_csv(path, columns, rows):
-    """Stream rows (an iterable of dicts) into a CSV, atomically: a
-    temporary file in the same directory, renamed into place when complete.
+@contextlib.contextmanager
+def csv_writer(path, columns):
+    """An atomic CSV (see :func:`atomic_open`): yields ``write(row_dict)``.
     Floats are written with repr, so they read back bit-identical."""
     with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=columns, lineterminator="\n")
         w.writeheader()
+        yield lambda row: w.writerow({k: _cell(row[k]) for k in columns})
+
+
+def write_csv(path, columns, rows):
+    """Stream rows (an iterable of dicts) into an atomic CSV (:func:`csv_writer`)."""
+    with csv_writer(path, columns) as write:
         for row in rows:
-            w.writerow({k: _cell(row[k]) for k in columns})
+            write(row)
 
 
 def timeseries_table(result):
