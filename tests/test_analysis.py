@@ -65,6 +65,7 @@ def test_acceleration_matrix_is_the_response_for_any_axis(paper):
     d = propagate_linear(paper.leader0[None], R[None], np.zeros((1, 6)), t[None], MU,
                          kp=paper.kp[None], kd=paper.kd[None])[0]
     u = -(d[:, 3:] + d[:, :3])
+    # Same arithmetic up to the order of the sums: round-off, 1e-12 of |u|.
     assert np.abs(U @ R - u).max() < 1e-12 * np.abs(u).max()
 
 
@@ -102,11 +103,15 @@ def test_delta_v_on_truth_matches_the_linear_model(paper, focal_m):
 
 def test_stm_inverse_and_composition(paper):
     P = an.stm(paper.leader0, MU, [3000.0, 20000.0])
+    # Entries of Phi reach 1e4 (km per km/s and back), so the product's
+    # round-off is ~1e-12; 1e-8 leaves room and still catches a wrong sign.
     assert np.abs(an.stm_inverse(P) @ P - np.eye(6)).max() < 1e-8
     # Phi(t2, t1) from two Phis from 0 equals a tangent started at t1.
     x1 = kepler_states(paper.leader0[None], np.array([[3000.0]]), MU)[0, 0]
     P21 = an.stm(x1, MU, [17000.0])[0]
     ref = P[1] @ an.stm_inverse(P[0])
+    # The tangent from t1 starts from kepler_states' x1 (1e-12 relative), so
+    # the two agree to round-off grown over 17,000 s; 1e-9 of the entries.
     assert np.abs(P21 - ref).max() < 1e-9 * np.abs(ref).max()
 
 
@@ -131,6 +136,7 @@ def test_named_axes_are_perifocal():
     l0 = leader_state(*ORBITS["skewed-gto"])
     ax = an.named_axes(l0, MU)
     P, Q, W = ax["apse"], ax["inplane"], ax["normal"]
+    # Unit vectors from cross products and normalizations: a few ulps.
     assert np.allclose(np.array([P, Q, W]) @ np.array([P, Q, W]).T, np.eye(3), atol=1e-14)
     h = np.cross(l0[:3], l0[3:])
     assert np.allclose(W, h / np.linalg.norm(h), atol=1e-14)
@@ -244,6 +250,7 @@ def test_custom_axes_by_right_ascension_and_declination(tmp_path, capsys, paper)
     cols, rows = _csv(out / "accel.csv")
     assert list(cols) == ["t_s", "accel_normal_m_s2", "accel_ra0_dec90_m_s2", "accel_ra83.63_decm22.01_m_s2"]
     a = np.array([[float(r["accel_normal_m_s2"]), float(r["accel_ra0_dec90_m_s2"])] for r in rows])
+    # RA 0, Dec 90 is the unit z of the orbit normal up to cos(90 deg) ~ 6e-17.
     assert np.abs(a[:, 0] - a[:, 1]).max() <= 1e-12 * a[:, 0].max()
     assert main(["analyze", "lifetime", "--axis", "83.63,-22.01", "--out", str(out)]) == 0
     assert json.loads((out / "lifetime.json").read_text())["axis"] == "ra83.63_decm22.01"

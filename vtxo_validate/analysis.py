@@ -259,6 +259,12 @@ def reconfiguration(setup, x1, t1, t2, target, n_burn_times=240, min_transfer_s=
     over [t1, t2 - min_transfer_s] the two burns come from the linear
     model's state transition matrix Phi(t2, t_b) = Phi(t2, 0) Phi(t_b, 0)^-1;
     the cheapest |dv1| + |dv2| wins. Returns a dict (km, km/s, s).
+
+    The grid: on the paper's GTO, 240 burn times over the 9.6 h between
+    windows are 2.4 min apart, under the ~11 min the leader takes to turn a
+    radian at perigee. min_transfer_s keeps the transfer away from zero
+    length, where the position block of Phi(t2, t_b) that the burn solves
+    with goes singular.
     """
     tb = np.linspace(t1, t2 - min_transfer_s, n_burn_times)
     P = stm(setup.leader0, setup.mu, np.concatenate([[t1], tb, [t2]]))

@@ -147,6 +147,8 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None):
             print(f"no baseline  {i}  (add it with --update-baseline)", file=stream)
             continue
         tb, eb = read_baseline(ref_p)
+        # Times are written with repr, so a reread grid is exact; 1e-6 of the
+        # duration only forgives a grid rebuilt by other arithmetic.
         if len(tb) != len(t) or np.max(np.abs(tb - t)) > 1e-6 * max(1.0, float(t[-1])):
             why = f"grid changed ({len(tb)} samples to {tb[-1]:.1f} s -> {len(t)} to {t[-1]:.1f} s)"
             bad = True
