@@ -148,7 +148,7 @@ def test_killed_campaign_resumes_and_equals_an_uninterrupted_run(tmp_path):
     _same_results(whole, out, ids)
 
 
-def test_bad_jobs_and_missing_dask_scheduler_are_usage_errors(sweep_dir, tmp_path, capsys):
+def test_bad_jobs_is_a_usage_error(sweep_dir, tmp_path, capsys):
     with pytest.raises(SystemExit) as ei:
         main(["run", "--cases", str(sweep_dir), "--jobs", "0"])
     assert ei.value.code == 2
