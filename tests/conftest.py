@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from vtxo_validate.orbit import elements_to_state, period_s
+from vtxo_validate.model.kepler import elements_to_state, period_s
 
 MU = 398600.4418  # km^3/s^2, IERS 2010 (the registry default)
 

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from vtxo_validate import analysis as an
+from vtxo_validate.cases.registry import load_registry
 from vtxo_validate.cli import main
-from vtxo_validate.linear import gravity_gradient, propagate_linear
-from vtxo_validate.orbit import kepler_states
-from vtxo_validate.registry import load_registry
+from vtxo_validate.deltav import analysis as an
+from vtxo_validate.model.kepler import kepler_states
+from vtxo_validate.model.linear import gravity_gradient, propagate_linear
 
 from .conftest import MU, ORBITS, leader_state
 

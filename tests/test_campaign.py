@@ -12,8 +12,8 @@ import time
 import pandas as pd
 import pytest
 
+from vtxo_validate.cases.registry import RegistryError, load_registry
 from vtxo_validate.cli import main
-from vtxo_validate.registry import RegistryError, load_registry
 
 from .campaign_cases import PAIR, SWEEP, write_cases
 
@@ -166,7 +166,7 @@ def test_unreachable_scheduler_is_a_usage_error(sweep_dir, tmp_path, capsys):
 def test_progress_bar_draws_on_a_stream_and_stays_quiet_when_off():
     import io
 
-    from vtxo_validate.campaign import Progress
+    from vtxo_validate.run.campaign import Progress
     s = io.StringIO()
     p = Progress(10, True, s)
     p.advance(5)

@@ -10,7 +10,7 @@ import pytest
 
 import truth
 from vtxo_validate.cli import main
-from vtxo_validate.results import SUMMARY_COLUMNS, TIMESERIES_COLUMNS
+from vtxo_validate.store import SUMMARY_COLUMNS, TIMESERIES_COLUMNS
 
 from .test_linear import _stm_response
 

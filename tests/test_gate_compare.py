@@ -223,7 +223,7 @@ def test_committed_baselines_match_the_registry(tmp_path, capsys):
     run = tmp_path / "reg"
     assert main(["run", "--out", str(run), "--no-figures", "--no-progress", "--jobs", "1"]) == 0
     capsys.readouterr()
-    from vtxo_validate.registry import default_cases_dir
+    from vtxo_validate.cases.registry import default_cases_dir
     bl = default_cases_dir().parent / "results" / "baseline"
     assert main(["compare", "--baseline", str(run), "--baseline-dir", str(bl)]) == 0
     assert "14 within tolerance, 0 regressed, 0 without baseline" in capsys.readouterr().out

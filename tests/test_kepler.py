@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import truth
-from vtxo_validate.orbit import kepler_states, kepler_tangent, kepler_tangent_complex_step
+from vtxo_validate.model.kepler import kepler_states, kepler_tangent, kepler_tangent_complex_step
 
 from .conftest import MU, ORBITS, grid, leader_state
 

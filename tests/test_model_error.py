@@ -4,8 +4,8 @@ error shrinking with the separation as a linearization must."""
 import numpy as np
 import pytest
 
-from vtxo_validate.engine import run_cases
-from vtxo_validate.registry import load_registry
+from vtxo_validate.cases.registry import load_registry
+from vtxo_validate.run.engine import run_cases
 
 
 @pytest.fixture(scope="module")

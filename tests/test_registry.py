@@ -4,8 +4,8 @@ import math
 
 import pytest
 
+from vtxo_validate.cases.registry import TEMPLATE, RegistryError, load_registry, select
 from vtxo_validate.cli import main
-from vtxo_validate.registry import TEMPLATE, RegistryError, load_registry, select
 
 
 def _write(d, name, text):

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import truth
-from vtxo_validate.engine import padded_grids
-from vtxo_validate.registry import load_registry
+from vtxo_validate.cases.registry import load_registry
+from vtxo_validate.run.engine import padded_grids
 
 from .conftest import MU, ORBITS, grid, leader_state
 

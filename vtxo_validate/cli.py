@@ -70,26 +70,26 @@ def _parser():
     pp = sub.add_parser("report", help="write a self-contained HTML report of a finished run")
     pp.add_argument("run_dir", metavar="RUN_DIR")
     pp.add_argument("--out", metavar="FILE", help="output file (default: RUN_DIR/report.html)")
-    from .analyze import add_parser as add_analyze
+    from vtxo_validate.deltav.cli import add_parser as add_analyze
     add_analyze(sub, _Parser)
     return p
 
 
 def _cmd_analyze(args):
-    from .analyze import run
+    from vtxo_validate.deltav.cli import run
     return run(args)
 
 
 def _cmd_report(args):
-    from .report import write_report
+    from vtxo_validate.verdicts.report import write_report
     path, n_fail = write_report(args.run_dir, args.out)
     print(f"report: {path} ({'all cases pass' if not n_fail else f'{n_fail} case(s) fail'})")
     return EXIT_OK
 
 
 def _cmd_compare(args):
-    from .compare import baseline_check, compare_runs
-    from .gate import RunError
+    from vtxo_validate.store import RunError
+    from vtxo_validate.verdicts.compare import baseline_check, compare_runs
     if args.update_baseline and not args.baseline:
         raise RunError("--update-baseline goes with --baseline: `compare --baseline RUN --update-baseline`")
     if args.baseline:
@@ -104,14 +104,14 @@ def _cmd_compare(args):
 
 
 def _cmd_gate(args):
-    from .gate import gate
+    from vtxo_validate.verdicts.gate import gate
     return EXIT_FAILED if gate(args.run_dir, junit=args.junit, summary_md=args.summary_md) else EXIT_OK
 
 
 def _cmd_cases(args):
     import numpy as np
 
-    from .registry import load_registry
+    from vtxo_validate.cases.registry import load_registry
     cases = load_registry(args.cases)
     w = max(len(c.case_id) for c in cases)
     print(f"{'case_id':<{w}}  {'sep0_km':>8}  {'sma_km':>9}  {'ecc':>6}  {'inc_deg':>7}  "
@@ -128,9 +128,9 @@ def _cmd_cases(args):
 
 
 def _cmd_run(args):
-    from .campaign import BATCH_SIZE, make_executor, plan, progress_default, run_campaign
-    from .registry import load_registry, select
-    from .results import manifest, now_utc, read_csv_rows, write_json
+    from vtxo_validate.cases.registry import load_registry, select
+    from vtxo_validate.run.campaign import BATCH_SIZE, make_executor, plan, progress_default, run_campaign
+    from vtxo_validate.store import manifest, now_utc, read_csv_rows, write_json
 
     cases = select(load_registry(args.cases), args.case_ids)
     out = Path(args.out)
@@ -146,7 +146,7 @@ def _cmd_run(args):
         close()
     figures = []
     if not (args.no_figures or args.summary_only):
-        from .plots import run_figures
+        from vtxo_validate.plots import run_figures
         fams = {}
         for c in cases:
             fams.setdefault(c.family, []).append(c.case_id)
@@ -179,8 +179,8 @@ def _cmd_run(args):
 
 def main(argv=None):
     args = _parser().parse_args(argv)
-    from .gate import RunError
-    from .registry import RegistryError
+    from vtxo_validate.cases.registry import RegistryError
+    from vtxo_validate.store import RunError
     commands = {"cases": _cmd_cases, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare,
                 "report": _cmd_report, "analyze": _cmd_analyze}
     try:

@@ -13,7 +13,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from .results import atomic_write_bytes  # noqa: E402
+from vtxo_validate.store import atomic_write_bytes  # noqa: E402
 
 
 def _save(fig, path):
@@ -80,7 +80,7 @@ def family_figures(family, results, out_dir, n_total=None):
 def run_figures(run_dir, case_ids_by_family):
     """Figures of a finished run, read back from its case files; returns paths
     relative to run_dir."""
-    from .results import load_result
+    from vtxo_validate.store import load_result
     run_dir = Path(run_dir)
     paths = []
     for fam, ids in case_ids_by_family.items():
@@ -92,7 +92,7 @@ def run_figures(run_dir, case_ids_by_family):
 
 def compare_figure(family, case_ids, run_a, run_b, out_dir):
     """Error curves of run A (solid) and run B (dashed) for a family's shared cases."""
-    from .results import load_result
+    from vtxo_validate.store import load_result
     ids = list(case_ids)[:MAX_CASES_PER_FIGURE]
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for k, i in enumerate(ids):

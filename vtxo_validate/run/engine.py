@@ -7,13 +7,13 @@ length, truth and the linear model integrate the whole batch at once.
 import numpy as np
 
 import truth
+from vtxo_validate.model.linear import propagate_linear
+from vtxo_validate.run.comparator import error_curves, passes, summarize, threshold_checks
 
-from .comparator import error_curves, summarize, threshold_checks
-from .linear import propagate_linear
-
-#: Cases per array program. 200 keeps the padded arrays of four-orbit,
-#: 60 s cases near 100 MB and the per-step overhead spread thin.
-BATCH_SIZE = 200
+#: Cases per array program, the one batch size of the harness (campaigns,
+#: the pytest plugin, the API). 100 runs at 8.4 ms/case against 7.7 at 200
+#: (2 cores) and gives finer resume points and load balance.
+BATCH_SIZE = 100
 
 
 def padded_grids(cases):
@@ -65,7 +65,7 @@ def run_batch(cases):
             "error_percent": pct[i, :k],
             "summary": s,
             "checks": checks,
-            "passed": all(v <= thr for _, _, v, thr in checks),
+            "passed": all(passes(v, thr) for _, _, v, thr in checks),
         })
     return out
 

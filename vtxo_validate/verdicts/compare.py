@@ -20,8 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .gate import RunError, load_run
-from .results import atomic_write_text, read_case_json, read_timeseries, write_csv
+from vtxo_validate.store import RunError, atomic_write_text, load_run, read_case_json, read_timeseries, write_csv
 
 COMPARE_COLUMNS = ["case_id", "family", "max_error_percent_a", "max_error_percent_b",
                    "max_error_diff", "final_error_percent_a", "final_error_percent_b",
@@ -59,7 +58,7 @@ def compare_runs(run_a, run_b, out, stream=None):
         if _has_series(run_a, r["case_id"]) and _has_series(run_b, r["case_id"]):
             fams.setdefault(r["family"], []).append(r["case_id"])
     if fams:
-        from .plots import compare_figure
+        from vtxo_validate.plots import compare_figure
         for fam, ids in fams.items():
             figures.append(compare_figure(fam, ids, run_a, run_b, out / "figures"))
 

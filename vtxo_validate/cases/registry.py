@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .constants import MU_EARTH_km3_s2, R_EARTH_EQ_km
-from .orbit import elements_to_state, period_s
+from vtxo_validate.constants import MU_EARTH_km3_s2, R_EARTH_EQ_km
+from vtxo_validate.model.kepler import elements_to_state, period_s
 
 _TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit", "sweep", "analysis",
              "truth"}
@@ -528,8 +528,9 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
 
 
 def default_cases_dir():
-    """The registry shipped with the project (``cases/`` beside the package)."""
-    return Path(__file__).resolve().parent.parent / "cases"
+    """The registry shipped with the package (see :mod:`vtxo_validate._data`)."""
+    from vtxo_validate._data import registry_dir
+    return registry_dir()
 
 
 def load_registry(cases_dir=None, analysis=False):

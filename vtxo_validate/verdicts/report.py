@@ -10,8 +10,8 @@ import base64
 import html
 from pathlib import Path
 
-from .gate import evaluate, load_run
-from .results import SUMMARY_COLUMNS, atomic_write_text
+from vtxo_validate.store import SUMMARY_COLUMNS, atomic_write_text, load_run
+from vtxo_validate.verdicts.gate import evaluate
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }

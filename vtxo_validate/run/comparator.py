@@ -30,6 +30,13 @@ def summarize(separation_km, error_percent):
     }
 
 
+def passes(value_percent, threshold_percent):
+    """The one rule for a pass: the error is a number at or below the
+    threshold (a NaN error never passes). Every verdict of the harness (run,
+    gate, reports, pytest plugin) is this function."""
+    return bool(value_percent <= threshold_percent)
+
+
 def threshold_checks(case, t_s, error_percent):
     """The case's threshold checks on one error curve.
 

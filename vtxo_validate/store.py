@@ -11,6 +11,7 @@ import datetime as _dt
 import hashlib
 import io
 import json
+import math
 import os
 import platform
 import subprocess
@@ -19,6 +20,8 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from vtxo_validate.run.comparator import passes
 
 SUMMARY_COLUMNS = ["case_id", "family", "orbit", "separation0_km", "orbits", "duration_s",
                    "final_separation_km", "max_separation_km", "final_error_percent",
@@ -92,7 +95,7 @@ def manifest(cases, started, finished, settings):
     import numpy
     import scipy
 
-    from . import __version__
+    from vtxo_validate import __version__
     commit, dirty = _git_info()
     files = {}
     for c in cases:
@@ -140,7 +143,7 @@ def check_rows(result):
     c = result["case"]
     return [{"case_id": c.case_id, "family": c.family, "check": name, "t_s": t,
              "value_percent": v, "threshold_percent": thr, "margin_percent": thr - v,
-             "passed": bool(v <= thr)} for name, t, v, thr in result["checks"]]
+             "passed": passes(v, thr)} for name, t, v, thr in result["checks"]]
 
 
 def _cell(v):
@@ -208,3 +211,86 @@ def load_result(run_dir, case_id):
 def read_csv_rows(path):
     with open(path, newline="", encoding="utf-8") as fh:
         return list(csv.DictReader(fh))
+
+
+class RunError(ValueError):
+    """A run directory that cannot be read: the message says what and how to fix it."""
+
+
+def _read_csv(path, columns, what):
+    if not path.is_file():
+        raise RunError(f"{path}: missing; the run is incomplete or not a vtxo-validate run "
+                       f"(re-run `vtxo-validate run --out {path.parent}`)")
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            header = reader.fieldnames or []
+            missing = [c for c in columns if c not in header]
+            if missing:
+                raise RunError(f"{path}: not a {what} file (missing columns {', '.join(missing)}); "
+                               f"re-run `vtxo-validate run --out {path.parent}`")
+            rows = list(reader)
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise RunError(f"{path}: unreadable ({exc}); re-run `vtxo-validate run --out {path.parent}`") from None
+    for k, r in enumerate(rows, start=2):
+        if None in r or any(r.get(c) is None for c in columns):
+            raise RunError(f"{path}: line {k} is truncated; the file is corrupt, re-run the campaign")
+    return rows
+
+
+def _float(path, line, row, key):
+    try:
+        v = float(row[key])
+    except (TypeError, ValueError):
+        raise RunError(f"{path}: line {line}: {key} = {row[key]!r} is not a number; "
+                       "the file is corrupt, re-run the campaign") from None
+    return v
+
+
+def load_run(run_dir):
+    """(manifest, summary rows, {case_id: [checks]}) of a finished run; RunError otherwise."""
+    d = Path(run_dir)
+    if not d.is_dir():
+        raise RunError(f"{d}: no such run directory; give the --out of a `vtxo-validate run`")
+    mp = d / "manifest.json"
+    if not mp.is_file():
+        raise RunError(f"{d}: no manifest.json, so the run did not finish (or this is not a run "
+                       f"directory); finish it with `vtxo-validate run --out {d}` (it resumes)")
+    try:
+        man = json.loads(mp.read_text(encoding="utf-8"))
+        ids = list(man["case_ids"])
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
+        raise RunError(f"{mp}: corrupt manifest ({exc}); re-run `vtxo-validate run --out {d}`") from None
+    summary = _read_csv(d / "summary.csv", SUMMARY_COLUMNS, "summary")
+    checks_rows = _read_csv(d / "checks.csv", CHECK_COLUMNS, "checks")
+    if not summary:
+        raise RunError(f"{d}: the run holds zero cases; a gate over zero cases never passes "
+                       "(select at least one case)")
+    got = [r["case_id"] for r in summary]
+    if got != ids:
+        missing = sorted(set(ids) - set(got))
+        raise RunError(f"{d / 'summary.csv'}: does not match manifest.json "
+                       f"({len(got)} rows for {len(ids)} cases"
+                       + (f"; missing {', '.join(missing[:5])}" if missing else "")
+                       + f"); re-run `vtxo-validate run --out {d}`")
+    checks = {}
+    for k, r in enumerate(checks_rows, start=2):
+        p = d / "checks.csv"
+        r["value"] = _float(p, k, r, "value_percent")
+        r["threshold"] = _float(p, k, r, "threshold_percent")
+        r["t"] = _float(p, k, r, "t_s")
+        checks.setdefault(r["case_id"], []).append(r)
+    for k, r in enumerate(summary, start=2):
+        p = d / "summary.csv"
+        thr = r.get("threshold_percent", "")
+        if thr in ("", "nan", "None") or not math.isfinite(_float(p, k, r, "threshold_percent")):
+            raise RunError(f"{p}: line {k}: case {r['case_id']} has no threshold; "
+                           "set gate.max_error_percent in its case file and re-run")
+        if r["case_id"] not in checks:
+            raise RunError(f"{d / 'checks.csv'}: case {r['case_id']} has no threshold checks; "
+                           "set gate.max_error_percent in its case file and re-run")
+        for ch in checks[r["case_id"]]:
+            if not math.isfinite(ch["threshold"]) or ch["threshold"] <= 0:
+                raise RunError(f"{d / 'checks.csv'}: case {r['case_id']} check {ch['check']} has "
+                               f"threshold {ch['threshold']}; give a positive threshold in the case file")
+    return man, summary, checks

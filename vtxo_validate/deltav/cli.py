@@ -11,9 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analysis as an
-from .gate import RunError
-from .results import atomic_write_text, write_csv
+from vtxo_validate.deltav import analysis as an
+from vtxo_validate.store import RunError, atomic_write_text, write_csv
 
 DEFAULT_FAMILY = "analysis-gto"
 DEFAULT_WINDOWS_H = [0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0]
@@ -74,7 +73,7 @@ def _float_list(s):
 
 
 def _setup(args):
-    from .registry import load_registry
+    from vtxo_validate.cases.registry import load_registry
     cases = [c for c in load_registry(args.cases, analysis=True) if c.family == args.family]
     if not cases:
         fams = sorted({c.family for c in load_registry(args.cases, analysis=True)})
@@ -107,13 +106,13 @@ def _axes(args, s):
 
 
 def _plt():
-    from .plots import plt  # the project's matplotlib, on the Agg backend
+    from vtxo_validate.plots import plt  # the project's matplotlib, on the Agg backend
     return plt
 
 
 def _finish(fig, ax, path, legend=None, grid=True):
     """Legend (keyword arguments, or None for none), grid, layout, atomic save."""
-    from .plots import _save
+    from vtxo_validate.plots import _save
     if legend is not None:
         ax.legend(fontsize=8, **legend)
     if grid:

@@ -44,7 +44,7 @@ delta_ddot at the two nodes.
 
 import numpy as np
 
-from .orbit import kepler_tangent
+from vtxo_validate.model.kepler import kepler_tangent
 
 _S15 = np.sqrt(15.0)
 #: Gauss-Legendre s = 3 Butcher tableau (Hairer-Norsett-Wanner, Table 7.4).

@@ -30,8 +30,8 @@ import dataclasses
 
 import numpy as np
 
-from .linear import propagate_linear
-from .orbit import kepler_tangent
+from vtxo_validate.model.kepler import kepler_tangent
+from vtxo_validate.model.linear import propagate_linear
 
 AXIS_NAMES = ["apse", "inplane", "normal", "apse_inplane", "apse_normal", "inplane_normal", "diagonal"]
 _AXIS_WEIGHTS = {"apse": (1, 0, 0), "inplane": (0, 1, 0), "normal": (0, 0, 1),

@@ -32,7 +32,8 @@ import time
 from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 
-from .results import (
+from vtxo_validate.run.engine import BATCH_SIZE
+from vtxo_validate.store import (
     CHECK_COLUMNS,
     SUMMARY_COLUMNS,
     atomic_write_text,
@@ -42,21 +43,23 @@ from .results import (
     write_case,
 )
 
-#: Cases per batch. 100 runs at 8.4 ms/case against 7.7 at 200 (this 2-core
-#: machine) and gives finer resume points and load balance.
-BATCH_SIZE = 100
 PARTS_DIR = ".campaign"
 
 
 def _code_fingerprint():
-    """The version and a hash of the numerics' source (vtxo_validate/ and
-    truth/): any edit, committed or not, invalidates earlier batches."""
-    from . import __version__
+    """The version, a hash of the numerics' source (every module of
+    vtxo_validate/ and truth/) and the numpy/scipy versions: any edit,
+    committed or not, or another numerical library invalidates earlier batches."""
+    import numpy
+    import scipy
+
+    from vtxo_validate import __version__
     h = hashlib.sha256()
-    root = Path(__file__).resolve().parent
+    root = Path(__file__).resolve().parent.parent
     for pkg in (root, root.parent / "truth"):
-        for f in sorted(pkg.glob("*.py")):
-            h.update(f.name.encode() + b"\0" + f.read_bytes())
+        for f in sorted(pkg.rglob("*.py")):
+            h.update(str(f.relative_to(pkg)).encode() + b"\0" + f.read_bytes())
+    h.update(f"numpy={numpy.__version__}|scipy={scipy.__version__}".encode())
     return f"{__version__}+{h.hexdigest()[:16]}"
 
 
@@ -87,7 +90,7 @@ def compute_batch(cases, summary_only):
     Returns one dict per case: ``row`` (summary.csv), ``checks`` and, unless
     ``summary_only``, ``result`` (the arrays for the case files).
     """
-    from .engine import run_batch
+    from vtxo_validate.run.engine import run_batch
     out = []
     for r in run_batch(cases):
         out.append({"row": summary_row(r), "checks": check_rows(r),
@@ -209,7 +212,7 @@ def make_executor(jobs, scheduler=None, n_batches=None):
         try:
             client = Client(scheduler)  # waits distributed.comm.timeouts.connect (Dask config)
         except (OSError, TimeoutError, ValueError) as exc:
-            from .gate import RunError
+            from vtxo_validate.store import RunError
             raise RunError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc}); "
                            "check the address (tcp://host:8786) and that the scheduler runs") from None
         workers = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()))

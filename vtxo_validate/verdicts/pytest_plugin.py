@@ -70,7 +70,7 @@ class CaseFile(pytest.File):
     """One case file: its cases are the items, run together on first use."""
 
     def collect(self):
-        from .registry import _file_cases
+        from vtxo_validate.cases.registry import _file_cases
         cases, problems = _file_cases(self.path)
         if problems:
             raise CaseFileError("\n".join(problems))
@@ -82,7 +82,7 @@ class CaseFile(pytest.File):
 
     def results(self):
         if self._results is None:
-            from .engine import run_cases
+            from vtxo_validate.run.engine import run_cases
             self._results = {r["case"].case_id: r for r in run_cases(self._cases)}
         return self._results
 
@@ -98,9 +98,9 @@ class CaseItem(pytest.Item):
         self.case = case
 
     def runtest(self):
-        from .comparator import describe_check
+        from vtxo_validate.run.comparator import describe_check, passes
         r = self.parent.results()[self.case.case_id]
-        bad = [describe_check(name, t, v, thr) for name, t, v, thr in r["checks"] if v > thr]
+        bad = [describe_check(name, t, v, thr) for name, t, v, thr in r["checks"] if not passes(v, thr)]
         self.user_properties.append(("max_error_percent", r["summary"]["max_error_percent"]))
         if bad:
             raise ThresholdFailure(f"{self.case.case_id}: " + "; ".join(bad))
