@@ -24,7 +24,7 @@ import truth
 from vtxo_validate.cases.registry import load_registry
 from vtxo_validate.model.kepler import kepler_states
 from vtxo_validate.model.linear import gravity_gradient, propagate_linear
-from vtxo_validate.run.engine import padded_grids, run_batch
+from vtxo_validate.pipeline.engine import padded_grids, run_batch
 
 
 def generated_cases(n, seed):

@@ -166,7 +166,7 @@ def test_unreachable_scheduler_is_a_usage_error(sweep_dir, tmp_path, capsys):
 def test_progress_bar_draws_on_a_stream_and_stays_quiet_when_off():
     import io
 
-    from vtxo_validate.run.campaign import Progress
+    from vtxo_validate.pipeline.campaign import Progress
     s = io.StringIO()
     p = Progress(10, True, s)
     p.advance(5)

@@ -84,23 +84,46 @@ def _copy(run, tmp_path, name="r"):
     return d
 
 
-@pytest.mark.parametrize("damage,message", [
-    ("nodir", "no such run directory"),
-    ("no-manifest", "no manifest.json, so the run did not finish"),
-    ("no-summary", "summary.csv: missing"),
-    ("garbage-summary", "not a summary file (missing columns"),
-    ("truncated-summary", "is truncated"),
-    ("non-number", "is not a number"),
-    ("empty", "zero cases; a gate over zero cases never passes"),
-    ("no-threshold", "has no threshold"),
-    ("no-checks", "has no threshold checks"),
-    ("manifest-mismatch", "does not match manifest.json"),
+def _resign(d):
+    """Rewrite the manifest's digests to match the damaged files: what a user
+    who edits results by hand and 'fixes' the manifest would do. The gate's
+    second line (every check recomputed against the case thresholds and the
+    summary) must still refuse."""
+    import hashlib
+    m = json.loads((d / "manifest.json").read_text())
+    for rel in list(m["files"]):
+        if (d / rel).is_file():
+            m["files"][rel] = hashlib.sha256((d / rel).read_bytes()).hexdigest()
+    (d / "manifest.json").write_text(json.dumps(m))
+
+
+@pytest.mark.parametrize("damage,resign,message", [
+    ("nodir", False, "no such run directory"),
+    ("no-manifest", False, "no manifest.json, so the run did not finish"),
+    ("no-summary", False, "summary.csv: unreadable (No such file"),
+    ("garbage-summary", False, "summary.csv: altered since the run wrote it"),
+    ("garbage-summary", True, "not a summary file (missing columns"),
+    ("truncated-summary", True, "is truncated"),
+    ("non-number", True, "is not a number"),
+    ("empty", True, "zero cases; a gate over zero cases never passes"),
+    ("manifest-mismatch", True, "does not match manifest.json"),
+    # Section 4 of the house-in-order review: each of these turned a failure into a pass.
+    ("edit-value", False, "checks.csv: altered since the run wrote it"),
+    ("edit-value", True, "the checks of case pair-gto-tight do not match its thresholds and summary"),
+    ("edit-threshold", False, "checks.csv: altered since the run wrote it"),
+    ("edit-threshold", True, "the checks of case pair-gto-tight do not match its thresholds and summary"),
+    ("delete-row", False, "checks.csv: altered since the run wrote it"),
+    ("delete-row", True, "the checks of case pair-gto-tight do not match its thresholds and summary"),
+    ("edit-manifest-threshold", False, "the checks of case pair-gto-tight do not match"),
+    ("no-threshold", False, "case pair-meo has no positive max_error_percent threshold"),
 ])
-def test_gate_bad_input_exits_2(runs, tmp_path, capsys, damage, message):
+def test_gate_bad_input_exits_2(runs, tmp_path, capsys, damage, resign, message):
     a, _, _ = runs
     d = _copy(a, tmp_path)
-    s = d / "summary.csv"
+    s, c = d / "summary.csv", d / "checks.csv"
     lines = s.read_text().splitlines(keepends=True)
+    tight = [x for x in c.read_text().splitlines(keepends=True) if x.startswith("pair-gto-tight,")][0]
+    m = json.loads((d / "manifest.json").read_text())
     if damage == "nodir":
         d = tmp_path / "nowhere"
     elif damage == "no-manifest":
@@ -111,25 +134,36 @@ def test_gate_bad_input_exits_2(runs, tmp_path, capsys, damage, message):
         s.write_bytes(b"\x00\x01 not,a,csv\n")
     elif damage == "truncated-summary":
         s.write_text("".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 3])
-    elif damage == "non-number":
-        s.write_text(s.read_text().replace(",5.0,", ",five,", 1))
+    elif damage == "non-number":  # pair-meo's max_error_percent (column 10)
+        f = lines[1].split(",")
+        s.write_text(lines[0] + ",".join(f[:9] + ["five"] + f[10:]) + "".join(lines[2:]))
     elif damage == "empty":
         s.write_text(lines[0])
-        (d / "checks.csv").write_text((d / "checks.csv").read_text().splitlines(keepends=True)[0])
-        m = json.loads((d / "manifest.json").read_text())
+        c.write_text(c.read_text().splitlines(keepends=True)[0])
         m["case_ids"] = []
         (d / "manifest.json").write_text(json.dumps(m))
-    elif damage == "no-threshold":
-        s.write_text(s.read_text().replace(",5.0,", ",,", 1))
-    elif damage == "no-checks":
-        c = d / "checks.csv"
-        c.write_text("".join(x for x in c.read_text().splitlines(keepends=True) if "pair-meo" not in x))
     elif damage == "manifest-mismatch":
         s.write_text("".join(lines[:-1]))
+    elif damage == "edit-value":  # the failing case's max error set below its threshold
+        f = tight.split(",")
+        c.write_text(c.read_text().replace(tight, ",".join(f[:4] + ["0.001"] + f[5:6] + ["0.009", "True\n"])))
+    elif damage == "edit-threshold":
+        f = tight.split(",")
+        c.write_text(c.read_text().replace(tight, ",".join(f[:5] + ["100.0", "99.0", "True\n"])))
+    elif damage == "delete-row":
+        c.write_text(c.read_text().replace(tight, ""))
+    elif damage == "edit-manifest-threshold":
+        m["thresholds"]["pair-gto-tight"]["max_error_percent"] = 100.0
+        (d / "manifest.json").write_text(json.dumps(m))
+    elif damage == "no-threshold":
+        m["thresholds"]["pair-meo"]["max_error_percent"] = None
+        (d / "manifest.json").write_text(json.dumps(m))
+    if resign:
+        _resign(d)
     capsys.readouterr()
     assert main(["gate", str(d)]) == 2
     err = capsys.readouterr().err
-    assert message in err and len(err.strip().splitlines()) == 1
+    assert message in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_compare_two_runs(runs, tmp_path, capsys):
@@ -198,6 +232,7 @@ def test_baseline_regression_cycle(runs, tmp_path, capsys):
     ("summary-only", "re-run without --summary-only"),
     ("no-tolerance", "have no tolerance"),
     ("corrupt-baseline", "not a baseline curve"),
+    ("no-baselines", "no baseline curve for any of the run's 8 case(s); a regression check over zero curves"),
 ])
 def test_baseline_bad_input_exits_2(runs, tmp_path, capsys, damage, message):
     _, _, base = runs
@@ -209,13 +244,17 @@ def test_baseline_bad_input_exits_2(runs, tmp_path, capsys, damage, message):
         c = write_cases(tmp_path / "c", pair=PAIR.replace("baseline_tolerance_percent = 1e-6\n", ""))
         run = tmp_path / "n"
         _run(c, run)
+    elif damage == "no-baselines":
+        run = base / "a"
+        bl.mkdir()
     else:
         run = base / "a"
         assert main(["compare", "--baseline", str(run), "--baseline-dir", str(bl), "--update-baseline"]) == 0
         (bl / "pair-meo.csv").write_text("t,err\n1,2\n")
     capsys.readouterr()
     assert main(["compare", "--baseline", str(run), "--baseline-dir", str(bl)]) == 2
-    assert message in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert message in err, err
 
 
 def test_committed_baselines_match_the_registry(tmp_path, capsys):
@@ -223,9 +262,7 @@ def test_committed_baselines_match_the_registry(tmp_path, capsys):
     run = tmp_path / "reg"
     assert main(["run", "--out", str(run), "--no-figures", "--no-progress", "--jobs", "1"]) == 0
     capsys.readouterr()
-    from vtxo_validate.cases.registry import default_cases_dir
-    bl = default_cases_dir().parent / "results" / "baseline"
-    assert main(["compare", "--baseline", str(run), "--baseline-dir", str(bl)]) == 0
+    assert main(["compare", "--baseline", str(run)]) == 0  # default: the shipped baselines
     assert "14 within tolerance, 0 regressed, 0 without baseline" in capsys.readouterr().out
 
 

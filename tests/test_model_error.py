@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from vtxo_validate.cases.registry import load_registry
-from vtxo_validate.run.engine import run_cases
+from vtxo_validate.pipeline.engine import run_cases
 
 
 @pytest.fixture(scope="module")

@@ -28,12 +28,15 @@ The integrator is Dormand and Prince's explicit Runge-Kutta 8(5,3) with its
 7th-order dense output (Hairer, Norsett and Wanner, *Solving Ordinary
 Differential Equations I*, sec. II.10), vectorized over a batch of cases: each
 case keeps its own adaptive step size, all cases advance in one array program.
-The Butcher tableau is taken from SciPy's DOP853 (the same numbers as
-Hairer's Fortran code), the stepping and sampling are ours.
+The Butcher tableau is Hairer's, kept as data in :mod:`truth._dop853_tableau`;
+the stepping and sampling are ours. Every operation that mixes cases is
+elementwise (no matrix product or reduction across the case axis), so a
+case's numbers are bit-identical whichever cases share its batch.
 """
 
 import numpy as np
-from scipy.integrate._ivp import dop853_coefficients as _dop
+
+from . import _dop853_tableau as _dop
 
 _NS = _dop.N_STAGES  # 12 stages, plus the FSAL stage
 _A = _dop.A[:_NS, :_NS]
@@ -62,7 +65,10 @@ def pd_thrust(y, ctl):
     true relative state. ctl = (Kp (3, 3, n), Kd (3, 3, n), R_ref (3, n))."""
     kp, kd, r_ref = ctl
     e = y[6:9] - r_ref
-    return -(np.einsum("ijn,jn->in", kd, y[9:12]) + np.einsum("ijn,jn->in", kp, e))
+    v = y[9:12]
+    # Written out, not einsum: elementwise in the case axis (see the module docstring).
+    return -np.stack([(kd[i, 0] * v[0] + kd[i, 1] * v[1] + kd[i, 2] * v[2])
+                      + (kp[i, 0] * e[0] + kp[i, 1] * e[1] + kp[i, 2] * e[2]) for i in range(3)])
 
 
 def j2_acceleration(r, mu, j2re2):
@@ -109,9 +115,24 @@ def encke_rhs(y, mu, ctl=None, j2re2=None):
     return out
 
 
+def _sumsq(a):
+    """Sum of squares over the first axis, row by row in a fixed order (numpy's
+    own reduction changes its order with the array's shape)."""
+    acc = a[0] * a[0]
+    for row in a[1:]:
+        acc = acc + row * row
+    return acc
+
+
 def _combine(coef, K, s, n):
-    """sum_j coef[j] K[j] over the first s stages, on (12, n) stage arrays."""
-    return (coef[:s] @ K[:s].reshape(s, -1)).reshape(12, n)
+    """sum_j coef[j] K[j] over the first s stages, on (12, n) stage arrays,
+    accumulated in stage order, elementwise (zero coefficients skipped)."""
+    acc = None
+    for j in range(s):
+        c = coef[j]
+        if c != 0.0:
+            acc = c * K[j] if acc is None else acc + c * K[j]
+    return np.zeros((12, n)) if acc is None else acc
 
 
 def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
@@ -222,8 +243,7 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
         scale = atol + np.maximum(np.abs(ya), np.abs(y_new)) * rtol
         err5 = _combine(_E5, K, _NS + 1, n) / scale
         err3 = _combine(_E3, K, _NS + 1, n) / scale
-        e5 = np.einsum("ij,ij->j", err5, err5)
-        e3 = np.einsum("ij,ij->j", err3, err3)
+        e5, e3 = _sumsq(err5), _sumsq(err3)
         denom = e5 + 0.01 * e3
         err = np.where(denom > 0.0, ha * e5 / np.sqrt(np.where(denom > 0, denom, 1.0) * 12), 0.0)
         ok = err < 1.0
@@ -263,7 +283,8 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
             F[0] = dlt
             F[1] = hh * Kd[0] - dlt
             F[2] = 2.0 * dlt - hh * (Kd[_NS] + Kd[0])
-            F[3:] = hh * (_D @ Kd.reshape(Kd.shape[0], -1)).reshape(-1, 12, m)
+            for q in range(_D.shape[0]):
+                F[3 + q] = hh * _combine(_D[q], Kd, Kd.shape[0], m)
             while True:
                 rows = acc[hs]
                 cols = nxt[rows][:, None] + np.arange(_SAMPLE_WINDOW)[None, :]

@@ -1,7 +1,35 @@
 """vtxo-validate: validation harness for the VTXO linearized relative-motion model.
 
-The model under test is the VTXO paper's eqs. 1-4 (``vtxo_validate.linear``);
-the independent truth lives in the ``truth`` package.
+The model under test is the VTXO paper's eqs. 1-4
+(:mod:`vtxo_validate.model.linear`); the independent truth lives in the
+``truth`` package. The Python API (:mod:`vtxo_validate.api`)::
+
+    import vtxo_validate as vv
+    run = vv.run(vv.load_cases(), out="results/x")
+    run.gate().passed
+
+Names are imported on first use, so ``import vtxo_validate`` (and the CLI's
+``--help``) stays light.
 """
 
 __version__ = "0.1.0"
+
+__all__ = ["Check", "InputError", "RegistryError", "Run", "RunError", "UserError", "Verdict",
+           "load_cases", "open_run", "run"]
+
+_API = {"Check", "Run", "Verdict", "load_cases", "open_run", "run"}
+_ERRORS = {"InputError", "RegistryError", "RunError", "UserError"}
+
+
+def __getattr__(name):
+    if name in _API:
+        from vtxo_validate import api
+        return getattr(api, name)
+    if name in _ERRORS:
+        from vtxo_validate import errors
+        return getattr(errors, name)
+    raise AttributeError(f"module 'vtxo_validate' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + __all__)

@@ -1,16 +1,27 @@
 """Command-line interface: ``vtxo-validate cases | run | gate | compare | report | analyze``.
 
-Exit codes follow pytest's: 0 success, 1 a threshold violated, 2 a usage or
-input error (one-line reason on stderr), 3 an internal error.
+A thin layer over the Python API (:mod:`vtxo_validate.api`). Exit codes: 0
+success, 1 a threshold or regression violated, 2 a usage or input error (a
+one-line reason on stderr), 3 an internal error (a bug: the trace is
+printed), 130 interrupted by Ctrl-C (SIGINT), 143 terminated (SIGTERM). An
+interrupted run keeps its finished batches; the same command resumes it.
+
+Only argparse is imported at start-up; each command imports what it needs,
+so ``vtxo-validate --help`` answers at once.
 """
 
 import argparse
-import os
 import sys
 import traceback
-from pathlib import Path
+
+from vtxo_validate.errors import InputError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
+EXIT_SIGINT, EXIT_SIGTERM = 130, 143
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread like KeyboardInterrupt for SIGINT."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -18,6 +29,30 @@ class _Parser(argparse.ArgumentParser):
         self.print_usage(sys.stderr)
         print(f"vtxo-validate: error: {message}", file=sys.stderr)
         sys.exit(EXIT_USAGE)
+
+
+def _version():
+    from vtxo_validate import __version__
+    return __version__
+
+
+class _Version(argparse.Action):
+    def __init__(self, option_strings, dest, **kw):
+        super().__init__(option_strings, dest, nargs=0, help="print the version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"vtxo-validate {_version()}")
+        parser.exit()
+
+
+def _positive_number(s):
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {s}")
+    return v
 
 
 def _positive_int(s):
@@ -33,6 +68,7 @@ def _positive_int(s):
 def _parser():
     p = _Parser(prog="vtxo-validate",
                 description="Validate the VTXO linear relative-motion model against nonlinear truth.")
+    p.add_argument("--version", action=_Version)
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     pc = sub.add_parser("cases", help="list the case registry")
     pc.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
@@ -41,8 +77,11 @@ def _parser():
     pr.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
     pr.add_argument("--out", metavar="DIR", default="results", help="output directory (default: results)")
     pr.add_argument("--no-figures", action="store_true", help="skip the figures")
-    pr.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
-                    help="local worker processes (default: the number of CPUs; 1 runs in this process)")
+    pr.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
+                    help="local worker processes (default and most: the number of CPUs; 1 runs in this process)")
+    pr.add_argument("--max-steps", type=_positive_number, default=2_000_000, metavar="N",
+                    help="refuse a case whose estimated truth integrator steps exceed N (default 2e6, "
+                         "about a minute of one core)")
     pr.add_argument("--scheduler", metavar="ADDRESS",
                     help="run the batches on a Dask distributed cluster, e.g. tcp://host:8786 "
                          "(needs the [dask] extra)")
@@ -63,14 +102,14 @@ def _parser():
     pm.add_argument("--out", metavar="DIR", default="compare", help="output directory (default: compare)")
     pm.add_argument("--baseline", action="store_true",
                     help="check RUN's error curves against the baseline curves; exit 1 on a regression")
-    pm.add_argument("--baseline-dir", metavar="DIR", default="results/baseline",
-                    help="baseline curves (default: results/baseline)")
+    pm.add_argument("--baseline-dir", metavar="DIR", default=None,
+                    help="baseline curves (default: the committed baselines shipped with the package)")
     pm.add_argument("--update-baseline", action="store_true",
                     help="with --baseline: rewrite the baseline curves from RUN")
     pp = sub.add_parser("report", help="write a self-contained HTML report of a finished run")
     pp.add_argument("run_dir", metavar="RUN_DIR")
     pp.add_argument("--out", metavar="FILE", help="output file (default: RUN_DIR/report.html)")
-    from vtxo_validate.deltav.cli import add_parser as add_analyze
+    from vtxo_validate.deltav.args import add_parser as add_analyze
     add_analyze(sub, _Parser)
     return p
 
@@ -95,8 +134,10 @@ def _cmd_compare(args):
     if args.baseline:
         if len(args.runs) != 1:
             raise RunError(f"--baseline takes one run, got {len(args.runs)}: `compare --baseline RUN`")
-        regressions, _ = baseline_check(args.runs[0], args.baseline_dir, update=args.update_baseline)
-        return EXIT_FAILED if regressions else EXIT_OK
+        from vtxo_validate._data import baseline_dir
+        regressions, missing = baseline_check(args.runs[0], args.baseline_dir or baseline_dir(),
+                                              update=args.update_baseline)
+        return EXIT_FAILED if regressions or missing else EXIT_OK
     if len(args.runs) != 2:
         raise RunError(f"compare takes two runs, got {len(args.runs)}: `compare RUN_A RUN_B`")
     compare_runs(args.runs[0], args.runs[1], args.out)
@@ -112,8 +153,11 @@ def _cmd_cases(args):
     import numpy as np
 
     from vtxo_validate.cases.registry import load_registry
-    cases = load_registry(args.cases)
-    w = max(len(c.case_id) for c in cases)
+    every = load_registry(args.cases, analysis=None)
+    cases = [c for c in every if c.analysis is None]
+    if not cases and not any(c.analysis is not None for c in every):
+        raise InputError(f"--cases {args.cases}: no cases")
+    w = max([len(c.case_id) for c in cases] + [7])
     print(f"{'case_id':<{w}}  {'sep0_km':>8}  {'sma_km':>9}  {'ecc':>6}  {'inc_deg':>7}  "
           f"{'orbits':>6}  {'gate_%':>6}")
     for c in cases:
@@ -121,83 +165,93 @@ def _cmd_cases(args):
               f"{c.elements['sma_km']:9.1f}  {c.elements['ecc']:6.4f}  "
               f"{float(c.elements['inc_deg']):7.2f}  {c.orbits:6g}  {c.max_error_percent:6g}")
     print(f"{len(cases)} cases in {len({c.source_file for c in cases})} files")
-    for a in load_registry(args.cases, analysis=True):
+    for a in (c for c in every if c.analysis is not None):
         print(f"analysis family {a.family} (orbit {a.orbit}, {a.orbits:g} orbits, focal "
               f"{a.analysis['focal_m']:g} m): `vtxo-validate analyze ... --family {a.family}`")
     return EXIT_OK
 
 
 def _cmd_run(args):
-    from vtxo_validate.cases.registry import load_registry, select
-    from vtxo_validate.run.campaign import BATCH_SIZE, make_executor, plan, progress_default, run_campaign
-    from vtxo_validate.store import manifest, now_utc, read_csv_rows, write_json
+    import vtxo_validate as vv
+    from vtxo_validate.pipeline.campaign import cpu_count, progress_default
 
-    cases = select(load_registry(args.cases), args.case_ids)
-    out = Path(args.out)
-    batch_size = args.batch_size or BATCH_SIZE
-    started = now_utc()
+    cases = vv.load_cases(args.cases, ids=args.case_ids)
+    if not cases:
+        raise InputError(f"--cases {args.cases or 'built-in'}: no validation cases (only analysis "
+                         "families?); add a case file with [[orbit]] tables, or use `vtxo-validate analyze`")
+    ncpu = cpu_count()
+    args.jobs = args.jobs or ncpu
+    if args.jobs > ncpu and not args.scheduler:
+        print(f"vtxo-validate run: --jobs {args.jobs} capped at the {ncpu} CPU(s) of this machine",
+              file=sys.stderr)
     progress = progress_default() if args.progress is None else args.progress
-    executor, workers, close = make_executor(args.jobs, args.scheduler,
-                                             n_batches=len(plan(cases, batch_size)))
-    try:
-        stats = run_campaign(cases, out, executor=executor, workers=workers, batch_size=batch_size,
-                             summary_only=args.summary_only, progress=progress)
-    finally:
-        close()
-    figures = []
-    if not (args.no_figures or args.summary_only):
-        from vtxo_validate.plots import run_figures
-        fams = {}
-        for c in cases:
-            fams.setdefault(c.family, []).append(c.case_id)
-        figures = run_figures(out, fams)
-    settings = {"cases_dir": str(Path(args.cases).resolve()) if args.cases else "built-in",
-                "selected": list(args.case_ids), "figures": figures,
-                "summary_only": bool(args.summary_only), "batch_size": batch_size,
-                "executor": f"dask:{args.scheduler}" if args.scheduler else
-                ("in-process" if executor is None else f"process-pool:{workers}"),
-                "batches": stats["batches"], "computed_batches": stats["computed_batches"],
-                "reused_batches": stats["reused_batches"], "compute_s": round(stats["compute_s"], 3)}
-    write_json(out / "manifest.json", manifest(cases, started, now_utc(), settings))
-
+    r = vv.run(cases, out=args.out, jobs=args.jobs, scheduler=args.scheduler, batch_size=args.batch_size,
+               summary_only=args.summary_only, figures=not args.no_figures, progress=progress,
+               max_steps=args.max_steps, selected=args.case_ids, cases_dir=args.cases)
+    stats = r.stats
     n = stats["cases"]
     if n <= 60:  # a table for a registry; a large campaign gets only the counts
-        rows = read_csv_rows(out / "summary.csv")
-        w = max(len(r["case_id"]) for r in rows)
+        rows = stats["first_rows"]
+        w = max(len(x["case_id"]) for x in rows)
         print(f"{'case_id':<{w}}  {'final_sep_km':>12}  {'max_err_%':>9}  {'final_err_%':>11}  "
               f"{'gate_%':>6}  result")
-        for r in rows:
-            print(f"{r['case_id']:<{w}}  {float(r['final_separation_km']):12.3f}  "
-                  f"{float(r['max_error_percent']):9.4f}  {float(r['final_error_percent']):11.4f}  "
-                  f"{float(r['threshold_percent']):6g}  {'pass' if r['passed'] == 'True' else 'FAIL'}")
+        for x in rows:
+            print(f"{x['case_id']:<{w}}  {float(x['final_separation_km']):12.3f}  "
+                  f"{float(x['max_error_percent']):9.4f}  {float(x['final_error_percent']):11.4f}  "
+                  f"{float(x['threshold_percent']):6g}  {'pass' if x['passed'] else 'FAIL'}")
     n_fail = stats["failed"]
     reuse = f", {stats['reused_batches']} of {stats['batches']} batches reused" if stats["reused_batches"] else ""
     print(f"{n} cases, {n - n_fail} passed, {n_fail} failed "
-          f"({stats['compute_s']:.2f} s compute{reuse}); results in {out}/")
+          f"({stats['compute_s']:.2f} s compute{reuse}); results in {args.out}/")
     return EXIT_FAILED if n_fail else EXIT_OK
 
 
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None):
+    import signal
     args = _parser().parse_args(argv)
-    from vtxo_validate.cases.registry import RegistryError
-    from vtxo_validate.store import RunError
+    from vtxo_validate.errors import InputError, RegistryError, UserError
     commands = {"cases": _cmd_cases, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare,
                 "report": _cmd_report, "analyze": _cmd_analyze}
+    old = None
+    try:
+        old = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread (e.g. called from a worker thread): keep the default
+        pass
     try:
         return commands[args.command](args)
-    except RunError as exc:
-        print(f"vtxo-validate {args.command}: {exc}", file=sys.stderr)
-        return EXIT_USAGE
     except RegistryError as exc:
         print(f"vtxo-validate: {len(exc.problems)} problem(s) in the case files:", file=sys.stderr)
         for p in exc.problems:
             print(f"  {p}", file=sys.stderr)
         return EXIT_USAGE
+    except (UserError, InputError) as exc:
+        for line in str(exc).splitlines() or [""]:
+            print(f"vtxo-validate {args.command}: {line}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        if exc.filename is None:
+            raise
+        # A path the user gave that cannot be read or written: input, not a bug.
+        print(f"vtxo-validate {args.command}: {exc.filename}: {exc.strerror or exc}; give a path that "
+              "exists and that you can read and write", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
-        print("vtxo-validate: interrupted", file=sys.stderr)
-        return EXIT_INTERNAL
+        print(f"vtxo-validate {args.command}: interrupted (Ctrl-C); finished batches are kept, "
+              "the same command resumes", file=sys.stderr)
+        return EXIT_SIGINT
+    except Terminated:
+        print(f"vtxo-validate {args.command}: terminated (SIGTERM); finished batches are kept, "
+              "the same command resumes", file=sys.stderr)
+        return EXIT_SIGTERM
     except Exception:  # noqa: BLE001 - the last line of defence: report, exit 3
         traceback.print_exc()
         print("vtxo-validate: internal error (exit 3); please report it with the trace above",
               file=sys.stderr)
         return EXIT_INTERNAL
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)

@@ -77,14 +77,14 @@ def family_figures(family, results, out_dir, n_total=None):
     return [p_err, p_path]
 
 
-def run_figures(run_dir, case_ids_by_family):
-    """Figures of a finished run, read back from its case files; returns paths
-    relative to run_dir."""
+def run_figures(run_dir, case_ids_by_family, files):
+    """Figures of a run, read back from its case files (checked against their
+    digests, ``files``); returns paths relative to run_dir."""
     from vtxo_validate.store import load_result
     run_dir = Path(run_dir)
     paths = []
     for fam, ids in case_ids_by_family.items():
-        rs = [load_result(run_dir, i) for i in ids[:MAX_CASES_PER_FIGURE]]
+        rs = [load_result(run_dir, i, {"files": files}) for i in ids[:MAX_CASES_PER_FIGURE]]
         paths += [str(q.relative_to(run_dir)) for q in
                   family_figures(fam, rs, run_dir / "figures", n_total=len(ids))]
     return paths

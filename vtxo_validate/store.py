@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vtxo_validate.run.comparator import passes
+from vtxo_validate.pipeline.comparator import passes
 
 SUMMARY_COLUMNS = ["case_id", "family", "orbit", "separation0_km", "orbits", "duration_s",
                    "final_separation_km", "max_separation_km", "final_error_percent",
@@ -91,18 +91,18 @@ def _git_info():
     return commit, dirty
 
 
-def manifest(cases, started, finished, settings):
+def manifest(cases, started, finished, settings, files=None):
     import numpy
     import scipy
 
     from vtxo_validate import __version__
     commit, dirty = _git_info()
-    files = {}
+    sources = {}
     for c in cases:
-        files[c.source_file] = c.source_sha256
+        sources[c.source_file] = c.source_sha256
     return {
         "run_id": started.strftime("%Y%m%dT%H%M%SZ") + "-" + hashlib.sha256(
-            "".join(sorted(files.values())).encode()).hexdigest()[:8],
+            "".join(sorted(sources.values())).encode()).hexdigest()[:8],
         "started_utc": started.isoformat(),
         "finished_utc": finished.isoformat(),
         "tool": "vtxo-validate",
@@ -113,10 +113,20 @@ def manifest(cases, started, finished, settings):
         "numpy": numpy.__version__,
         "scipy": scipy.__version__,
         "platform": platform.platform(),
-        "case_files": [{"path": p, "sha256": h} for p, h in sorted(files.items())],
+        "case_files": [{"path": p, "sha256": h} for p, h in sorted(sources.items())],
         "case_ids": [c.case_id for c in cases],
         "settings": settings,
+        # What the gate recomputes each verdict against, and the digest of
+        # every file this manifest vouches for (readers refuse an altered run).
+        "thresholds": {c.case_id: case_thresholds(c) for c in cases},
+        "files": dict(sorted((files or {}).items())),
     }
+
+
+def case_thresholds(c):
+    """A case's resolved thresholds, as the manifest records them."""
+    return {"max_error_percent": c.max_error_percent, "final_error_percent": c.final_error_percent,
+            "error_at": [[t, m] for t, m in c.error_at]}
 
 
 def now_utc():
@@ -176,30 +186,43 @@ def timeseries_table(result):
                      for name, col in zip(TIMESERIES_COLUMNS, cols)})
 
 
+def sha256_hex(data):
+    return hashlib.sha256(data).hexdigest()
+
+
 def write_case(out_dir, result):
+    """Write a case's case.json and timeseries.parquet; returns their digests
+    ({path relative to out_dir: sha256}) for the manifest."""
     import pyarrow.parquet as pq
-    d = Path(out_dir) / "cases" / result["case"].case_id
-    write_json(d / "case.json", result["case"].to_json())
+    rel = f"cases/{result['case'].case_id}"
+    d = Path(out_dir) / rel
+    cj = (json.dumps(result["case"].to_json(), indent=2) + "\n").encode()
     buf = io.BytesIO()
     pq.write_table(timeseries_table(result), buf)
-    atomic_write_bytes(d / "timeseries.parquet", buf.getvalue())
+    ts = buf.getvalue()
+    atomic_write_bytes(d / "case.json", cj)
+    atomic_write_bytes(d / "timeseries.parquet", ts)
+    return {f"{rel}/case.json": sha256_hex(cj), f"{rel}/timeseries.parquet": sha256_hex(ts)}
 
 
-def read_timeseries(run_dir, case_id):
+def read_timeseries(run_dir, case_id, man=None):
+    """A case's time series (DataFrame); with the run's manifest, its digest is checked."""
     import pandas as pd
-    return pd.read_parquet(Path(run_dir) / "cases" / case_id / "timeseries.parquet")
+    data = read_verified(run_dir, f"cases/{case_id}/timeseries.parquet", man)
+    return pd.read_parquet(io.BytesIO(data))
 
 
-def read_case_json(run_dir, case_id):
-    return json.loads((Path(run_dir) / "cases" / case_id / "case.json").read_text())
+def read_case_json(run_dir, case_id, man=None):
+    return json.loads(read_verified(run_dir, f"cases/{case_id}/case.json", man))
 
 
-def load_result(run_dir, case_id):
+def load_result(run_dir, case_id, man=None):
     """A case's stored time series, in the shape of an engine result dict
     (what the figures take); ``case`` carries case_id, family and orbit."""
     from types import SimpleNamespace
-    cj = read_case_json(run_dir, case_id)
-    df = read_timeseries(run_dir, case_id)
+    man = read_manifest(run_dir) if man is None else man
+    cj = read_case_json(run_dir, case_id, man)
+    df = read_timeseries(run_dir, case_id, man)
     xyz = lambda p: df[[f"{p}_x_km", f"{p}_y_km", f"{p}_z_km"]].to_numpy()  # noqa: E731
     return {"case": SimpleNamespace(case_id=cj["case_id"], family=cj["family"], orbit=cj["orbit"]),
             "t_s": df["t_s"].to_numpy(), "leader_km": xyz("leader"),
@@ -213,23 +236,66 @@ def read_csv_rows(path):
         return list(csv.DictReader(fh))
 
 
-class RunError(ValueError):
-    """A run directory that cannot be read: the message says what and how to fix it."""
 
 
-def _read_csv(path, columns, what):
-    if not path.is_file():
-        raise RunError(f"{path}: missing; the run is incomplete or not a vtxo-validate run "
-                       f"(re-run `vtxo-validate run --out {path.parent}`)")
+from vtxo_validate.errors import RunError  # noqa: E402  (the store's error, re-exported)
+
+MANIFEST = "manifest.json"
+LOCK = ".lock"
+PARTS_DIR = ".campaign"
+
+
+def read_manifest(run_dir):
+    """The manifest of a finished run; RunError for a missing or incomplete run."""
+    d = Path(run_dir)
+    if not d.is_dir():
+        raise RunError(f"{d}: no such run directory; give the --out of a `vtxo-validate run`")
+    mp = d / MANIFEST
+    if not mp.is_file():
+        raise RunError(f"{d}: no manifest.json, so the run did not finish (or this is not a run "
+                       f"directory); finish it with `vtxo-validate run --out {d}` (it resumes)")
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            reader = csv.DictReader(fh)
-            header = reader.fieldnames or []
-            missing = [c for c in columns if c not in header]
-            if missing:
-                raise RunError(f"{path}: not a {what} file (missing columns {', '.join(missing)}); "
-                               f"re-run `vtxo-validate run --out {path.parent}`")
-            rows = list(reader)
+        man = json.loads(mp.read_text(encoding="utf-8"))
+        ids = list(man["case_ids"])
+        files, thr = man["files"], man["thresholds"]
+        if not isinstance(files, dict) or not isinstance(thr, dict) or not all(i in thr for i in ids):
+            raise TypeError("files or thresholds are not complete tables")
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, OSError) as exc:
+        raise RunError(f"{mp}: corrupt manifest or one written by an older version ({exc}); "
+                       f"re-run `vtxo-validate run --out {d}`") from None
+    return man
+
+
+def read_verified(run_dir, rel, man=None):
+    """The bytes of a file the run's manifest vouches for, after checking its
+    sha256; RunError when it is missing, unlisted or altered."""
+    d = Path(run_dir)
+    man = read_manifest(d) if man is None else man
+    want = man["files"].get(rel)
+    p = d / rel
+    if want is None:
+        raise RunError(f"{p}: not part of the run that {d / MANIFEST} describes "
+                       f"(a summary-only run, or a stale file); re-run `vtxo-validate run --out {d}`")
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise RunError(f"{p}: unreadable ({exc.strerror}); the run is damaged, "
+                       f"re-run `vtxo-validate run --out {d}`") from None
+    if sha256_hex(data) != want:
+        raise RunError(f"{p}: altered since the run wrote it (its sha256 differs from the one in "
+                       f"{MANIFEST}); re-run `vtxo-validate run --out {d}` rather than edit results")
+    return data
+
+
+def _parse_csv(path, data, columns, what):
+    try:
+        reader = csv.DictReader(io.StringIO(data.decode("utf-8"), newline=""))
+        header = reader.fieldnames or []
+        missing = [c for c in columns if c not in header]
+        if missing:
+            raise RunError(f"{path}: not a {what} file (missing columns {', '.join(missing)}); "
+                           f"re-run `vtxo-validate run --out {path.parent}`")
+        rows = list(reader)
     except (UnicodeDecodeError, csv.Error) as exc:
         raise RunError(f"{path}: unreadable ({exc}); re-run `vtxo-validate run --out {path.parent}`") from None
     for k, r in enumerate(rows, start=2):
@@ -248,21 +314,21 @@ def _float(path, line, row, key):
 
 
 def load_run(run_dir):
-    """(manifest, summary rows, {case_id: [checks]}) of a finished run; RunError otherwise."""
+    """(manifest, summary rows, {case_id: [checks]}) of a finished, unaltered run.
+
+    Every file is checked against the manifest's digest, and every check row
+    against the case's resolved thresholds in the manifest: the values of
+    ``max_error`` and ``final_error`` must be the summary's, the thresholds
+    and times the case file's, and no check may be missing or extra. Each
+    check then carries ``value``, ``threshold`` and ``t`` as floats; its
+    verdict is recomputed by :func:`vtxo_validate.pipeline.comparator.passes`.
+    RunError on anything else.
+    """
     d = Path(run_dir)
-    if not d.is_dir():
-        raise RunError(f"{d}: no such run directory; give the --out of a `vtxo-validate run`")
-    mp = d / "manifest.json"
-    if not mp.is_file():
-        raise RunError(f"{d}: no manifest.json, so the run did not finish (or this is not a run "
-                       f"directory); finish it with `vtxo-validate run --out {d}` (it resumes)")
-    try:
-        man = json.loads(mp.read_text(encoding="utf-8"))
-        ids = list(man["case_ids"])
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
-        raise RunError(f"{mp}: corrupt manifest ({exc}); re-run `vtxo-validate run --out {d}`") from None
-    summary = _read_csv(d / "summary.csv", SUMMARY_COLUMNS, "summary")
-    checks_rows = _read_csv(d / "checks.csv", CHECK_COLUMNS, "checks")
+    man = read_manifest(d)
+    ids = list(man["case_ids"])
+    summary = _parse_csv(d / "summary.csv", read_verified(d, "summary.csv", man), SUMMARY_COLUMNS, "summary")
+    checks_rows = _parse_csv(d / "checks.csv", read_verified(d, "checks.csv", man), CHECK_COLUMNS, "checks")
     if not summary:
         raise RunError(f"{d}: the run holds zero cases; a gate over zero cases never passes "
                        "(select at least one case)")
@@ -274,23 +340,148 @@ def load_run(run_dir):
                        + (f"; missing {', '.join(missing[:5])}" if missing else "")
                        + f"); re-run `vtxo-validate run --out {d}`")
     checks = {}
+    p = d / "checks.csv"
     for k, r in enumerate(checks_rows, start=2):
-        p = d / "checks.csv"
         r["value"] = _float(p, k, r, "value_percent")
         r["threshold"] = _float(p, k, r, "threshold_percent")
         r["t"] = _float(p, k, r, "t_s")
         checks.setdefault(r["case_id"], []).append(r)
+    extra = sorted(set(checks) - set(ids))
+    if extra:
+        raise RunError(f"{p}: checks for case(s) not in the run ({', '.join(extra[:3])}); "
+                       f"re-run `vtxo-validate run --out {d}`")
+    ps = d / "summary.csv"
     for k, r in enumerate(summary, start=2):
-        p = d / "summary.csv"
-        thr = r.get("threshold_percent", "")
-        if thr in ("", "nan", "None") or not math.isfinite(_float(p, k, r, "threshold_percent")):
-            raise RunError(f"{p}: line {k}: case {r['case_id']} has no threshold; "
+        cid = r["case_id"]
+        thr = man["thresholds"][cid]
+        if not isinstance(thr.get("max_error_percent"), (int, float)) or \
+                not math.isfinite(thr["max_error_percent"]) or thr["max_error_percent"] <= 0:
+            raise RunError(f"{d / MANIFEST}: case {cid} has no positive max_error_percent threshold; "
                            "set gate.max_error_percent in its case file and re-run")
-        if r["case_id"] not in checks:
-            raise RunError(f"{d / 'checks.csv'}: case {r['case_id']} has no threshold checks; "
-                           "set gate.max_error_percent in its case file and re-run")
-        for ch in checks[r["case_id"]]:
-            if not math.isfinite(ch["threshold"]) or ch["threshold"] <= 0:
-                raise RunError(f"{d / 'checks.csv'}: case {r['case_id']} check {ch['check']} has "
-                               f"threshold {ch['threshold']}; give a positive threshold in the case file")
+        want = [("max_error", None, thr["max_error_percent"], _float(ps, k, r, "max_error_percent"))]
+        if thr.get("final_error_percent") is not None:
+            want.append(("final_error", None, thr["final_error_percent"], _float(ps, k, r, "final_error_percent")))
+        want += [("error_at", float(t), float(m), None) for t, m in thr.get("error_at", [])]
+        have = checks.get(cid, [])
+        same = len(have) == len(want) and all(
+            h["check"] == name and h["threshold"] == m and (t is None or h["t"] == t)
+            and (v is None or h["value"] == v or (math.isnan(v) and math.isnan(h["value"])))
+            for h, (name, t, m, v) in zip(have, want))
+        if not same:
+            raise RunError(f"{p}: the checks of case {cid} do not match its thresholds and summary "
+                           f"({len(have)} rows for {len(want)} checks); re-run `vtxo-validate run --out {d}`")
     return man, summary, checks
+
+
+#: Names a run directory may hold besides its own files: ``baseline`` is the
+#: committed baselines beside the default ``--out results``.
+_RUN_NAMES = {MANIFEST, LOCK, PARTS_DIR, "summary.csv", "checks.csv", "cases", "figures", "report.html",
+              "baseline"}
+
+
+def prepare_out(out, flag="--out"):
+    """Check and create a run directory; RunError naming ``flag`` otherwise.
+
+    Refused: a path that is a file, one that cannot be created or written,
+    and a non-empty directory that is not a vtxo-validate run (a run deletes
+    its stale files, so it must not be pointed at a user's folder).
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise RunError(f"{flag} {out}: is a file, not a directory; give a directory (it is created if missing)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".probe.", suffix=".tmp", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise RunError(f"{flag} {out}: cannot write there ({exc.strerror}); "
+                       "give a directory you can write") from None
+    is_run = (out / MANIFEST).is_file() or (out / PARTS_DIR).is_dir()
+    foreign = sorted(p.name for p in out.iterdir()
+                     if p.name not in _RUN_NAMES and not (p.name.startswith(".") and p.name.endswith(".tmp")))
+    if foreign and not is_run:
+        raise RunError(f"{flag} {out}: not empty and not a vtxo-validate run directory (holds "
+                       f"{', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}); "
+                       "give a new or empty directory")
+    return out
+
+
+@contextlib.contextmanager
+def run_lock(out):
+    """Hold ``<out>/.lock`` (an advisory flock, released by the kernel when the
+    process dies) for the duration of a run; a second run on the same
+    directory gets RunError naming the holder."""
+    import fcntl
+    out = Path(out)
+    path = out / LOCK
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 300, 0).decode("utf-8", "replace").strip() or "another process"
+            raise RunError(f"--out {out}: another run is writing this directory ({holder}); wait for it "
+                           "to finish, or give another --out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {platform.node()}, since {now_utc().isoformat()}".encode(), 0)
+        yield
+    finally:
+        os.close(fd)
+
+
+def remove_stale(out, case_ids, figures, keep_parts):
+    """After a run: delete what an earlier run left that this one did not
+    write (case folders of other cases, or all of them for a summary-only run;
+    figures; a report; campaign parts of other batches). Only names the
+    harness writes are touched."""
+    import shutil
+    out = Path(out)
+    keep = set(case_ids)
+    cdir = out / "cases"
+    if cdir.is_dir():
+        for p in cdir.iterdir():
+            if p.is_dir() and p.name not in keep:
+                shutil.rmtree(p)
+        if not any(cdir.iterdir()):
+            cdir.rmdir()
+    fdir = out / "figures"
+    if fdir.is_dir():
+        keep_f = {Path(f).name for f in figures}
+        for p in fdir.glob("*.png"):
+            if p.name not in keep_f:
+                p.unlink()
+        if not any(fdir.iterdir()):
+            fdir.rmdir()
+    (out / "report.html").unlink(missing_ok=True)
+    pdir = out / PARTS_DIR
+    if pdir.is_dir():
+        for p in pdir.glob("batch-*.json"):
+            if p.name not in keep_parts:
+                p.unlink()
+
+
+def check_output_dir(path, flag):
+    """Refuse, before any work, an output directory that is a file or cannot
+    be created and written; returns it as a Path."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise RunError(f"{flag} {p}: is a file, not a directory; give a directory (it is created if missing)")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".probe.", suffix=".tmp", dir=p)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise RunError(f"{flag} {p}: cannot write there ({exc.strerror}); give a directory you can write") from None
+    return p
+
+
+def check_output_file(path, flag):
+    """Refuse, before any work, an output file path that is a directory or
+    whose folder cannot be written; returns it as a Path."""
+    p = Path(path)
+    if p.is_dir():
+        raise RunError(f"{flag} {p}: is a directory; give a file name, e.g. {p / 'out'}")
+    check_output_dir(p.parent if str(p.parent) else Path("."), f"{flag} {p}: its folder")
+    return p

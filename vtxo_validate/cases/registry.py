@@ -73,12 +73,7 @@ aop_deg = 0.0
 ta_deg = 0.0"""
 
 
-class RegistryError(ValueError):
-    """Every problem found in a set of case files, one line each."""
-
-    def __init__(self, problems):
-        self.problems = list(problems)
-        super().__init__("\n".join(self.problems))
+from vtxo_validate.errors import RegistryError  # noqa: E402, F401  (re-exported)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -537,7 +532,7 @@ def load_registry(cases_dir=None, analysis=False):
     """Load and check every ``*.toml`` of a directory; raise RegistryError listing all problems.
 
     Validation cases by default; ``analysis=True`` returns the analysis
-    families' cases (files with an [analysis] table) instead."""
+    families' cases (files with an [analysis] table) instead, ``None`` both."""
     d = Path(cases_dir) if cases_dir is not None else default_cases_dir()
     if not d.is_dir():
         raise RegistryError([f"{d}: no such case directory; pass --cases DIR with your *.toml files"])
@@ -557,7 +552,7 @@ def load_registry(cases_dir=None, analysis=False):
                 cases.append(case)
     if problems:
         raise RegistryError(problems)
-    return [c for c in cases if (c.analysis is not None) == analysis]
+    return [c for c in cases if analysis is None or (c.analysis is not None) == analysis]
 
 
 def select(cases, ids):

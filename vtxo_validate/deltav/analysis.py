@@ -30,6 +30,7 @@ import dataclasses
 
 import numpy as np
 
+from vtxo_validate.errors import InputError
 from vtxo_validate.model.kepler import kepler_tangent
 from vtxo_validate.model.linear import propagate_linear
 
@@ -86,7 +87,7 @@ class Setup:
 
     def check_window(self, t_lo, t_hi):
         if t_lo < 0.0 or t_hi > self.orbits * self.period_s:
-            raise ValueError(f"the window [{t_lo:.0f} s, {t_hi:.0f} s] around apogee {self.apogee} falls "
+            raise InputError(f"the window [{t_lo:.0f} s, {t_hi:.0f} s] around apogee {self.apogee} falls "
                              f"outside the run (0 to {self.orbits * self.period_s:.0f} s); shorten the "
                              "window or the search, or pick a later apogee or more orbits")
 
@@ -351,10 +352,10 @@ def resolve_axis(setup, spec):
     try:
         ra, dec = (float(x) for x in spec.split(","))
     except ValueError:
-        raise ValueError(f"axis {spec!r}: give a named axis ({', '.join(AXIS_NAMES)}) or RA,DEC "
+        raise InputError(f"axis {spec!r}: give a named axis ({', '.join(AXIS_NAMES)}) or RA,DEC "
                          "in degrees, e.g. 83.63,22.01") from None
     if not (np.isfinite(ra) and np.isfinite(dec) and -90.0 <= dec <= 90.0):
-        raise ValueError(f"axis {spec!r}: declination must be within [-90, 90] degrees")
+        raise InputError(f"axis {spec!r}: declination must be within [-90, 90] degrees")
     return f"ra{ra:g}_dec{dec:g}".replace("-", "m"), radec_axis(ra, dec)
 
 

@@ -7,69 +7,20 @@ its focal length, window and gains.
 """
 
 import json
+import math
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from vtxo_validate.deltav import analysis as an
+from vtxo_validate.deltav.args import DEFAULT_FAMILY  # noqa: F401
+from vtxo_validate.errors import InputError
 from vtxo_validate.store import RunError, atomic_write_text, write_csv
 
-DEFAULT_FAMILY = "analysis-gto"
-DEFAULT_WINDOWS_H = [0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0]
-DEFAULT_FOCAL_M = [100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0, 900.0, 1000.0]
-
-
-def add_parser(sub, parser_class):
-    pa = sub.add_parser("analyze", help="formation-keeping Delta-V analyses (paper Figs. 6-11, lifetime)")
-    asub = pa.add_subparsers(dest="analysis", required=True, parser_class=parser_class)
-
-    def common(p, focal_list=False):
-        p.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
-        p.add_argument("--family", default=DEFAULT_FAMILY, help=f"analysis family (default {DEFAULT_FAMILY})")
-        p.add_argument("--orbit", help="orbit of the family (default: its first)")
-        p.add_argument("--out", metavar="DIR", default="results/analysis",
-                       help="output directory (default: results/analysis)")
-        if focal_list:
-            p.add_argument("--focal-m", dest="focal_list", type=_float_list, default=DEFAULT_FOCAL_M,
-                           metavar="LIST", help="comma-separated focal lengths, m (default 100,200,...,1000)")
-        else:
-            p.add_argument("--focal-m", type=float, metavar="F", help="focal length |R_ref|, m")
-        p.add_argument("--kp", type=float, metavar="K", help="proportional gain, s^-2 (times I)")
-        p.add_argument("--kd", type=float, metavar="K", help="derivative gain, s^-1 (times I)")
-        return p
-
-    def axis_opt(p, many=True):
-        h = ("named axis or RA,DEC in degrees (ECI, towards the source)"
-             + ("; repeatable (default: the seven named axes)" if many else " (default: normal)"))
-        p.add_argument("--axis", action="append" if many else "store", metavar="AXIS", help=h)
-        return p
-
-    axis_opt(common(asub.add_parser("accel", help="|u(t)| over four orbits and near apogee for the named axes")))
-    p = common(asub.add_parser("pointing", help="Delta-V sky map over a window centred at apogee"))
-    p.add_argument("--window-h", type=float, metavar="H")
-    p.add_argument("--step-deg", type=float, default=5.0, metavar="S", help="sky grid step (default 5)")
-    p = axis_opt(common(asub.add_parser("window", help="Delta-V per hour against window length")))
-    p.add_argument("--windows-h", type=_float_list, default=DEFAULT_WINDOWS_H, metavar="LIST",
-                   help="comma-separated window lengths, h")
-    p = common(asub.add_parser("focal", help="Delta-V per hour against focal length (orbit normal)"),
-               focal_list=True)
-    p.add_argument("--window-h", type=float, metavar="H")
-    p.add_argument("--no-truth", action="store_true", help="skip the truth closed-loop column")
-    p = axis_opt(common(asub.add_parser("lifetime", help="observation hours a Delta-V budget buys")), many=False)
-    p.add_argument("--budget-m-s", type=float, default=100.0, metavar="B", help="Delta-V budget, m/s")
-    p.add_argument("--window-h", type=float, metavar="H")
-    return pa
-
-
-def _float_list(s):
-    import argparse
-    try:
-        v = [float(x) for x in s.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {s!r}") from None
-    if not v or any(not np.isfinite(x) or x <= 0 for x in v):
-        raise argparse.ArgumentTypeError(f"expected positive numbers, got {s!r}")
-    return v
+#: Most sky directions ``analyze pointing`` computes: at 5 deg (2,664
+#: directions) the map takes 0.8 s, so 100,000 is about 30 s.
+MAX_DIRECTIONS = 100_000
 
 
 def _setup(args):
@@ -168,6 +119,12 @@ def cmd_pointing(args):
     s = _setup(args)
     if not 0 < args.step_deg <= 90:
         raise RunError(f"--step-deg must be in (0, 90], got {args.step_deg}")
+    # The size of an.sky_grid's grid, counted before it is built.
+    n_dir = math.ceil((360.0 - 1e-9) / args.step_deg) * (math.floor((180.0 + 1e-9) / args.step_deg) + 1)
+    if n_dir > args.max_directions:
+        raise InputError(f"--step-deg {args.step_deg:g}: {n_dir:,} sky directions (about "
+                         f"{n_dir * 0.8 / 2664:,.0f} s at 0.3 ms each) exceed the limit of {args.max_directions:,}; "
+                         "give a coarser --step-deg or raise --max-directions")
     p = an.pointing(s, args.step_deg)
     out = Path(args.out)
     cols = ["ra_deg", "dec_deg", "dv_mm_s", "dv_per_hour_mm_s", "best_center_offset_s", "best_dv_per_hour_mm_s"]
@@ -301,7 +258,8 @@ def cmd_lifetime(args):
         sh = an.Setup(**{**s.__dict__, "window_h": h})
         try:
             r = res if h == s.window_h else an.lifetime(sh, args.budget_m_s, axis)
-        except ValueError:
+        except InputError as exc:
+            print(f"lifetime: window {h:g} h skipped: {exc}", file=sys.stderr)
             continue
         rows.append({"window_h": h, "keeping_dv_per_window_mm_s": r["keeping_dv_per_window_mm_s"],
                      "reconfiguration_dv_per_orbit_mm_s": r["reconfiguration_dv_per_orbit_mm_s"],
@@ -340,7 +298,6 @@ COMMANDS = {"accel": cmd_accel, "pointing": cmd_pointing, "window": cmd_window, 
 
 
 def run(args):
-    try:
-        return COMMANDS[args.analysis](args)
-    except ValueError as exc:  # e.g. a window outside the run
-        raise RunError(str(exc)) from None
+    """Run one subcommand. Input errors (InputError, RunError) reach the CLI
+    as exit 2; any other exception is a bug, exit 3."""
+    return COMMANDS[args.analysis](args)

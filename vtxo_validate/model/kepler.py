@@ -130,6 +130,9 @@ def _solve_chi(o, chi=None, newton=_MAX_NEWTON):
     """
     if chi is None:
         chi = _starter(o.r0, o.sig0, o.alpha, o.mu, o.tr)
+    # Each sample stops iterating once its own step is below the tolerance,
+    # so its root never depends on which other samples share the batch.
+    done = np.zeros(np.shape(chi), dtype=bool)
     for _ in range(newton):
         psi = o.alpha * chi * chi
         c2, c3 = _stumpff(psi)
@@ -137,8 +140,12 @@ def _solve_chi(o, chi=None, newton=_MAX_NEWTON):
         r = chi2 * c2 + o.sig0 * chi * (1.0 - psi * c3) + o.r0 * (1.0 - psi * c2)
         F = o.sig0 * chi2 * c2 + (1.0 - o.r0 * o.alpha) * chi2 * chi * c3 + o.r0 * chi - o.smu * o.tr
         d = F / r
-        chi = chi - d
-        if newton == _MAX_NEWTON and np.all(np.abs(d) < 1e-13 * (1.0 + np.abs(chi))):
+        if newton != _MAX_NEWTON:
+            chi = chi - d
+            continue
+        chi = np.where(done, chi, chi - d)
+        done |= np.abs(d) < 1e-13 * (1.0 + np.abs(chi))
+        if np.all(done):
             return chi
     if newton == _MAX_NEWTON:
         raise RuntimeError(f"kepler_states: universal-variable Newton did not converge in {_MAX_NEWTON} steps")

@@ -12,6 +12,9 @@ on the case grid). A curve that moved by more than the case's
 grid), or whose grid changed, is a regression: the obtained curve is written
 beside the reference as ``<case_id>.obtained.csv`` and the command exits 1.
 ``--update-baseline`` rewrites the references from the run, on purpose.
+A case with no reference curve fails the check (exit 1, named); a check
+that finds no reference at all is an error (exit 2): a regression gate over
+zero curves has compared nothing.
 """
 
 import csv
@@ -28,15 +31,17 @@ COMPARE_COLUMNS = ["case_id", "family", "max_error_percent_a", "max_error_percen
 BASELINE_COLUMNS = ["t_s", "error_percent"]
 
 
-def _has_series(run_dir, case_id):
-    return (Path(run_dir) / "cases" / case_id / "timeseries.parquet").is_file()
+def _has_series(man, case_id):
+    return f"cases/{case_id}/timeseries.parquet" in man["files"]
 
 
 def compare_runs(run_a, run_b, out, stream=None):
     import sys
     stream = stream or sys.stdout
-    _, sa, _ = load_run(run_a)
-    _, sb, _ = load_run(run_b)
+    from vtxo_validate.store import check_output_dir
+    check_output_dir(out, "--out")
+    ma_, sa, _ = load_run(run_a)
+    mb_, sb, _ = load_run(run_b)
     a = {r["case_id"]: r for r in sa}
     b = {r["case_id"]: r for r in sb}
     shared = [i for i in a if i in b]
@@ -55,7 +60,7 @@ def compare_runs(run_a, run_b, out, stream=None):
     figures = []
     fams = {}
     for r in rows:
-        if _has_series(run_a, r["case_id"]) and _has_series(run_b, r["case_id"]):
+        if _has_series(ma_, r["case_id"]) and _has_series(mb_, r["case_id"]):
             fams.setdefault(r["family"], []).append(r["case_id"])
     if fams:
         from vtxo_validate.plots import compare_figure
@@ -118,22 +123,28 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None):
     """Returns (regressions, missing): lists of case ids. RunError on bad input."""
     import sys
     stream = stream or sys.stdout
-    _, summary, _ = load_run(run_dir)
+    man, summary, _ = load_run(run_dir)
     ids = [r["case_id"] for r in summary]
-    no_series = [i for i in ids if not _has_series(run_dir, i)]
+    no_series = [i for i in ids if not _has_series(man, i)]
     if no_series:
         raise RunError(f"{run_dir}: no time series for {len(no_series)} case(s) (e.g. {no_series[0]}); "
                        "baselines compare error curves: re-run without --summary-only")
     base = Path(baseline_dir)
-    tols = {i: read_case_json(run_dir, i)["thresholds"].get("baseline_tolerance_percent") for i in ids}
+    tols = {i: read_case_json(run_dir, i, man)["thresholds"].get("baseline_tolerance_percent") for i in ids}
+    if update:
+        from vtxo_validate.store import check_output_dir
+        check_output_dir(base, "--baseline-dir")
     if not update:
         no_tol = [i for i in ids if tols[i] is None]
         if no_tol:
             raise RunError(f"{len(no_tol)} case(s) have no tolerance (e.g. {no_tol[0]}): add "
                            "`baseline_tolerance_percent = <percentage points>` to [gate] in the case file")
+    if not base.is_dir():
+        raise RunError(f"--baseline-dir {base}: no such directory; give the folder of <case_id>.csv curves, "
+                       "or create it with `vtxo-validate compare --baseline RUN --update-baseline`")
     regressions, missing = [], []
     for i in ids:
-        ts = read_timeseries(run_dir, i)
+        ts = read_timeseries(run_dir, i, man)
         t, e = ts["t_s"].to_numpy(), ts["error_percent"].to_numpy()
         ref_p, got_p = base / f"{i}.csv", base / f"{i}.obtained.csv"
         if update:
@@ -167,4 +178,8 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None):
     if not update:
         print(f"baseline: {len(ids) - len(regressions) - len(missing)} within tolerance, "
               f"{len(regressions)} regressed, {len(missing)} without baseline ({base}/)", file=stream)
+        if len(missing) == len(ids):
+            raise RunError(f"--baseline-dir {base}: no baseline curve for any of the run's {len(ids)} case(s); "
+                           "a regression check over zero curves cannot pass; write them with "
+                           "`vtxo-validate compare --baseline RUN --update-baseline`")
     return regressions, missing

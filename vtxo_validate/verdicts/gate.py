@@ -9,7 +9,7 @@ GitHub's JUnit reporters read) and a markdown table for a CI step summary.
 
 from xml.etree import ElementTree as ET
 
-from vtxo_validate.run.comparator import describe_check, passes
+from vtxo_validate.pipeline.comparator import describe_check, passes
 from vtxo_validate.store import RunError, atomic_write_text, load_run  # noqa: F401 (re-exported)
 
 
@@ -58,6 +58,10 @@ def gate(run_dir, junit=None, summary_md=None, stream=None):
     """Run the gate; returns the number of failing cases. RunError on bad input."""
     import sys
     stream = stream or sys.stdout
+    from vtxo_validate.store import check_output_file
+    for path, flag in ((junit, "--junit"), (summary_md, "--summary-md")):
+        if path:
+            check_output_file(path, flag)
     man, summary, checks = load_run(run_dir)
     verdicts = evaluate(summary, checks)
     run_id = man.get("run_id", "?")

@@ -82,7 +82,7 @@ class CaseFile(pytest.File):
 
     def results(self):
         if self._results is None:
-            from vtxo_validate.run.engine import run_cases
+            from vtxo_validate.pipeline.engine import run_cases
             self._results = {r["case"].case_id: r for r in run_cases(self._cases)}
         return self._results
 
@@ -98,7 +98,7 @@ class CaseItem(pytest.Item):
         self.case = case
 
     def runtest(self):
-        from vtxo_validate.run.comparator import describe_check, passes
+        from vtxo_validate.pipeline.comparator import describe_check, passes
         r = self.parent.results()[self.case.case_id]
         bad = [describe_check(name, t, v, thr) for name, t, v, thr in r["checks"] if not passes(v, thr)]
         self.user_properties.append(("max_error_percent", r["summary"]["max_error_percent"]))

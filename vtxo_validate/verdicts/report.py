@@ -10,7 +10,7 @@ import base64
 import html
 from pathlib import Path
 
-from vtxo_validate.store import SUMMARY_COLUMNS, atomic_write_text, load_run
+from vtxo_validate.store import SUMMARY_COLUMNS, atomic_write_text, load_run, read_verified
 from vtxo_validate.verdicts.gate import evaluate
 
 _CSS = """
@@ -61,12 +61,12 @@ def render(run_dir):
             f"<td class='l'>{e(r[c])}</td>" if c in ("case_id", "family", "orbit", "passed")
             else f"<td>{_fmt(r[c])}</td>" for c in SUMMARY_COLUMNS) + "</tr>")
     parts.append("</table>")
-    figs = [f for f in man.get("settings", {}).get("figures", []) if (run_dir / f).is_file()]
+    figs = [f for f in man.get("settings", {}).get("figures", []) if f in man["files"]]
     parts.append("<h2>Figures</h2>")
     if not figs:
         parts.append("<p>No figures in this run (it ran with --summary-only or --no-figures).</p>")
     for f in figs:
-        data = base64.b64encode((run_dir / f).read_bytes()).decode("ascii")
+        data = base64.b64encode(read_verified(run_dir, f, man)).decode("ascii")
         parts.append(f"<figure><img alt='{e(Path(f).stem)}' src='data:image/png;base64,{data}'>"
                      f"<figcaption>{e(Path(f).name)}</figcaption></figure>")
     parts.append("<h2>Provenance</h2><table id='provenance'>")
@@ -89,6 +89,9 @@ def render(run_dir):
 
 
 def write_report(run_dir, out=None):
+    from vtxo_validate.store import check_output_file
+    if out:
+        check_output_file(out, "--out")
     page, n_fail = render(run_dir)
     out = Path(out) if out else Path(run_dir) / "report.html"
     atomic_write_text(out, page)

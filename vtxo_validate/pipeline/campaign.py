@@ -32,18 +32,19 @@ import time
 from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 
-from vtxo_validate.run.engine import BATCH_SIZE
+from vtxo_validate.pipeline.engine import BATCH_SIZE
 from vtxo_validate.store import (
     CHECK_COLUMNS,
+    PARTS_DIR,
     SUMMARY_COLUMNS,
+    RunError,
     atomic_write_text,
     check_rows,
     csv_writer,
+    sha256_hex,
     summary_row,
     write_case,
 )
-
-PARTS_DIR = ".campaign"
 
 
 def _code_fingerprint():
@@ -90,7 +91,7 @@ def compute_batch(cases, summary_only):
     Returns one dict per case: ``row`` (summary.csv), ``checks`` and, unless
     ``summary_only``, ``result`` (the arrays for the case files).
     """
-    from vtxo_validate.run.engine import run_batch
+    from vtxo_validate.pipeline.engine import run_batch
     out = []
     for r in run_batch(cases):
         out.append({"row": summary_row(r), "checks": check_rows(r),
@@ -144,6 +145,7 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "manifest.json").unlink(missing_ok=True)  # incomplete until the end
+    (out / "report.html").unlink(missing_ok=True)    # describes an earlier run
     # Temporary files of a killed run were never renamed into place, so
     # nothing reads them; clear them away.
     for tmp in out.rglob(".*.tmp"):
@@ -158,11 +160,12 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     bar.advance(sum(len(b) for i, b in enumerate(batches) if i not in todo_set))
 
     def finish(i, results):
+        files = {}
         for res in results:
             if res["result"] is not None:
-                write_case(out, res["result"])
+                files.update(write_case(out, res["result"]))
         part = {"batch": i, "key": keys[i], "code": code, "summary_only": bool(summary_only),
-                "case_ids": [c.case_id for c in batches[i]],
+                "case_ids": [c.case_id for c in batches[i]], "files": files,
                 "rows": [r["row"] for r in results],
                 "checks": [ch for r in results for ch in r["checks"]]}
         atomic_write_text(_part_path(out, i, keys[i]), json.dumps(part) + "\n")
@@ -188,40 +191,91 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
 
     # Assemble summary.csv and checks.csv from the parts, in plan order,
     # reading each part once and streaming: memory does not grow with the cases.
-    n_fail = 0
+    n_fail, files, rows = 0, {}, []
     with csv_writer(out / "summary.csv", SUMMARY_COLUMNS) as w_sum, \
             csv_writer(out / "checks.csv", CHECK_COLUMNS) as w_chk:
         for i, k in enumerate(keys):
-            part = json.loads(_part_path(out, i, k).read_text())
+            try:
+                part = json.loads(_part_path(out, i, k).read_text())
+                files.update(part["files"])
+            except (OSError, ValueError, KeyError) as exc:
+                raise RunError(f"{_part_path(out, i, k)}: unreadable campaign part ({exc}); delete "
+                               f"{out / PARTS_DIR} and re-run") from None
             for row in part["rows"]:
                 w_sum(row)
                 n_fail += not row["passed"]
+                if len(rows) <= 60:
+                    rows.append(row)
             for row in part["checks"]:
                 w_chk(row)
+    for name in ("summary.csv", "checks.csv"):
+        files[name] = sha256_hex((out / name).read_bytes())
     return {"batches": len(batches), "computed_batches": len(todo), "reused_batches": reused,
-            "cases": len(cases), "failed": n_fail, "compute_s": compute_s}
+            "cases": len(cases), "failed": n_fail, "compute_s": compute_s, "files": files,
+            "parts": [_part_path(out, i, k).name for i, k in enumerate(keys)], "first_rows": rows}
+
+
+def _die_with_parent(parent_pid):
+    """Pool-worker initializer: end this worker when the campaign's process
+    ends, however it ends (SIGKILL included), so no worker outlives it holding
+    its pipes. Linux delivers SIGKILL on the parent's death (prctl
+    PR_SET_PDEATHSIG); elsewhere a watchdog thread polls the parent pid."""
+    import signal
+    import threading
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and shuts the pool down
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+    def watch():
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def cpu_count():
+    """CPUs this process may use (the affinity mask, where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
 
 
 def make_executor(jobs, scheduler=None, n_batches=None):
-    """(executor or None, workers, close) for ``--jobs`` / ``--scheduler``."""
+    """(executor or None, workers, close) for ``--jobs`` / ``--scheduler``.
+
+    ``jobs`` must be >= 1 and is capped at the CPU count (more processes
+    than CPUs only add memory) and at the number of batches."""
     if scheduler:
         try:
             from dask.distributed import Client
-        except ImportError as exc:
-            raise RuntimeError("--scheduler needs Dask: python3 -m pip install -e '.[dask]'") from exc
+        except ImportError:
+            raise RunError(f"--scheduler {scheduler}: needs Dask, which is not installed; "
+                           "install the extra: python3 -m pip install 'vtxo-validate[dask]'") from None
         try:
             client = Client(scheduler)  # waits distributed.comm.timeouts.connect (Dask config)
         except (OSError, TimeoutError, ValueError) as exc:
-            from vtxo_validate.store import RunError
             raise RunError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc}); "
                            "check the address (tcp://host:8786) and that the scheduler runs") from None
         workers = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()))
         return client.get_executor(), workers, client.close
+    jobs = min(jobs, cpu_count())
     if n_batches is not None:
         jobs = min(jobs, n_batches)
     if jobs <= 1:
         return None, 1, lambda: None
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
-    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
-    return ex, jobs, ex.shutdown
+    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_die_with_parent, initargs=(os.getpid(),))
+
+    def close():
+        ex.shutdown(wait=True, cancel_futures=True)
+    return ex, jobs, close

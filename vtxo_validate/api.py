@@ -1,0 +1,345 @@
+"""The Python API: load cases, run them, read a run back, gate it.
+
+.. code-block:: python
+
+    import vtxo_validate as vv
+    cases = vv.load_cases()                      # the built-in registry
+    run = vv.run(cases, out="results/x", jobs=2)  # the CLI's files, manifest included
+    run.summary                                  # DataFrame, summary.csv's columns
+    run.gate().passed                            # the verdict
+    vv.open_run("results/x")                     # the same Run, read back and verified
+
+The CLI is a thin layer over these functions. A run written here is complete
+(``manifest.json`` with the digest of every file it vouches for), so
+``vtxo-validate gate`` accepts it; ``out=None`` keeps everything in memory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+from vtxo_validate.errors import InputError, RunError
+
+#: Largest estimated number of truth integrator steps per case (see
+#: :func:`vtxo_validate.pipeline.engine.work_estimate`); about a minute of compute
+#: for one case on one core. ``max_steps=`` / ``--max-steps`` raises it.
+MAX_STEPS_PER_CASE = 2_000_000
+
+
+def load_cases(path=None, ids=None, analysis=False):
+    """The validated cases of a directory of case files (default: the
+    built-in registry), optionally only the given ids, in registry order.
+
+    Raises :class:`vtxo_validate.errors.RegistryError` listing every problem
+    of every file. ``analysis=True`` returns the analysis families instead.
+    """
+    from vtxo_validate.cases.registry import load_registry, select
+    return select(load_registry(path, analysis=analysis), list(ids or []))
+
+
+@dataclasses.dataclass(frozen=True)
+class Check:
+    """One threshold check of one case, its verdict recomputed."""
+
+    case_id: str
+    family: str
+    check: str            # max_error | final_error | error_at
+    t_s: float
+    value_percent: float
+    threshold_percent: float
+    passed: bool
+
+    @property
+    def margin_percent(self):
+        return self.threshold_percent - self.value_percent
+
+    @property
+    def description(self):
+        from vtxo_validate.pipeline.comparator import describe_check
+        return describe_check(self.check, self.t_s, self.value_percent, self.threshold_percent)
+
+
+@dataclasses.dataclass(frozen=True)
+class Verdict:
+    """The gate's verdict on a run: ``passed`` when every check of every case
+    holds. A verdict over zero cases or zero checks cannot be built."""
+
+    run_id: str
+    checks: tuple         # every Check, in run order
+    case_ids: tuple
+
+    def __post_init__(self):
+        if not self.case_ids or not self.checks:
+            raise RunError("a gate over zero cases or zero checks never passes; run at least one case")
+
+    @property
+    def passed(self):
+        return all(c.passed for c in self.checks)
+
+    @property
+    def failing(self):
+        """The checks that fail."""
+        return [c for c in self.checks if not c.passed]
+
+    @property
+    def failed_cases(self):
+        bad = {c.case_id for c in self.failing}
+        return [i for i in self.case_ids if i in bad]
+
+    def __bool__(self):
+        return self.passed
+
+    def __repr__(self):
+        n, f = len(self.case_ids), len(self.failed_cases)
+        return f"<Verdict {'PASSED' if not f else 'FAILED'}: {n - f} of {n} cases pass>"
+
+
+def _verdict(run_id, case_ids, checks_by_case, families):
+    from vtxo_validate.pipeline.comparator import passes
+    out = []
+    for cid in case_ids:
+        for ch in checks_by_case[cid]:
+            v, thr = float(ch["value"]), float(ch["threshold"])
+            out.append(Check(cid, families[cid], ch["check"], float(ch["t"]), v, thr, passes(v, thr)))
+    return Verdict(run_id, tuple(out), tuple(case_ids))
+
+
+class Run:
+    """A finished run: its summary, checks, time series and verdict.
+
+    Built by :func:`run` or :func:`open_run`; ``path`` is None for a run kept
+    in memory. A run read from disk is verified against its manifest on
+    opening (summary and checks) and on every time series read.
+    """
+
+    def __init__(self, path, manifest, summary_rows, checks_by_case, results=None):
+        self.path = None if path is None else Path(path)
+        self.manifest = manifest
+        self._rows = summary_rows
+        self._checks = checks_by_case
+        self._results = results  # in memory: {case_id: engine result}
+        self._summary = self._checks_df = None
+
+    def __repr__(self):
+        where = self.path or "in memory"
+        return f"<Run {self.run_id} ({len(self.case_ids)} cases, {where})>"
+
+    @property
+    def run_id(self):
+        return self.manifest.get("run_id", "?")
+
+    @property
+    def case_ids(self):
+        return list(self.manifest["case_ids"])
+
+    @property
+    def summary(self):
+        """pandas DataFrame with summary.csv's columns, one row per case."""
+        if self._summary is None:
+            import pandas as pd
+
+            from vtxo_validate.store import SUMMARY_COLUMNS
+            df = pd.DataFrame(self._rows, columns=SUMMARY_COLUMNS)
+            for c in SUMMARY_COLUMNS[3:-1]:
+                df[c] = df[c].astype(float)
+            df["passed"] = df["passed"].map(lambda x: x is True or x == "True")
+            self._summary = df
+        return self._summary
+
+    @property
+    def checks(self):
+        """pandas DataFrame with checks.csv's columns, one row per threshold check."""
+        if self._checks_df is None:
+            import pandas as pd
+
+            from vtxo_validate.store import CHECK_COLUMNS
+            rows = [{"case_id": c.case_id, "family": c.family, "check": c.check, "t_s": c.t_s,
+                     "value_percent": c.value_percent, "threshold_percent": c.threshold_percent,
+                     "margin_percent": c.margin_percent, "passed": c.passed} for c in self.gate().checks]
+            self._checks_df = pd.DataFrame(rows, columns=CHECK_COLUMNS)
+        return self._checks_df
+
+    def timeseries(self, case_id):
+        """pandas DataFrame with the timeseries columns of one case."""
+        if case_id not in self._checks:
+            import difflib
+            near = difflib.get_close_matches(str(case_id), self.case_ids, n=1)
+            raise InputError(f"no case {case_id!r} in this run" + (f" (did you mean {near[0]!r}?)" if near else ""))
+        if self._results is not None:
+            from vtxo_validate.store import timeseries_table
+            return timeseries_table(self._results[case_id]).to_pandas()
+        from vtxo_validate.store import read_timeseries
+        return read_timeseries(self.path, case_id, self.manifest)
+
+    def gate(self):
+        """The :class:`Verdict`: every check recomputed from the summary and
+        the resolved thresholds."""
+        fams = {r["case_id"]: r["family"] for r in self._rows}
+        return _verdict(self.run_id, self.case_ids, self._checks, fams)
+
+
+def open_run(path):
+    """The :class:`Run` in a run directory. Raises
+    :class:`vtxo_validate.errors.RunError` for a missing, incomplete or
+    altered run (a file whose digest differs from the manifest's, a check
+    that does not match its case's thresholds)."""
+    from vtxo_validate.store import load_run
+    man, summary, checks = load_run(path)
+    return Run(path, man, summary, checks)
+
+
+def _check_jobs(jobs):
+    if jobs is None:
+        from vtxo_validate.pipeline.campaign import cpu_count
+        return cpu_count()
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise InputError(f"jobs = {jobs!r}: give a whole number >= 1 (1 runs in this process)")
+    return jobs
+
+
+def check_work(cases, max_steps=MAX_STEPS_PER_CASE):
+    """Refuse, before anything runs, cases whose estimated work exceeds the
+    limit; the message gives the estimate, the file and key, and the option
+    that raises the limit."""
+    from vtxo_validate.pipeline.engine import work_estimate
+    bad = []
+    for c in cases:
+        w = work_estimate(c)
+        if w["steps"] > max_steps:
+            bad.append(f"{c.source_file}: case {c.case_id}: an estimated {w['steps']:.3g} truth integrator "
+                       f"steps ({w['why']}) exceed the limit of {max_steps:.3g} per case; lower run.orbits"
+                       + (" or the gains in [control]" if w["controlled"] else "")
+                       + ", or raise the limit with --max-steps (API: max_steps=)")
+    if bad:
+        raise InputError("\n".join(bad))
+
+
+def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_only=False,
+        figures=True, progress=False, max_steps=MAX_STEPS_PER_CASE, selected=(), cases_dir=None):
+    """Run cases through truth, the linear model and the comparator.
+
+    Parameters
+    ----------
+    cases : list of Case (from :func:`load_cases`)
+    out : directory to write (the results layout of the README), or None to
+        keep the run in memory. A directory is locked for the run, resumes an
+        interrupted run of the same inputs, and afterwards holds this run's
+        files only.
+    jobs : local worker processes (default: the CPU count; capped at it).
+    scheduler : a Dask scheduler address; the batches run on that cluster.
+    batch_size : cases per batch (default 100), the unit of work and resume.
+    summary_only : write summary.csv and checks.csv only.
+    figures : draw the per-family figures (with ``out``, not summary-only).
+    max_steps : refuse a case whose estimated truth steps exceed this.
+
+    Returns a :class:`Run`.
+    """
+    from vtxo_validate.pipeline.campaign import make_executor, plan, run_campaign
+    from vtxo_validate.pipeline.engine import BATCH_SIZE
+    from vtxo_validate.store import manifest, now_utc
+
+    cases = list(cases)
+    if not cases:
+        raise InputError("no cases to run: give at least one (vv.load_cases() lists the registry)")
+    if not isinstance(max_steps, (int, float)) or isinstance(max_steps, bool) or not max_steps > 0 \
+            or not math.isfinite(max_steps):
+        raise InputError(f"max_steps = {max_steps!r}: give a positive number")
+    check_work(cases, max_steps)
+    jobs = _check_jobs(jobs)
+    if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int)
+                                   or batch_size < 1):
+        raise InputError(f"batch_size = {batch_size!r}: give a whole number >= 1")
+    batch_size = batch_size or BATCH_SIZE
+    started = now_utc()
+    if out is None:
+        return _run_in_memory(cases, jobs, scheduler, batch_size, started)
+
+    from vtxo_validate.store import prepare_out, remove_stale, run_lock, sha256_hex, write_json
+    out = prepare_out(out)
+    with run_lock(out):
+        executor, workers, close = make_executor(jobs, scheduler, n_batches=len(plan(cases, batch_size)))
+        try:
+            stats = run_campaign(cases, out, executor=executor, workers=workers, batch_size=batch_size,
+                                 summary_only=summary_only, progress=progress)
+        except BaseException:
+            _kill(executor)
+            raise
+        finally:
+            close()
+        figs = []
+        files = dict(stats["files"])
+        if figures and not summary_only:
+            from vtxo_validate.plots import run_figures
+            fams = {}
+            for c in cases:
+                fams.setdefault(c.family, []).append(c.case_id)
+            figs = run_figures(out, fams, files)
+            for f in figs:
+                files[f] = sha256_hex((out / f).read_bytes())
+        remove_stale(out, [] if summary_only else [c.case_id for c in cases], figs, set(stats["parts"]))
+        settings = {"cases_dir": str(Path(cases_dir).resolve()) if cases_dir else "built-in",
+                    "selected": list(selected), "figures": figs,
+                    "summary_only": bool(summary_only), "batch_size": batch_size,
+                    "jobs_requested": jobs,
+                    "executor": f"dask:{scheduler}" if scheduler else
+                    ("in-process" if executor is None else f"process-pool:{workers}"),
+                    "batches": stats["batches"], "computed_batches": stats["computed_batches"],
+                    "reused_batches": stats["reused_batches"], "compute_s": round(stats["compute_s"], 3)}
+        write_json(out / "manifest.json", manifest(cases, started, now_utc(), settings, files))
+    r = open_run(out)
+    r.stats = stats
+    return r
+
+
+def _kill(executor):
+    """Stop a process pool's workers now (an interrupted run does not wait
+    for the batches in flight)."""
+    procs = getattr(executor, "_processes", None) or {}
+    for p in list(procs.values()):
+        try:
+            p.terminate()
+        except (OSError, AttributeError):
+            pass
+
+
+def _run_in_memory(cases, jobs, scheduler, batch_size, started):
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    from vtxo_validate.pipeline.campaign import compute_batch, make_executor, plan
+    from vtxo_validate.store import manifest, now_utc
+    batches = plan(cases, batch_size)
+    executor, workers, close = make_executor(jobs, scheduler, n_batches=len(batches))
+    done = {}
+    try:
+        if executor is None:
+            for i, b in enumerate(batches):
+                done[i] = compute_batch(b, False)
+        else:
+            pending = {executor.submit(compute_batch, b, False): i for i, b in enumerate(batches)}
+            while pending:
+                fin, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                for f in fin:
+                    done[pending.pop(f)] = f.result()
+    except BaseException:
+        _kill(executor)
+        raise
+    finally:
+        close()
+    rows, checks, results = [], {}, {}
+    for i in range(len(batches)):
+        for res in done[i]:
+            cid = res["row"]["case_id"]
+            rows.append(res["row"])
+            checks[cid] = [{"check": ch["check"], "value": ch["value_percent"],
+                            "threshold": ch["threshold_percent"], "t": ch["t_s"]} for ch in res["checks"]]
+            results[cid] = res["result"]
+    settings = {"in_memory": True, "batch_size": batch_size,
+                "executor": "in-process" if executor is None else f"process-pool:{workers}"}
+    man = manifest(cases, started, now_utc(), settings)
+    r = Run(None, man, rows, checks, results)
+    r.stats = {"cases": len(cases), "failed": sum(not x["passed"] for x in rows), "batches": len(batches),
+               "computed_batches": len(batches), "reused_batches": 0, "compute_s": float("nan"),
+               "first_rows": rows[:61]}
+    return r

@@ -1,0 +1,63 @@
+"""The ``analyze`` subcommand's arguments, apart from its numerics so that
+``vtxo-validate --help`` imports nothing heavy."""
+
+import argparse
+import math
+
+DEFAULT_FAMILY = "analysis-gto"
+DEFAULT_WINDOWS_H = [0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0]
+DEFAULT_FOCAL_M = [100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0, 900.0, 1000.0]
+
+
+def add_parser(sub, parser_class):
+    pa = sub.add_parser("analyze", help="formation-keeping Delta-V analyses (paper Figs. 6-11, lifetime)")
+    asub = pa.add_subparsers(dest="analysis", required=True, parser_class=parser_class)
+
+    def common(p, focal_list=False):
+        p.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
+        p.add_argument("--family", default=DEFAULT_FAMILY, help=f"analysis family (default {DEFAULT_FAMILY})")
+        p.add_argument("--orbit", help="orbit of the family (default: its first)")
+        p.add_argument("--out", metavar="DIR", default="results/analysis",
+                       help="output directory (default: results/analysis)")
+        if focal_list:
+            p.add_argument("--focal-m", dest="focal_list", type=_float_list, default=DEFAULT_FOCAL_M,
+                           metavar="LIST", help="comma-separated focal lengths, m (default 100,200,...,1000)")
+        else:
+            p.add_argument("--focal-m", type=float, metavar="F", help="focal length |R_ref|, m")
+        p.add_argument("--kp", type=float, metavar="K", help="proportional gain, s^-2 (times I)")
+        p.add_argument("--kd", type=float, metavar="K", help="derivative gain, s^-1 (times I)")
+        return p
+
+    def axis_opt(p, many=True):
+        h = ("named axis or RA,DEC in degrees (ECI, towards the source)"
+             + ("; repeatable (default: the seven named axes)" if many else " (default: normal)"))
+        p.add_argument("--axis", action="append" if many else "store", metavar="AXIS", help=h)
+        return p
+
+    axis_opt(common(asub.add_parser("accel", help="|u(t)| over four orbits and near apogee for the named axes")))
+    p = common(asub.add_parser("pointing", help="Delta-V sky map over a window centred at apogee"))
+    p.add_argument("--window-h", type=float, metavar="H")
+    p.add_argument("--step-deg", type=float, default=5.0, metavar="S", help="sky grid step (default 5)")
+    p.add_argument("--max-directions", type=int, default=100_000, metavar="N",
+                   help="refuse a sky grid of more directions (default 100,000, about 30 s)")
+    p = axis_opt(common(asub.add_parser("window", help="Delta-V per hour against window length")))
+    p.add_argument("--windows-h", type=_float_list, default=DEFAULT_WINDOWS_H, metavar="LIST",
+                   help="comma-separated window lengths, h")
+    p = common(asub.add_parser("focal", help="Delta-V per hour against focal length (orbit normal)"),
+               focal_list=True)
+    p.add_argument("--window-h", type=float, metavar="H")
+    p.add_argument("--no-truth", action="store_true", help="skip the truth closed-loop column")
+    p = axis_opt(common(asub.add_parser("lifetime", help="observation hours a Delta-V budget buys")), many=False)
+    p.add_argument("--budget-m-s", type=float, default=100.0, metavar="B", help="Delta-V budget, m/s")
+    p.add_argument("--window-h", type=float, metavar="H")
+    return pa
+
+
+def _float_list(s):
+    try:
+        v = [float(x) for x in s.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {s!r}") from None
+    if not v or any(not math.isfinite(x) or x <= 0 for x in v):
+        raise argparse.ArgumentTypeError(f"expected positive numbers, got {s!r}")
+    return v

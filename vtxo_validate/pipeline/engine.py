@@ -1,0 +1,126 @@
+"""Runs batches of cases through truth, the linear model and the comparator.
+
+Each batch is one array program: the cases' grids are padded to a common
+length, truth and the linear model integrate the whole batch at once.
+"""
+
+import numpy as np
+
+import truth
+from vtxo_validate.model.linear import propagate_linear
+from vtxo_validate.pipeline.comparator import error_curves, passes, summarize, threshold_checks
+
+#: Cases per array program, the one batch size of the harness (campaigns,
+#: the pytest plugin, the API). 100 runs at 8.4 ms/case against 7.7 at 200
+#: (2 cores) and gives finer resume points and load balance.
+BATCH_SIZE = 100
+
+
+def padded_grids(cases):
+    """The cases' time grids as one (N, T) array, each padded with its last
+    instant, and the number of real samples of each."""
+    grids = [c.time_grid() for c in cases]
+    n = np.array([len(g) for g in grids])
+    T = int(n.max())
+    return np.stack([np.concatenate([g, np.full(T - len(g), g[-1])]) for g in grids]), n
+
+
+#: Step counts for :func:`work_estimate`: the truth takes at most about 400
+#: adaptive steps per orbit on the registry's eccentric orbits (measured:
+#: 150-330 on GTO, HEO and Molniya at the default tolerances), and a
+#: controlled case steps at no more than 2/|fastest PD pole|.
+_FREE_STEPS_PER_ORBIT = 400
+
+
+def work_estimate(case):
+    """Estimated truth integrator steps and samples of one case, before it runs."""
+    import numpy as _np
+    steps = _FREE_STEPS_PER_ORBIT * case.orbits
+    why = f"{case.orbits:g} orbits at about {_FREE_STEPS_PER_ORBIT} steps each"
+    kp = _np.reshape(case.kp_s2, (3, 3))
+    kd = _np.reshape(case.kd_s, (3, 3))
+    controlled = bool(kp.any() or kd.any())
+    if controlled:
+        Z = _np.zeros((3, 3))
+        lam = float(_np.abs(_np.linalg.eigvals(_np.block([[Z, _np.eye(3)], [-kp, -kd]]))).max())
+        if lam > 0:
+            capped = case.duration_s * lam / 2.0
+            if capped > steps:
+                steps = capped
+                why = (f"{case.duration_s:.3g} s at steps of at most 2/|pole| = {2.0 / lam:.3g} s for the "
+                       "PD gains")
+    return {"steps": float(steps), "samples": case.duration_s / case.sample_step_s + 2,
+            "controlled": controlled, "why": why}
+
+
+def _controlled(c):
+    return any(c.kp_s2) or any(c.kd_s)
+
+
+def _groups(cases):
+    """Indices of the cases, grouped by what selects their numerics (gains
+    or none, J2 or none): each group is propagated on its own, so a case's
+    numbers never depend on which other cases share its batch."""
+    g = {}
+    for i, c in enumerate(cases):
+        g.setdefault((_controlled(c), "j2" in c.perturbations), []).append(i)
+    return list(g.items())
+
+
+def run_batch(cases):
+    """Propagate a list of cases together; returns one result dict per case, in order."""
+    t_all, n_all = padded_grids(cases)
+    T = t_all.shape[1]
+    rho_t = np.full((len(cases), T, 3), np.nan)
+    leader_t = np.full((len(cases), T, 3), np.nan)
+    rho_l = np.full((len(cases), T, 3), np.nan)
+    for (controlled, j2), idx in _groups(cases):
+        sub = [cases[i] for i in idx]
+        t, n = padded_grids(sub)
+        leader0 = np.array([c.leader_state0_km_kms for c in sub])
+        follower0 = np.array([c.follower_state0_km_kms for c in sub])
+        mu = np.array([c.mu_km3_s2 for c in sub])
+        sep0 = np.array([c.separation_km for c in sub])
+        relv = np.array([c.relative_velocity_km_s for c in sub])
+        kp = np.array([np.reshape(c.kp_s2, (3, 3)) for c in sub])
+        kd = np.array([np.reshape(c.kd_s, (3, 3)) for c in sub])
+        # A case with gains closes the same PD loop on the truth (R_ref = the
+        # initial separation), so the two sides fly the same controlled formation.
+        lt, rt, _ = truth.propagate(leader0, follower0, t, mu, n_eval=n,
+                                    control=(kp, kd, sep0) if controlled else None,
+                                    j2=np.ones(len(sub), dtype=bool) if j2 else None)
+        # Free drift: R_ref is the initial separation and delta(0) = [0, relv].
+        delta0 = np.concatenate([np.zeros_like(sep0), relv], axis=1)
+        delta = propagate_linear(leader0, sep0, delta0, t, mu, n_eval=n,
+                                 kp=kp if controlled else None, kd=kd if controlled else None,
+                                 velocity=False)
+        w = t.shape[1]
+        leader_t[idx, :w] = lt[..., 0:3]
+        rho_t[idx, :w] = rt[..., 0:3]
+        rho_l[idx, :w] = sep0[:, None, :] + delta[..., 0:3]
+    sep, err, pct = error_curves(rho_t, rho_l)  # whole batch at once, elementwise
+    out = []
+    for i, c in enumerate(cases):
+        k = n_all[i]
+        s = summarize(sep[i, :k], pct[i, :k])
+        checks = threshold_checks(c, t_all[i, :k], pct[i, :k])
+        out.append({
+            "case": c,
+            "t_s": t_all[i, :k],
+            "leader_km": leader_t[i, :k],
+            "rho_truth_km": rho_t[i, :k],
+            "rho_linear_km": rho_l[i, :k],
+            "separation_km": sep[i, :k],
+            "error_km": err[i, :k],
+            "error_percent": pct[i, :k],
+            "summary": s,
+            "checks": checks,
+            "passed": all(passes(v, thr) for _, _, v, thr in checks),
+        })
+    return out
+
+
+def run_cases(cases, batch_size=BATCH_SIZE):
+    """Yield result dicts for every case, batch by batch, in input order."""
+    for i in range(0, len(cases), batch_size):
+        yield from run_batch(cases[i:i + batch_size])
