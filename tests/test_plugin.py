@@ -14,7 +14,7 @@ def _pytest(*args, cwd):
 
 def test_pytest_collects_case_files_and_fails_with_the_threshold(tmp_path):
     cases = write_cases(tmp_path / "cases", pair=PAIR)
-    (cases / "unrelated.toml").write_text('[tool.x]\nname = "not a case file"\n')
+    (cases / "pyproject.toml").write_text('[tool.x]\nname = "a tool config, not a case file"\n')
     junit = tmp_path / "j.xml"
     r = _pytest(str(cases), "-v", f"--junitxml={junit}", cwd=tmp_path)
     assert r.returncode == 1, r.stdout + r.stderr
@@ -37,3 +37,13 @@ def test_vtxo_cases_option_and_bad_case_file(tmp_path):
     r = _pytest(str(bad), "-q", cwd=tmp_path)
     assert r.returncode == 2  # pytest's exit code for collection errors
     assert "orbit[0] (meo).ecc: ecc = 1.5 is not an ellipse" in r.stdout
+
+
+def test_a_malformed_case_file_is_a_collection_error_not_skipped(tmp_path):
+    """A *.toml without [[orbit]] was silently skipped (pytest exit 0 while
+    `run` said exit 2): now every *.toml is collected or an error."""
+    cases = write_cases(tmp_path / "cases", pair=PAIR)
+    (cases / "broken.toml").write_text('family = "broken"\n[run]\norbits = 1\n')
+    r = _pytest(str(cases), "-q", cwd=tmp_path)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "bad case file" in r.stdout and "broken.toml: orbit: no [[orbit]] table" in r.stdout

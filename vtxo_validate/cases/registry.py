@@ -44,12 +44,14 @@ _SWEEPABLE = {"formation": {"separation_km", "relative_velocity_km_s"},
               "gate": {"max_error_percent", "final_error_percent", "baseline_tolerance_percent"},
               "orbit": {"sma_km", "ecc", "perigee_radius_km", "apogee_radius_km", "inc_deg",
                         "raan_deg", "aop_deg", "ta_deg", "max_error_percent"}}
-#: Largest number of cases one file's sweep may expand to.
+#: Largest number of cases one file's sweep may expand to, and one registry
+#: (every file, sweeps and plain [[orbit]] tables together) may hold.
 MAX_SWEEP_CASES = 200_000
+MAX_CASES = 200_000
 _ORBIT_KEYS = {"name", "description", "sma_km", "ecc", "perigee_radius_km", "apogee_radius_km",
                "inc_deg", "raan_deg", "aop_deg", "ta_deg", "max_error_percent"}
 _ANGLE_KEYS = ("inc_deg", "raan_deg", "aop_deg", "ta_deg")
-_NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_.-]*$")
+_NAME_RE = re.compile(r"[a-z0-9][a-z0-9_.-]*")  # used with fullmatch: no trailing newline slips through
 #: Largest sample count per case: 60 s samples over 100 GTO orbits are 64,000.
 MAX_SAMPLES = 200_000
 
@@ -245,7 +247,10 @@ def _sweep_values(chk, key, spec):
 def _value_label(v, i):
     """A case-id fragment for a sweep value: the number, or the index of a vector."""
     if isinstance(v, (int, float)) and not isinstance(v, bool):
-        return f"{float(v):g}".replace("+", "")
+        # The shortest repr that round-trips: two distinct values never share
+        # a label (``:g`` gave 1.0000001 and 1.0000002 both "1").
+        f = float(v)
+        return str(int(f)) if f.is_integer() and abs(f) < 1e15 else repr(f).replace("+", "")
     return str(i)
 
 
@@ -274,7 +279,8 @@ def _expand_sweep(chk, doc):
             axes.append((key, sec, leaf, vals))
     if not axes:
         return [(doc, "", ())]
-    total = math.prod(len(a[3]) for a in axes) * max(1, len(doc.get("orbit", []) or []))
+    orbits_ = doc.get("orbit")
+    total = math.prod(len(a[3]) for a in axes) * (len(orbits_) if isinstance(orbits_, list) and orbits_ else 1)
     if total > MAX_SWEEP_CASES:
         chk.bad("sweep", f"expands to {total} cases", f"keep it to {MAX_SWEEP_CASES} per file")
         return [(doc, "", ())]
@@ -297,9 +303,41 @@ def _expand_sweep(chk, doc):
     return out
 
 
+#: Largest case file read (a registry file is a few kB; a sweep is one table).
+MAX_FILE_BYTES = 10_000_000
+
+
+def _read_case_file(path):
+    """(bytes, None) or (None, problem): only a regular file is opened, with
+    O_NONBLOCK, so a FIFO or device named *.toml cannot hang the loader."""
+    import os
+    import stat
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None, (f"{path}: a dangling symbolic link (or the file vanished); remove it or point it at a "
+                      "case file")
+    except OSError as exc:
+        return None, f"{path}: cannot be read ({exc.strerror}); fix its permissions or remove it"
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file (a FIFO, socket or device)"
+        return None, f"{path}: is {kind}; a case file must be a regular *.toml file: rename or remove it"
+    if st.st_size > MAX_FILE_BYTES:
+        return None, (f"{path}: {st.st_size:,} bytes, more than the {MAX_FILE_BYTES:,} a case file may hold; "
+                      "use a [sweep] for large grids")
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with os.fdopen(fd, "rb") as fh:
+            return fh.read(MAX_FILE_BYTES + 1), None
+    except OSError as exc:
+        return None, f"{path}: cannot be read ({exc.strerror}); fix its permissions or remove it"
+
+
 def _file_cases(path):
     """Parse and check one file, expanding its sweep. Returns (cases, problems)."""
-    raw = path.read_bytes()
+    raw, problem = _read_case_file(path)
+    if problem:
+        return [], [problem]
     sha = hashlib.sha256(raw).hexdigest()
     try:
         doc = tomllib.loads(raw.decode("utf-8"))
@@ -313,6 +351,24 @@ def _file_cases(path):
         cases += c
         problems += [x for x in p if x not in problems]
     return cases, problems
+
+
+def _follower_problem(state, mu):
+    """Why the follower's initial state cannot be propagated, or None: inside
+    the Earth, unbound, or on an orbit whose perigee is inside the Earth."""
+    r, v = np.asarray(state[:3]), np.asarray(state[3:])
+    rn = float(np.linalg.norm(r))
+    if rn <= R_EARTH_EQ_km:
+        return f"the FollowerSat starts {rn:.1f} km from the Earth's centre, inside the Earth"
+    energy = 0.5 * float(v @ v) - mu / rn
+    if energy >= 0.0:
+        return "the FollowerSat starts on an unbound (parabolic or hyperbolic) orbit"
+    a = -mu / (2.0 * energy)
+    h = np.cross(r, v)
+    e = math.sqrt(max(0.0, 1.0 - float(h @ h) / (mu * a)))
+    if a * (1.0 - e) <= R_EARTH_EQ_km:
+        return f"the FollowerSat's perigee radius {a * (1.0 - e):.1f} km is inside the Earth"
+    return None
 
 
 def _gate_at(chk, gate):
@@ -373,7 +429,7 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
     family = doc.get("family")
     if family is None:
         chk.bad("family", "missing", 'add `family = "<name>"` at the top of the file')
-    elif not isinstance(family, str) or not _NAME_RE.match(family):
+    elif not isinstance(family, str) or not _NAME_RE.fullmatch(family):
         chk.bad("family", f"{family!r} is not a valid name",
                 "use lower-case letters, digits, '-', '_' or '.'")
         family = None
@@ -429,10 +485,13 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
     cases, names = [], set()
     for k, ot in enumerate(orbit_tables):
         where = f"orbit[{k}]"
+        if not isinstance(ot, dict):
+            chk.bad(where, f"expected a table, got {ot!r}", "write each orbit as an `[[orbit]]` table of keys")
+            continue
         name = ot.get("name")
         if name is None:
             chk.bad(f"{where}.name", "missing", 'add `name = "<orbit name>"`')
-        elif not isinstance(name, str) or not _NAME_RE.match(name):
+        elif not isinstance(name, str) or not _NAME_RE.fullmatch(name):
             chk.bad(f"{where}.name", f"{name!r} is not a valid name",
                     "use lower-case letters, digits, '-', '_' or '.'")
             name = None
@@ -492,6 +551,12 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
         inc, raan, aop, ta = (math.radians(a) for a in ang)
         leader = elements_to_state(sma, ecc, inc, raan, aop, ta, mu)
         follower = leader + np.concatenate([sep, relv])
+        bad_f = _follower_problem(follower, mu)
+        if bad_f:
+            chk.bad("formation.separation_km", f"{bad_f} on orbit {name}",
+                    "give a separation (and relative velocity) that keeps the FollowerSat on a bound orbit "
+                    "above the Earth")
+            continue
         per = float(period_s(leader, mu))
         duration = orbits * per
         if duration / step + 2 > MAX_SAMPLES:
@@ -543,6 +608,11 @@ def load_registry(cases_dir=None, analysis=False):
     for f in files:
         c, p = _file_cases(f)
         problems += p
+        if len(cases) + len(c) > MAX_CASES:
+            problems.append(f"{f}: brings the registry to {len(cases) + len(c):,} cases, more than the "
+                            f"{MAX_CASES:,} one run may hold; split the campaign into several --cases "
+                            "directories or runs")
+            break
         for case in c:
             if case.case_id in seen:
                 problems.append(f"{f}: orbit ({case.orbit}): duplicate case id {case.case_id!r}, "

@@ -6,10 +6,11 @@ truth, the linear model and the comparator, and fails an item with its
 threshold message. A team gates CI with the pytest it already runs, and
 pytest's own ``--junitxml`` gives the JUnit report.
 
-A ``*.toml`` file is taken for a case file when it has a top-level
-``family`` key and an ``[[orbit]]`` table (so ``pyproject.toml`` and other
-TOML files are left alone). A case file with bad input is a collection
-error that lists every problem, as ``vtxo-validate run`` does.
+Every ``*.toml`` under a collected directory is a case file, except the
+configuration files of known tools (``pyproject.toml``, ``ruff.toml`` and
+the like, :data:`NOT_CASE_FILES`): it is either collected or a collection
+error that lists every problem, as ``vtxo-validate run`` reports them. A
+malformed file is never skipped in silence.
 """
 
 from pathlib import Path
@@ -44,16 +45,17 @@ def pytest_collection_modifyitems(session, config, items):
                 raise pytest.UsageError(f"bad case file {f}:\n{exc}") from None
 
 
+#: TOML files of other tools, never taken for case files.
+NOT_CASE_FILES = {"pyproject.toml", "ruff.toml", ".ruff.toml", "uv.toml", "pixi.toml", "tox.toml",
+                  "Cargo.toml", "poetry.toml", "pdm.toml", ".taplo.toml", "taplo.toml", "mypy.toml"}
+
+
 def _looks_like_case_file(path):
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace")
-    except OSError:
-        return False
-    return "[[orbit]]" in text and any(line.lstrip().startswith("family") for line in text.splitlines())
+    return path.suffix == ".toml" and path.name not in NOT_CASE_FILES
 
 
 def pytest_collect_file(file_path, parent):
-    if file_path.suffix == ".toml" and _looks_like_case_file(file_path):
+    if _looks_like_case_file(file_path):
         return CaseFile.from_parent(parent, path=file_path)
     return None
 
