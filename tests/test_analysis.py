@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+import truth
 from vtxo_validate.cases.registry import load_registry
 from vtxo_validate.cli import main
 from vtxo_validate.deltav import analysis as an
@@ -46,8 +47,13 @@ def test_controlled_model_matches_scipy_radau():
                          kp=s.kp[None], kd=s.kd[None])[0]
     u = -(d[:, 3:] @ s.kd.T + d[:, :3] @ s.kp.T)
 
+    # Independent of the model's code: the leader from the truth package's
+    # eccentric-anomaly Kepler solver (not the model's universal variables)
+    # and the gravity gradient of eq. 2 written out here.
     def rhs(tt, x):
-        G = gravity_gradient(kepler_states(s.leader0[None], np.array([[tt]]), MU)[0, 0, :3], MU)
+        r = truth.kepler_propagate(s.leader0[None], np.array([[tt]]), MU)[0, 0, :3]
+        rn = np.linalg.norm(r)
+        G = -MU / rn ** 3 * (np.eye(3) - 3.0 * np.outer(r, r) / rn ** 2)
         return np.concatenate([x[3:], G @ (x[:3] + R) - s.kd @ x[3:] - s.kp @ x[:3]])
 
     ref = solve_ivp(rhs, (0.0, t[-1]), np.zeros(6), method="Radau", t_eval=t, rtol=1e-10, atol=1e-17)

@@ -12,6 +12,7 @@ from xml.etree import ElementTree as ET
 
 import pytest
 
+import vtxo_validate as vv
 from vtxo_validate.cli import main
 
 from .campaign_cases import PAIR, SWEEP, write_cases
@@ -62,11 +63,36 @@ def test_gate_fails_on_the_failing_case_with_junit_and_markdown(runs, tmp_path, 
     assert "FAILED (7/8 cases pass)" in text and "| `pair-gto-tight` | **FAIL** |" in text
 
 
-def test_gate_checks_final_and_timed_thresholds(runs, capsys):
-    a, _, _ = runs
-    rows = [r for r in _rows(a / "checks.csv") if r["case_id"].startswith("sweep-")]
-    assert {r["check"] for r in rows} == {"max_error", "final_error", "error_at"}
-    assert len(rows) == 6 * 3
+def test_gate_fails_on_the_final_and_timed_thresholds_alone(tmp_path, capsys):
+    """The max error passes everywhere; a final-error threshold fails one case
+    and a [[gate.at]] threshold fails another: `gate` must exit 1 naming each
+    failing check with its figure, and pass the checks that hold."""
+    one = SWEEP.replace('"orbit.inc_deg" = {start = 10, stop = 70, step = 30}', '"orbit.inc_deg" = [10]')
+    fin = one.replace('family = "sweep"', 'family = "fin"').replace("final_error_percent = 11.0",
+                                                                     "final_error_percent = 0.5")
+    at = one.replace('family = "sweep"', 'family = "at"').replace(
+        "orbits = 0.5\nmax_error_percent = 5.0", "orbits = 0.5\nmax_error_percent = 0.05")
+    cases = write_cases(tmp_path / "c", fin=fin, at=at)
+    assert _run(cases, tmp_path / "r") == 1
+    capsys.readouterr()
+    assert main(["gate", str(tmp_path / "r"), "--junit", str(tmp_path / "j.xml")]) == 1
+    out = capsys.readouterr().out
+    lines = {ln.split()[1]: ln for ln in out.splitlines() if ln.startswith(("pass", "FAIL"))}
+    # separation_km0 is 0.37 km, km1 1.05 km: the error scales with it (about 0.21 % and 1.9 % final).
+    assert lines["fin-heo-inc_deg10-separation_km0"].startswith("pass")
+    f1 = lines["fin-heo-inc_deg10-separation_km1"]
+    assert f1.startswith("FAIL") and "final error 1.8680 % > threshold 0.5 %" in f1
+    assert "max error 1.8968 % <= threshold 12 %" in f1
+    assert lines["at-heo-inc_deg10-separation_km0"].startswith("pass")
+    a1 = lines["at-heo-inc_deg10-separation_km1"]
+    assert a1.startswith("FAIL") and "error at t = 17926.0 s 0.0631 % > threshold 0.05 %" in a1
+    assert "gate: 2 of 4 cases pass, 2 fail" in out
+    fails = [c.get("name") for c in ET.parse(tmp_path / "j.xml").getroot().iter("testcase")
+             if c.find("failure") is not None]
+    assert fails == ["at-heo-inc_deg10-separation_km1", "fin-heo-inc_deg10-separation_km1"]
+    v = vv.open_run(tmp_path / "r").gate()
+    assert not v.passed and sorted((c.case_id, c.check) for c in v.failing) == [
+        ("at-heo-inc_deg10-separation_km1", "error_at"), ("fin-heo-inc_deg10-separation_km1", "final_error")]
 
 
 def test_gate_passes_a_clean_run(runs, tmp_path, capsys):

@@ -4,6 +4,8 @@ import ast
 import sys
 from pathlib import Path
 
+import pytest
+
 TRUTH = Path(__file__).resolve().parent.parent / "truth"
 ALLOWED = {"numpy", "scipy"} | set(sys.stdlib_module_names)
 
@@ -31,3 +33,30 @@ def test_the_checker_catches_a_cross_import(tmp_path):
     f = tmp_path / "x.py"
     f.write_text("import numpy\nfrom vtxo_validate.model.linear import propagate_linear\n")
     assert [m for m, _ in _imports(f) if m not in ALLOWED] == ["vtxo_validate"]
+
+
+def test_the_two_copies_of_the_constants_agree_where_they_must():
+    """vtxo_validate.constants and truth.constants are kept apart on purpose;
+    where they name the same physical number they must hold the same value."""
+    import truth.constants as tc
+    import vtxo_validate.constants as vc
+    # Same source (IERS Conventions 2010, Table 1.1): the default mu of truth and model.
+    assert vc.MU_EARTH_km3_s2 == tc.GM_EARTH_IERS2010_km3_s2 == 398600.4418
+    # Different on purpose: the perigee check uses the IERS equatorial radius, J2 the EGM2008
+    # reference radius of its own coefficients; they differ by 0.3 m.
+    assert abs(vc.R_EARTH_EQ_km - tc.R_EARTH_EGM2008_km) == pytest.approx(3e-4, abs=1e-9)
+
+
+def test_dop853_tableau_satisfies_its_order_conditions():
+    """The tableau kept as data in truth/ (Hairer's dop853.f): consistency
+    (row sums of A equal C), and the quadrature conditions of the 8th-order
+    weights, sum_i b_i c_i^(k-1) = 1/k for k = 1..8, to round-off."""
+    import numpy as np
+
+    from truth import _dop853_tableau as d
+    n = d.N_STAGES
+    assert np.allclose(d.A[:n, :n].sum(axis=1), d.C[:n], atol=1e-14, rtol=0)
+    for k in range(1, 9):
+        assert abs(d.B @ d.C[:n] ** (k - 1) - 1.0 / k) < 1e-14, k
+    # The error estimators integrate a constant to zero (they are differences of weights).
+    assert abs(d.E5.sum()) < 1e-14 and abs(d.E3.sum()) < 1e-14

@@ -96,3 +96,25 @@ def test_tangent_is_symplectic_and_second_order():
     rem = [np.abs(truth.kepler_propagate(s + e * d, t[0], MU) - x0 - e * dx)[..., :3].max()
            for e in (1e-2, 1e-3)]
     assert 90 < rem[0] / rem[1] < 110  # second order: ratio 100
+
+
+# Vallado, *Fundamentals of Astrodynamics and Applications*, 4th ed. (2013),
+# Example 2-4 (pp. 94-95): Kepler's problem over 40 min with
+# mu = 398600.4418 km^3/s^2. The book prints the answer to 1e-4 km and 1e-6
+# km/s, so both solvers must agree with it to half a unit of those digits.
+VALLADO_2_4_STATE0 = (1131.340, -2282.343, 6672.423, -5.64305, 4.30333, 2.42879)
+VALLADO_2_4_DT_S = 40.0 * 60.0
+VALLADO_2_4_STATE1 = (-4219.7527, 4363.0292, -3958.7666, 3.689866, -1.916735, -6.112511)
+TOL_PRINTED_KM, TOL_PRINTED_KM_S = 0.5e-4, 0.5e-6
+
+
+@pytest.mark.parametrize("solver", ["model", "truth"])
+def test_vallado_example_2_4(solver):
+    import truth
+    s0 = np.array([VALLADO_2_4_STATE0])
+    t = np.array([[VALLADO_2_4_DT_S]])
+    fn = kepler_states if solver == "model" else truth.kepler_propagate
+    s1 = fn(s0, t, 398600.4418)[0, 0]
+    ref = np.array(VALLADO_2_4_STATE1)
+    assert np.max(np.abs(s1[:3] - ref[:3])) <= TOL_PRINTED_KM, s1[:3] - ref[:3]
+    assert np.max(np.abs(s1[3:] - ref[3:])) <= TOL_PRINTED_KM_S, s1[3:] - ref[3:]

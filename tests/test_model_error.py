@@ -14,19 +14,51 @@ def paper_results():
     return {r["case"].case_id: r for r in run_cases(cases)}
 
 
-def test_paper_100m_gto(paper_results):
-    # VTXO paper, "Validation at 100m": about 2 % after four orbits (Figure 2);
-    # issue 2 asks for ~245 km apart and a max error in [0.5, 2.5] %.
-    s = paper_results["drift-100m-gto"]["summary"]
-    assert s["final_separation_km"] == pytest.approx(245.0, abs=2.0)
-    assert 0.5 <= s["max_error_percent"] <= 2.5
+#: The truth's rho floor: below 1 mm against exact Kepler over four orbits on
+#: every registry case (tests/test_truth.py measures it). The linear model's
+#: closed form is exact to round-off (1e-13 of the separation,
+#: tests/test_linear.py). So an error percent is known to
+#: 100 * TOL_RHO_KM / |rho| percentage points, and nothing looser is allowed.
+TOL_RHO_KM = 1e-6
 
 
-def test_paper_1000m_gto(paper_results):
-    # VTXO paper, "Validation at 1,000m": close to 10 %, over 2000 km apart (Figure 4).
-    s = paper_results["drift-1000m-gto"]["summary"]
-    assert s["final_separation_km"] > 2000.0
-    assert 8.0 <= s["max_error_percent"] <= 12.0
+def _max_error_and_tolerance(r):
+    """The max error percent of a result, and its tolerance in percentage
+    points from the truth floor at the separation where the maximum is."""
+    k = int(np.argmax(r["error_percent"]))
+    return r["error_percent"][k], 100.0 * TOL_RHO_KM / r["separation_km"][k]
+
+
+def _exact_kepler_error(r):
+    """The same curve with the truth replaced by exact Kepler for both
+    spacecraft (truth.kepler_propagate: the integrator's independent oracle)."""
+    import truth
+    c = r["case"]
+    t = r["t_s"][None]
+    rho = (truth.kepler_propagate(np.array([c.follower_state0_km_kms]), t, c.mu_km3_s2)
+           - truth.kepler_propagate(np.array([c.leader_state0_km_kms]), t, c.mu_km3_s2))[0, :, :3]
+    return 100.0 * np.linalg.norm(r["rho_linear_km"] - rho, axis=1) / np.linalg.norm(rho, axis=1)
+
+
+@pytest.mark.parametrize("case_id,measured_percent,final_km,paper", [
+    # measured_percent: this harness's figure since issue 2 (CHANGELOG 0.1.0), to the
+    # 5 digits it printed; the paper's own figures ("around 2 %" at 100 m, Figure 2; "close to
+    # 10 %" and over 2,000 km apart at 1,000 m, Figure 4) are the range it must sit in.
+    ("drift-100m-gto", 1.0494, 245.132, (0.5, 2.5)),
+    ("drift-1000m-gto", 10.433, 2436.911, (8.0, 12.0)),
+])
+def test_paper_validation_figures(paper_results, case_id, measured_percent, final_km, paper):
+    r = paper_results[case_id]
+    mx, tol_pp = _max_error_and_tolerance(r)
+    # Against exact Kepler, sample by sample, within the truth floor.
+    ref = _exact_kepler_error(r)
+    assert np.max(np.abs(r["error_percent"] - ref)) <= 100.0 * TOL_RHO_KM / r["separation_km"].min()
+    # The recorded figure, to the digits it was recorded with (half a unit in the last digit,
+    # plus the floor): a regression of 1e-4 pp is caught.
+    half_ulp = 0.5 * 10.0 ** -(5 - len(str(int(measured_percent))))
+    assert abs(mx - measured_percent) <= half_ulp + tol_pp, mx
+    assert r["summary"]["final_separation_km"] == pytest.approx(final_km, abs=5e-4 + TOL_RHO_KM)
+    assert paper[0] <= mx <= paper[1]
 
 
 def test_error_is_second_order_in_the_separation():

@@ -1,7 +1,8 @@
 """Constants of the harness and of the model under test.
 
-The truth propagator keeps its own copies (``truth/constants.py``); the two
-are compared only in the tests.
+The truth propagator keeps its own copies (``truth/constants.py``), so that
+one wrong digit cannot hide in both; tests/test_independence.py compares
+the two where they name the same number.
 """
 
 #: Earth's gravitational parameter, IERS Conventions (2010), Table 1.1
