@@ -299,9 +299,12 @@ def _kill(executor):
     procs = getattr(executor, "_processes", None) or {}
     for p in list(procs.values()):
         try:
-            p.terminate()
+            p.kill()
         except (OSError, AttributeError):
             pass
+    if procs:
+        executor._killed = True  # close() must not wait for the killed workers
+        executor.shutdown(wait=False, cancel_futures=True)
 
 
 def _run_in_memory(cases, jobs, scheduler, batch_size, started):

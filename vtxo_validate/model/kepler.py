@@ -213,7 +213,7 @@ def _stumpff_prime(psi, c2, c3):
     return d2, d3
 
 
-def kepler_tangent(state0, dstate0, t, mu):
+def kepler_tangent(state0, dstate0, t, mu, positions_only=False):
     """Keplerian states and their exact directional derivative.
 
     Returns ``(x(t), Phi(t, 0) dstate0)``, both (N, ..., 6): the two-body
@@ -225,6 +225,9 @@ def kepler_tangent(state0, dstate0, t, mu):
     f, g, f_dot, g_dot are differentiated through chi, psi = alpha chi^2 and
     the Stumpff functions. Exact to round-off; tests compare it with a
     complex-step derivative and with finite differences of truth's Kepler.
+
+    ``positions_only=True`` returns ``(None, position part (N, ..., 3))`` and
+    skips the velocity terms: the free-drift model needs no more.
     """
     state0 = np.asarray(state0, dtype=float)
     dstate0 = np.asarray(dstate0, dtype=float)
@@ -255,9 +258,11 @@ def kepler_tangent(state0, dstate0, t, mu):
     d_r = (d_chi2c2 + d_sig0 * chi * (1.0 - psi * c3) + sig0 * d_chi * (1.0 - psi * c3)
            - sig0 * chi * (d_psi * c3 + psi * d_c3) + d_r0 * (1.0 - psi * c2)
            - r0 * (d_psi * c2 + psi * d_c2))
-    A = smu / (r * r0)
     d_f = -d_chi2c2 / r0 + chi2 * c2 * d_r0 / (r0 * r0)
     d_g = d_tr - (3.0 * chi2 * d_chi * c3 + chi2 * chi * d_c3) / smu
+    if positions_only:
+        return None, (d_f[..., None] * r0v + d_g[..., None] * v0v) + (f[..., None] * dr0v + g[..., None] * dv0v)
+    A = smu / (r * r0)
     d_A = -A * (d_r / r + d_r0 / r0)
     d_fd = (d_A * chi + A * d_chi) * (psi * c3 - 1.0) + A * chi * (d_psi * c3 + psi * d_c3)
     d_gd = -d_chi2c2 / r + chi2 * c2 * d_r / (r * r)

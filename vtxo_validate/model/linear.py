@@ -240,6 +240,10 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
     return _hermite_samples(t_nodes, Xp, Xv, Xa, t_eval, n_eval, velocity)
 
 
+#: Samples per chunk of the closed form: 16k doubles, 128 kB per temporary.
+_CHUNK_SAMPLES = 16_384
+
+
 def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=True):
     """Eq. 1 with u = 0, solved in closed form.
 
@@ -259,10 +263,19 @@ def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=T
     R_ref = np.broadcast_to(np.asarray(R_ref, dtype=float), (N, 3))
     delta0 = np.broadcast_to(np.asarray(delta0, dtype=float), (N, 6))
     w0 = np.concatenate([R_ref + delta0[:, 0:3], delta0[:, 3:6]], axis=1)
-    _, w = kepler_tangent(leader0, w0, t_eval, mu)
+    mu = np.broadcast_to(np.asarray(mu, dtype=float), (N,))
+    w = np.full((N, T, 6), np.nan)
+    # In chunks of cases whose temporaries stay in the CPU cache (the
+    # tangent is ~80 elementwise operations; on whole batches they ran from
+    # memory at 2-3x the cost). Elementwise, so chunking changes no bit.
+    step = max(1, _CHUNK_SAMPLES // max(T, 1))
+    for a in range(0, N, step):
+        b = slice(a, a + step)
+        if velocity:
+            w[b] = kepler_tangent(leader0[b], w0[b], t_eval[b], mu[b])[1]
+        else:
+            w[b, :, 0:3] = kepler_tangent(leader0[b], w0[b], t_eval[b], mu[b], positions_only=True)[1]
     w[..., 0:3] -= R_ref[:, None, :]
-    if not velocity:
-        w[..., 3:6] = np.nan
     w[np.arange(T)[None, :] >= n_eval[:, None]] = np.nan
     return w
 

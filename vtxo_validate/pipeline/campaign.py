@@ -60,7 +60,8 @@ def _code_fingerprint():
     for pkg in (root, root.parent / "truth"):
         for f in sorted(pkg.rglob("*.py")):
             h.update(str(f.relative_to(pkg)).encode() + b"\0" + f.read_bytes())
-    h.update(f"numpy={numpy.__version__}|scipy={scipy.__version__}".encode())
+    import truth
+    h.update(f"numpy={numpy.__version__}|scipy={scipy.__version__}|truth={truth.integrator_version()}".encode())
     return f"{__version__}+{h.hexdigest()[:16]}"
 
 
@@ -277,5 +278,5 @@ def make_executor(jobs, scheduler=None, n_batches=None):
                              initializer=_die_with_parent, initargs=(os.getpid(),))
 
     def close():
-        ex.shutdown(wait=True, cancel_futures=True)
+        ex.shutdown(wait=not getattr(ex, "_killed", False), cancel_futures=True)
     return ex, jobs, close
