@@ -99,7 +99,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=200)
     ap.add_argument("--naive", type=int, default=3, help="cases timed for the naive script")
-    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--jobs", type=int, default=None, help="passed to the command (default: its own)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--repeat", type=int, default=3, help="timed repeats; the best is printed")
     a = ap.parse_args()
@@ -112,8 +112,9 @@ def main():
 
     def command():
         out = tmp / "run"
-        r = subprocess.run(exe + ["run", "--cases", str(tmp / "cases"), "--out", str(out), "--jobs",
-                                  str(a.jobs), "--no-progress"], capture_output=True, text=True, env=env)
+        jobs = [] if a.jobs is None else ["--jobs", str(a.jobs)]
+        r = subprocess.run(exe + ["run", "--cases", str(tmp / "cases"), "--out", str(out), "--no-progress", *jobs],
+                           capture_output=True, text=True, env=env)
         if r.returncode not in (0, 1):
             raise SystemExit(f"vtxo-validate run failed ({r.returncode}):\n{r.stderr}")
         import shutil
@@ -146,8 +147,8 @@ def main():
     t_naive = (time.perf_counter() - t0) / a.naive
 
     per = lambda x: x / n * 1e3  # noqa: E731
-    print(f"N = {n} four-orbit cases, 60 s samples, every output (seed {a.seed}), --jobs {a.jobs}, "
-          f"best of {a.repeat}")
+    print(f"N = {n} four-orbit cases, 60 s samples, every output (seed {a.seed}), "
+          f"--jobs {a.jobs or 'default'}, {os.cpu_count()} CPUs, best of {a.repeat}")
     print(f"  vtxo-validate run, wall incl. start-up: {per(t_cmd):8.2f} ms/case   target <= 8      "
           f"{'MET' if per(t_cmd) <= 8 else 'NOT MET'}")
     print(f"  naive per-case script ({a.naive} cases):      {t_naive * 1e3:8.1f} ms/case   the command is "

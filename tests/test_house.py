@@ -360,16 +360,13 @@ def test_two_runs_at_once_one_refused_one_complete(tmp_path):
     assert vv.open_run(out).gate().passed
 
 
-def test_resume_key_includes_the_numerical_libraries(monkeypatch):
-    import numpy
-    import scipy
-
-    from vtxo_validate.pipeline.campaign import _code_fingerprint
-    a = _code_fingerprint()
-    monkeypatch.setattr(numpy, "__version__", "0.0.0")
-    b = _code_fingerprint()
-    monkeypatch.setattr(scipy, "__version__", "0.0.0")
-    assert len({a, b, _code_fingerprint()}) == 3
+def test_resume_key_includes_the_numerical_libraries():
+    from vtxo_validate.pipeline.campaign import _code_fingerprint, fingerprint_of, library_versions
+    v = library_versions()
+    assert set(v) == {"numpy", "scipy", "truth"}
+    assert _code_fingerprint() == fingerprint_of(v)
+    keys = {fingerprint_of(v)} | {fingerprint_of({**v, k: "0.0.0"}) for k in v}
+    assert len(keys) == 4  # each library's version changes the key
 
 
 def test_truth_reads_no_private_scipy_module():

@@ -32,9 +32,26 @@ _END_PAD_S = 1.0
 _INTEGRATORS = {}
 
 
+def _import_heyoka():
+    """Import heyoka without its optional sympy bridge, which this module
+    never uses and which costs 0.27 s of start-up where sympy is installed.
+    The block is lifted at once: a later ``import sympy`` works as usual."""
+    import sys
+    if "heyoka" in sys.modules or "sympy" in sys.modules:
+        import heyoka
+        return heyoka
+    sys.modules["sympy"] = None  # makes `import sympy` fail inside heyoka's import
+    try:
+        import heyoka
+    finally:
+        if sys.modules.get("sympy", 0) is None:
+            del sys.modules["sympy"]
+    return heyoka
+
+
 def available():
     try:
-        import heyoka  # noqa: F401
+        _import_heyoka()
     except ImportError:
         return False
     return True
@@ -49,7 +66,7 @@ def _integrator(control, j2, batch):
     key = (control, j2, batch)
     if key in _INTEGRATORS:
         return _INTEGRATORS[key]
-    import heyoka as hy
+    hy = _import_heyoka()
     x, y, z, vx, vy, vz, px, py, pz, qx, qy, qz = hy.make_vars(
         "x", "y", "z", "vx", "vy", "vz", "px", "py", "pz", "qx", "qy", "qz")
     mu = hy.par[0]
@@ -98,7 +115,7 @@ def _integrator(control, j2, batch):
 def propagate(leader0, follower0, t_eval, mu, n_eval=None, control=None, j2=None):
     """Same contract as :func:`truth.propagate.propagate` (its docstring),
     integrated by heyoka. ``stats`` holds ``steps`` per case."""
-    import heyoka as hy
+    hy = _import_heyoka()
     leader0 = np.atleast_2d(np.asarray(leader0, dtype=float))
     follower0 = np.atleast_2d(np.asarray(follower0, dtype=float))
     t_eval = np.atleast_2d(np.asarray(t_eval, dtype=float))

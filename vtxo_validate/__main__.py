@@ -1,5 +1,3 @@
-import sys
+from vtxo_validate.cli import entry
 
-from vtxo_validate.cli import main
-
-sys.exit(main())
+entry()

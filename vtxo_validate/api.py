@@ -190,10 +190,25 @@ def open_run(path):
     return Run(path, man, summary, checks)
 
 
-def _check_jobs(jobs):
+#: For the default number of workers: a local pool costs about 1.0 s to
+#: start and feed (spawn, numpy, heyoka, pyarrow), and a case costs about 4 us per
+#: sample with its files written, 1.5 us summary-only (bench_command.py).
+_WORKER_START_S = 1.0
+_S_PER_SAMPLE = {False: 4e-6, True: 1.5e-6}
+
+
+def auto_jobs(cases, summary_only=False):
+    """The default number of local workers: the CPU count, or 1 when the
+    campaign's estimated compute is under two worker start-ups, where a pool
+    would cost more than it saves (about 280 four-orbit cases with files)."""
+    from vtxo_validate.pipeline.campaign import cpu_count
+    work = sum(c.duration_s / c.sample_step_s + 2 for c in cases) * _S_PER_SAMPLE[bool(summary_only)]
+    return 1 if work < 2 * _WORKER_START_S else cpu_count()
+
+
+def _check_jobs(jobs, cases=(), summary_only=False):
     if jobs is None:
-        from vtxo_validate.pipeline.campaign import cpu_count
-        return cpu_count()
+        return auto_jobs(cases, summary_only)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise InputError(f"jobs = {jobs!r}: give a whole number >= 1 (1 runs in this process)")
     return jobs
@@ -227,7 +242,8 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
         keep the run in memory. A directory is locked for the run, resumes an
         interrupted run of the same inputs, and afterwards holds this run's
         files only.
-    jobs : local worker processes (default: the CPU count; capped at it).
+    jobs : local worker processes (default: the CPU count, or 1 for a small
+        campaign, see :func:`auto_jobs`; always capped at the CPU count).
     scheduler : a Dask scheduler address; the batches run on that cluster.
     batch_size : cases per batch (default 100), the unit of work and resume.
     summary_only : write summary.csv and checks.csv only.
@@ -247,7 +263,7 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
             or not math.isfinite(max_steps):
         raise InputError(f"max_steps = {max_steps!r}: give a positive number")
     check_work(cases, max_steps)
-    jobs = _check_jobs(jobs)
+    jobs = _check_jobs(jobs, cases, summary_only)
     if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int)
                                    or batch_size < 1):
         raise InputError(f"batch_size = {batch_size!r}: give a whole number >= 1")
@@ -258,26 +274,38 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
 
     from vtxo_validate.store import prepare_out, remove_stale, run_lock, sha256_hex, write_json
     out = prepare_out(out)
+    n_batches = len(plan(cases, batch_size))
+    draw = figures and not summary_only
+    fams = {}
+    for c in cases:
+        fams.setdefault(c.family, []).append(c.case_id)
     with run_lock(out):
-        executor, workers, close = make_executor(jobs, scheduler, n_batches=len(plan(cases, batch_size)))
+        executor, workers, close = make_executor(jobs, scheduler, n_batches=n_batches)
+        drawer = None
+        if draw:
+            from vtxo_validate.figures_worker import FigureDrawer
+            from vtxo_validate.pipeline.campaign import cpu_count
+            # A spawned drawer when the numerics run here and a CPU is free.
+            drawer = FigureDrawer(out, fams, parallel=executor is None and not scheduler and cpu_count() >= 2)
         try:
             stats = run_campaign(cases, out, executor=executor, workers=workers, batch_size=batch_size,
-                                 summary_only=summary_only, progress=progress)
+                                 summary_only=summary_only, progress=progress,
+                                 keep=drawer.keep if drawer else (),
+                                 on_result=drawer.offer if drawer else None)
+            figs = []
+            files = dict(stats["files"])
+            if drawer:
+                from vtxo_validate.store import load_result
+                figs = drawer.finish(lambda i: load_result(out, i, {"files": files}))
+                for f in figs:
+                    files[f] = sha256_hex((out / f).read_bytes())
         except BaseException:
             _kill(executor)
+            if drawer:
+                drawer.abort()
             raise
         finally:
             close()
-        figs = []
-        files = dict(stats["files"])
-        if figures and not summary_only:
-            from vtxo_validate.plots import run_figures
-            fams = {}
-            for c in cases:
-                fams.setdefault(c.family, []).append(c.case_id)
-            figs = run_figures(out, fams, files)
-            for f in figs:
-                files[f] = sha256_hex((out / f).read_bytes())
         remove_stale(out, [] if summary_only else [c.case_id for c in cases], figs, set(stats["parts"]))
         settings = {"cases_dir": str(Path(cases_dir).resolve()) if cases_dir else "built-in",
                     "selected": list(selected), "figures": figs,

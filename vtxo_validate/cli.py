@@ -78,7 +78,8 @@ def _parser():
     pr.add_argument("--out", metavar="DIR", default="results", help="output directory (default: results)")
     pr.add_argument("--no-figures", action="store_true", help="skip the figures")
     pr.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
-                    help="local worker processes (default and most: the number of CPUs; 1 runs in this process)")
+                    help="local worker processes (default: the number of CPUs, or 1 for a campaign too small to repay "
+                         "a pool's 1 s start-up; at most the number of CPUs; 1 runs in this process)")
     pr.add_argument("--max-steps", type=_positive_number, default=2_000_000, metavar="N",
                     help="refuse a case whose estimated truth integrator steps exceed N (default 2e6, "
                          "about a minute of one core)")
@@ -180,8 +181,7 @@ def _cmd_run(args):
         raise InputError(f"--cases {args.cases or 'built-in'}: no validation cases (only analysis "
                          "families?); add a case file with [[orbit]] tables, or use `vtxo-validate analyze`")
     ncpu = cpu_count()
-    args.jobs = args.jobs or ncpu
-    if args.jobs > ncpu and not args.scheduler:
+    if args.jobs is not None and args.jobs > ncpu and not args.scheduler:
         print(f"vtxo-validate run: --jobs {args.jobs} capped at the {ncpu} CPU(s) of this machine",
               file=sys.stderr)
     progress = progress_default() if args.progress is None else args.progress
@@ -204,6 +204,25 @@ def _cmd_run(args):
     print(f"{n} cases, {n - n_fail} passed, {n_fail} failed "
           f"({stats['compute_s']:.2f} s compute{reuse}); results in {args.out}/")
     return EXIT_FAILED if n_fail else EXIT_OK
+
+
+def entry():
+    """The console script and ``python -m vtxo_validate``: :func:`main`, then
+    an immediate exit. Every file is closed (and renamed into place) by then;
+    the interpreter's teardown (heyoka's LLVM code, matplotlib) would only add
+    0.2 s to every command."""
+    import os
+    try:
+        code = main()
+    except SystemExit as exc:  # argparse: --help, --version, usage errors
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_USAGE)
+        if exc.code is not None and not isinstance(exc.code, int):
+            print(exc.code, file=sys.stderr)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(code)
 
 
 def _on_sigterm(signum, frame):

@@ -11,33 +11,53 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402  (the analyses' figures; the run's use Figure directly)
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
+from vtxo_validate.figures_worker import FIGURE_CASES  # noqa: E402
 from vtxo_validate.store import atomic_write_bytes  # noqa: E402
+
+#: Resolution of every figure: 100 dpi gives 800 x 700 px for the error figure.
+DPI = 100
 
 
 def _save(fig, path):
     import io
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
+    fig.savefig(buf, format="png", dpi=DPI)
+    if plt.fignum_exists(getattr(fig, "number", -1)):
+        plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
 
 
-#: Most cases drawn in one family figure (a sweep family may hold thousands).
-MAX_CASES_PER_FIGURE = 24
+def _figure(**kw):
+    """A figure outside pyplot's registry (nothing to close, no global state)."""
+    fig = Figure(**kw)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+#: Most cases drawn in a family's error figure (a sweep family may hold
+#: thousands), and most panels of its paths figure.
+MAX_CASES_PER_FIGURE = FIGURE_CASES
+MAX_PATH_PANELS = 4
+MAX_LEGEND = 10
 
 
 def family_figures(family, results, out_dir, n_total=None):
     """Draw both figures of a family from its result dicts; returns the paths.
 
     ``results`` holds at most MAX_CASES_PER_FIGURE cases; ``n_total`` is the
-    family's size when more exist (the title says how many are drawn).
+    family's size when more exist (the title says how many are drawn). The
+    paths figure shows the first MAX_PATH_PANELS of them.
     """
     out_dir = Path(out_dir)
     results = list(results)[:MAX_CASES_PER_FIGURE]
-    note = f" (first {len(results)} of {n_total})" if n_total and n_total > len(results) else ""
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    n_all = n_total or len(results)
+    note = f" (first {len(results)} of {n_all})" if n_all > len(results) else ""
+    fig = _figure(figsize=(8, 7))
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
     for r in results:
         th = r["t_s"] / 3600.0
         ax1.plot(th, r["error_percent"], label=r["case"].orbit, lw=1.2)
@@ -46,18 +66,21 @@ def family_figures(family, results, out_dir, n_total=None):
     ax2.set_ylabel("|rho_lin - rho_truth| (km)")
     ax2.set_xlabel("time (h)")
     ax1.set_title(f"{family}: linear model error against truth{note}")
-    ax1.legend(fontsize=8, ncol=2)
+    if len(results) <= MAX_LEGEND:  # beyond, a legend is clutter (and 0.25 s of text layout)
+        ax1.legend(fontsize=8, ncol=2)
     ax1.grid(alpha=0.3)
     ax2.grid(alpha=0.3)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.08, top=0.95, hspace=0.08)
     p_err = out_dir / f"{family}-error.png"
     _save(fig, p_err)
 
-    n = len(results)
-    cols = min(n, 4)
+    shown = results[:MAX_PATH_PANELS]
+    n = len(shown)
+    cols = min(n, 2)
     rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.8 * rows), squeeze=False)
-    for ax, r in zip(axes.flat, results):
+    fig = _figure(figsize=(4.5 * cols, 4.0 * rows))
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax, r in zip(axes.flat, shown):
         rt, rl = r["rho_truth_km"], r["rho_linear_km"]
         ax.plot(rt[:, 0], rt[:, 1], "k-", lw=1.2, label="truth")
         ax.plot(rl[:, 0], rl[:, 1], "r--", lw=1.0, label="linear")
@@ -70,31 +93,20 @@ def family_figures(family, results, out_dir, n_total=None):
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=8)
-    fig.suptitle(f"{family}: FollowerSat path relative to the LeaderSat (ECI x-y){note}")
-    fig.tight_layout()
+    more = f" (first {n} of {n_all})" if n_all > n else ""
+    fig.suptitle(f"{family}: FollowerSat path relative to the LeaderSat (ECI x-y){more}")
+    fig.subplots_adjust(left=0.08, right=0.97, bottom=0.1, top=0.88, wspace=0.35, hspace=0.4)
     p_path = out_dir / f"{family}-paths.png"
     _save(fig, p_path)
     return [p_err, p_path]
-
-
-def run_figures(run_dir, case_ids_by_family, files):
-    """Figures of a run, read back from its case files (checked against their
-    digests, ``files``); returns paths relative to run_dir."""
-    from vtxo_validate.store import load_result
-    run_dir = Path(run_dir)
-    paths = []
-    for fam, ids in case_ids_by_family.items():
-        rs = [load_result(run_dir, i, {"files": files}) for i in ids[:MAX_CASES_PER_FIGURE]]
-        paths += [str(q.relative_to(run_dir)) for q in
-                  family_figures(fam, rs, run_dir / "figures", n_total=len(ids))]
-    return paths
 
 
 def compare_figure(family, case_ids, run_a, run_b, out_dir):
     """Error curves of run A (solid) and run B (dashed) for a family's shared cases."""
     from vtxo_validate.store import load_result
     ids = list(case_ids)[:MAX_CASES_PER_FIGURE]
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig = _figure(figsize=(8, 4.5))
+    ax = fig.subplots()
     for k, i in enumerate(ids):
         a, b = load_result(run_a, i), load_result(run_b, i)
         col = f"C{k % 10}"
@@ -106,7 +118,7 @@ def compare_figure(family, case_ids, run_a, run_b, out_dir):
     ax.set_title(f"{family}: run A (solid) against run B (dashed){more}")
     ax.legend(fontsize=8, ncol=2)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.12, top=0.92)
     path = Path(out_dir) / f"{family}-compare.png"
     _save(fig, path)
     return path

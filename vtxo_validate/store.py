@@ -46,10 +46,12 @@ _FILE_MODE = 0o666 & ~_umask()
 
 
 @contextlib.contextmanager
-def atomic_open(path, mode="wb", **kw):
+def atomic_open(path, mode="wb", fsync=True, **kw):
     """Open a temporary file beside ``path``; on a clean exit it is flushed,
-    fsynced, given the umask's mode and renamed onto ``path``; on any error
-    it is removed, and ``path`` is untouched."""
+    fsynced (unless ``fsync=False``), given the umask's mode and renamed onto
+    ``path``; on any error it is removed, and ``path`` is untouched. The
+    rename alone makes the write atomic against a killed process; the fsync
+    adds durability against a crash of the machine."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -57,7 +59,8 @@ def atomic_open(path, mode="wb", **kw):
         with os.fdopen(fd, mode, **kw) as fh:
             yield fh
             fh.flush()
-            os.fsync(fh.fileno())
+            if fsync:
+                os.fsync(fh.fileno())
         os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
@@ -65,8 +68,8 @@ def atomic_open(path, mode="wb", **kw):
         raise
 
 
-def atomic_write_bytes(path, data):
-    with atomic_open(path, "wb") as fh:
+def atomic_write_bytes(path, data, fsync=True):
+    with atomic_open(path, "wb", fsync=fsync) as fh:
         fh.write(data)
 
 
@@ -179,11 +182,14 @@ def write_csv(path, columns, rows):
 
 def timeseries_table(result):
     import pyarrow as pa
-    cols = [result["t_s"], *result["leader_km"].T, *result["rho_truth_km"].T,
-            *result["rho_linear_km"].T, result["separation_km"], result["error_km"],
-            result["error_percent"]]
-    return pa.table({name: np.ascontiguousarray(col, dtype=float)
-                     for name, col in zip(TIMESERIES_COLUMNS, cols)})
+    T = len(result["t_s"])
+    a = np.empty((len(TIMESERIES_COLUMNS), T))  # one contiguous row per column
+    a[0] = result["t_s"]
+    a[1:4] = result["leader_km"].T
+    a[4:7] = result["rho_truth_km"].T
+    a[7:10] = result["rho_linear_km"].T
+    a[10], a[11], a[12] = result["separation_km"], result["error_km"], result["error_percent"]
+    return pa.Table.from_arrays([pa.array(row) for row in a], names=TIMESERIES_COLUMNS)
 
 
 def sha256_hex(data):
@@ -198,10 +204,15 @@ def write_case(out_dir, result):
     d = Path(out_dir) / rel
     cj = (json.dumps(result["case"].to_json(), indent=2) + "\n").encode()
     buf = io.BytesIO()
-    pq.write_table(timeseries_table(result), buf)
+    # No dictionary or statistics pages: float curves gain nothing from them,
+    # and the writes take half the time (0.9 against 1.9 ms per case).
+    pq.write_table(timeseries_table(result), buf, use_dictionary=False, write_statistics=False)
     ts = buf.getvalue()
-    atomic_write_bytes(d / "case.json", cj)
-    atomic_write_bytes(d / "timeseries.parquet", ts)
+    # Renamed into place but not fsynced one by one (1 ms each): a machine
+    # crash that lost them would show as a digest mismatch on reading, never
+    # as a wrong number; the batch's part file, written after, is fsynced.
+    atomic_write_bytes(d / "case.json", cj, fsync=False)
+    atomic_write_bytes(d / "timeseries.parquet", ts, fsync=False)
     return {f"{rel}/case.json": sha256_hex(cj), f"{rel}/timeseries.parquet": sha256_hex(ts)}
 
 
@@ -218,17 +229,21 @@ def read_case_json(run_dir, case_id, man=None):
 
 def load_result(run_dir, case_id, man=None):
     """A case's stored time series, in the shape of an engine result dict
-    (what the figures take); ``case`` carries case_id, family and orbit."""
+    (what the figures take); ``case`` carries case_id, family and orbit.
+    Read with pyarrow alone (pandas costs 0.25 s of start-up)."""
     from types import SimpleNamespace
+
+    import pyarrow.parquet as pq
     man = read_manifest(run_dir) if man is None else man
     cj = read_case_json(run_dir, case_id, man)
-    df = read_timeseries(run_dir, case_id, man)
-    xyz = lambda p: df[[f"{p}_x_km", f"{p}_y_km", f"{p}_z_km"]].to_numpy()  # noqa: E731
+    tab = pq.read_table(io.BytesIO(read_verified(run_dir, f"cases/{case_id}/timeseries.parquet", man)))
+    col = lambda name: tab.column(name).to_numpy()  # noqa: E731
+    xyz = lambda p: np.stack([col(f"{p}_{a}_km") for a in "xyz"], axis=1)  # noqa: E731
     return {"case": SimpleNamespace(case_id=cj["case_id"], family=cj["family"], orbit=cj["orbit"]),
-            "t_s": df["t_s"].to_numpy(), "leader_km": xyz("leader"),
+            "t_s": col("t_s"), "leader_km": xyz("leader"),
             "rho_truth_km": xyz("rho_truth"), "rho_linear_km": xyz("rho_linear"),
-            "separation_km": df["separation_km"].to_numpy(), "error_km": df["error_km"].to_numpy(),
-            "error_percent": df["error_percent"].to_numpy()}
+            "separation_km": col("separation_km"), "error_km": col("error_km"),
+            "error_percent": col("error_percent")}
 
 
 def read_csv_rows(path):

@@ -118,7 +118,12 @@ class Case:
         return t
 
     def to_json(self):
-        d = dataclasses.asdict(self)
+        # Field by field (dataclasses.asdict deep-copies and costs 0.5 ms a case).
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["elements"] = dict(self.elements)
+        d["sweep"] = [(k, list(v) if isinstance(v, (list, tuple)) else v) for k, v in self.sweep]
+        if self.analysis is not None:
+            d["analysis"] = dict(self.analysis)
         d["gains"] = {"kp_s2": d.pop("kp_s2"), "kd_s": d.pop("kd_s")}
         d["thresholds"] = {"max_error_percent": d.pop("max_error_percent"),
                            "final_error_percent": d.pop("final_error_percent"),
@@ -132,6 +137,7 @@ class Case:
         for k in ("leader_state0_km_kms", "follower_state0_km_kms", "separation_km",
                   "relative_velocity_km_s"):
             d[k] = list(d[k])
+        d["gains"] = {k: list(v) for k, v in d["gains"].items()}
         return d
 
 

@@ -46,23 +46,39 @@ from vtxo_validate.store import (
     write_case,
 )
 
+_FINGERPRINT = None
 
-def _code_fingerprint():
-    """The version, a hash of the numerics' source (every module of
-    vtxo_validate/ and truth/) and the numpy/scipy versions: any edit,
-    committed or not, or another numerical library invalidates earlier batches."""
+
+def library_versions():
+    """The versions that can change a case's numbers besides our own source."""
+    from importlib.metadata import version
+
     import numpy
-    import scipy
 
+    import truth
+    return {"numpy": numpy.__version__, "scipy": version("scipy"), "truth": truth.integrator_version()}
+
+
+def fingerprint_of(versions):
+    """The version, a hash of the numerics' source (every module of
+    vtxo_validate/ and truth/) and ``versions``: any edit, committed or not,
+    or another numerical library invalidates earlier batches."""
     from vtxo_validate import __version__
     h = hashlib.sha256()
     root = Path(__file__).resolve().parent.parent
     for pkg in (root, root.parent / "truth"):
         for f in sorted(pkg.rglob("*.py")):
             h.update(str(f.relative_to(pkg)).encode() + b"\0" + f.read_bytes())
-    import truth
-    h.update(f"numpy={numpy.__version__}|scipy={scipy.__version__}|truth={truth.integrator_version()}".encode())
+    h.update(json.dumps(versions, sort_keys=True).encode())
     return f"{__version__}+{h.hexdigest()[:16]}"
+
+
+def _code_fingerprint():
+    """:func:`fingerprint_of` this process's libraries, computed once."""
+    global _FINGERPRINT
+    if _FINGERPRINT is None:
+        _FINGERPRINT = fingerprint_of(library_versions())
+    return _FINGERPRINT
 
 
 def _case_inputs(c):
@@ -86,17 +102,25 @@ def plan(cases, batch_size=BATCH_SIZE):
     return [cases[i:i + batch_size] for i in range(0, len(cases), batch_size)]
 
 
-def compute_batch(cases, summary_only):
+def compute_batch(cases, summary_only, write_to=None, keep=()):
     """Run one batch; the unit of work an executor receives (picklable in and out).
 
     Returns one dict per case: ``row`` (summary.csv), ``checks`` and, unless
-    ``summary_only``, ``result`` (the arrays for the case files).
+    ``summary_only``, ``result`` (the arrays for the case files). With
+    ``write_to`` (a run directory on a file system this worker shares, as a
+    local pool does), the worker writes the case files itself, in parallel
+    with the other workers, and returns their digests under ``files``
+    instead of the arrays (kept only for the case ids in ``keep``).
     """
     from vtxo_validate.pipeline.engine import run_batch
     out = []
     for r in run_batch(cases):
-        out.append({"row": summary_row(r), "checks": check_rows(r),
-                    "result": None if summary_only else r})
+        res = {"row": summary_row(r), "checks": check_rows(r), "result": None if summary_only else r}
+        if write_to is not None and not summary_only:
+            res["files"] = write_case(write_to, r)
+            if r["case"].case_id not in keep:
+                res["result"] = None
+        out.append(res)
     return out
 
 
@@ -136,11 +160,13 @@ def _part_path(out, index, key):
 
 
 def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, summary_only=False,
-                 progress=False):
+                 progress=False, keep=(), on_result=None):
     """Run (or resume) a campaign into ``out``. Returns a dict of counts.
 
     ``executor``: a concurrent.futures.Executor, or None to run in this
-    process. Finished batches of an earlier, interrupted campaign with the
+    process. The results of the case ids in ``keep`` (the ones the figures
+    draw) are handed to ``on_result(case_id, result)`` as their batch
+    finishes. Finished batches of an earlier, interrupted campaign with the
     same inputs are kept and not recomputed.
     """
     out = Path(out)
@@ -160,11 +186,17 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     todo_set = set(todo)
     bar.advance(sum(len(b) for i, b in enumerate(batches) if i not in todo_set))
 
+    keep = set(keep)
+
     def finish(i, results):
         files = {}
         for res in results:
-            if res["result"] is not None:
+            if "files" in res:
+                files.update(res["files"])
+            elif res["result"] is not None:
                 files.update(write_case(out, res["result"]))
+            if res["result"] is not None and res["row"]["case_id"] in keep and on_result is not None:
+                on_result(res["row"]["case_id"], res["result"])
         part = {"batch": i, "key": keys[i], "code": code, "summary_only": bool(summary_only),
                 "case_ids": [c.case_id for c in batches[i]], "files": files,
                 "rows": [r["row"] for r in results],
@@ -177,13 +209,19 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
         for i in todo:
             finish(i, compute_batch(batches[i], summary_only))
     else:
+        # A local pool shares this file system: its workers write their own
+        # case files. A cluster's workers may not: they send the arrays back.
+        from concurrent.futures import ProcessPoolExecutor
+        write_here = str(out) if isinstance(executor, ProcessPoolExecutor) else None
         # At most two batches in flight per worker: memory stays flat.
         pending, queue = {}, list(todo)
         limit = max(1, 2 * workers)
         while queue or pending:
             while queue and len(pending) < limit:
                 i = queue.pop(0)
-                pending[executor.submit(compute_batch, batches[i], summary_only)] = i
+                ids = {c.case_id for c in batches[i]}
+                pending[executor.submit(compute_batch, batches[i], summary_only, write_here,
+                                        sorted(keep & ids))] = i
             done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
             for f in done:
                 finish(pending.pop(f), f.result())
