@@ -8,6 +8,7 @@ Baselines:
   set for the same 1 mm floor; timed on a subset of the cases.
 - kepler: the exact two-body solution of both spacecraft alone (the oracle),
   vectorized; the floor any truth of this problem pays for sampling.
+- the truth's own dop853 integrator, beside its default (heyoka's Taylor).
 
 Usage: python3 benchmarks/bench_engine.py [--n 200] [--naive 4] [--seed 1] [--repeat 3]
 """
@@ -94,6 +95,7 @@ def main():
     tg, n = padded_grids(cases)
     _, kep = best(lambda: truth.kepler_propagate(f0, tg, mu) - truth.kepler_propagate(l0, tg, mu))
     _, tru = best(lambda: truth.propagate(l0, f0, tg, mu, n_eval=n))
+    _, tru_dop = best(lambda: truth.propagate(l0, f0, tg, mu, n_eval=n, integrator="dop853"))
     d0 = np.zeros((a.n, 6))
     _, lin_exact = best(lambda: propagate_linear(l0, sep, d0, tg, mu, n_eval=n, velocity=False))
     _, lin_gl3 = best(lambda: propagate_linear(l0, sep, d0, tg, mu, n_eval=n, velocity=False, method="gl3"))
@@ -109,7 +111,8 @@ def main():
           f"   engine is {nai / eng:6.1f}x faster")
     print(f"  exact-Kepler truth alone (vectorized):          {kep:9.2f} ms/case"
           f"   engine / kepler = {eng / kep:6.1f}")
-    print(f"    of which truth.propagate (DOP853, Encke):     {tru:9.2f} ms/case")
+    print(f"    of which truth.propagate ({truth.default_integrator()}, Encke):   {tru:9.2f} ms/case"
+          f"   dop853 integrator: {tru_dop:6.2f} ms/case ({tru_dop / tru:4.1f}x)")
     print(f"    of which linear model, closed form:           {lin_exact:9.2f} ms/case"
           f"   GL3 integrator: {lin_gl3:6.2f} ms/case ({lin_gl3 / lin_exact:4.1f}x)")
     print(f"  engine vs naive error curves: max |diff| = {agree:.2e} percentage points")

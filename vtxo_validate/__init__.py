@@ -12,7 +12,7 @@ Names are imported on first use, so ``import vtxo_validate`` (and the CLI's
 ``--help``) stays light.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = ["Check", "InputError", "RegistryError", "Run", "RunError", "UserError", "Verdict",
            "load_cases", "open_run", "run"]

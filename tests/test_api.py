@@ -1,0 +1,61 @@
+"""The Python API: the README's example runs as written, a library-written
+run passes the CLI's gate, in-memory runs equal written ones."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vtxo_validate as vv
+from vtxo_validate.cli import main
+
+from .campaign_cases import PAIR, write_cases
+
+README = Path(__file__).resolve().parent.parent / "README.md"
+
+
+def test_the_readme_example_runs_as_written(tmp_path, monkeypatch, capsys):
+    text = README.read_text()
+    block = re.search(r"## Python API.*?```python\n(.*?)```", text, re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    ns = {}
+    exec(compile(block, "README.md (Python API)", "exec"), ns)
+    run, again, verdict = ns["run"], ns["again"], ns["verdict"]
+    assert list(run.summary.case_id) == ["drift-1000m-gto", "drift-100m-gto"]  # registry order
+    assert verdict.passed and not verdict.failing and bool(verdict)
+    assert list(ns["ts"].columns)[:2] == ["t_s", "leader_x_km"]
+    assert again.summary.equals(run.summary)
+    # A library-written run is complete: the CLI's gate accepts it.
+    capsys.readouterr()
+    assert main(["gate", str(tmp_path / "results" / "x")]) == 0
+    assert "gate: 2 of 2 cases pass" in capsys.readouterr().out
+
+
+def test_in_memory_run_equals_the_written_one(tmp_path):
+    cases = vv.load_cases(write_cases(tmp_path / "c", pair=PAIR))
+    mem = vv.run(cases, jobs=1)
+    disk = vv.run(cases, out=tmp_path / "o", jobs=1, figures=False)
+    assert mem.path is None and disk.path == tmp_path / "o"
+    assert mem.summary.equals(disk.summary)
+    assert mem.checks.equals(disk.checks)
+    for i in mem.case_ids:
+        assert np.array_equal(mem.timeseries(i).to_numpy(), disk.timeseries(i).to_numpy())
+    v = mem.gate()
+    assert not v.passed and v.failed_cases == ["pair-gto-tight"]
+    (c,) = v.failing
+    assert c.check == "max_error" and c.margin_percent < 0 and "> threshold 0.01 %" in c.description
+
+
+def test_api_errors(tmp_path):
+    with pytest.raises(vv.InputError, match="no cases to run"):
+        vv.run([])
+    with pytest.raises(vv.RegistryError) as ei:
+        vv.load_cases(ids=["drift-100m-gtoo"])
+    assert "did you mean 'drift-100m-gto'" in ei.value.problems[0]
+    with pytest.raises(vv.RunError, match="no such run directory"):
+        vv.open_run(tmp_path / "nowhere")
+    r = vv.run(vv.load_cases(ids=["drift-100m-leo"]), jobs=1)
+    with pytest.raises(vv.InputError, match="no case 'drift-100m-le' in this run .did you mean 'drift-100m-leo'"):
+        r.timeseries("drift-100m-le")
+    assert issubclass(vv.RunError, vv.UserError) and issubclass(vv.UserError, ValueError)
