@@ -135,6 +135,50 @@ def _combine(coef, K, s, n):
     return np.zeros((12, n)) if acc is None else acc
 
 
+def _sample_dense(grid, nxt, out, acc, sel, t_old, t_new, h_acc, K, ya, y_new, mua, ctla, j2a):
+    """Write the samples of ``grid`` inside (t_old, t_new] of the accepted
+    steps from DOP853's 7th-order dense output (three extra stages per
+    step that holds a sample); advances ``nxt``. Returns the evaluations spent."""
+    nfev = 0
+    # Samples inside (t_old, t_new] come from the dense output.
+    hs = np.flatnonzero(grid[acc, nxt[acc]] <= t_new)
+    if hs.size:
+        m = hs.size
+        Kd = K[:, :, sel[hs]]
+        yo, hh = ya[:, sel[hs]], h_acc[hs]
+        for s_, a in enumerate(_A_EXTRA, start=_NS + 1):  # autonomous: no stage times
+            Kd[s_] = encke_rhs(yo + _combine(a, Kd, s_, m) * hh, mua[sel[hs]],
+                               None if ctla is None else tuple(c[..., sel[hs]] for c in ctla),
+                               None if j2a is None else j2a[sel[hs]])
+        nfev += 3
+        dlt = y_new[:, sel[hs]] - yo
+        F = np.empty((_dop.INTERPOLATOR_POWER, 12, m))
+        F[0] = dlt
+        F[1] = hh * Kd[0] - dlt
+        F[2] = 2.0 * dlt - hh * (Kd[_NS] + Kd[0])
+        for q in range(_D.shape[0]):
+            F[3 + q] = hh * _combine(_D[q], Kd, Kd.shape[0], m)
+        while True:
+            rows = acc[hs]
+            cols = nxt[rows][:, None] + np.arange(_SAMPLE_WINDOW)[None, :]
+            ins = np.take_along_axis(grid[rows], cols, axis=1) <= t_new[hs][:, None]
+            r_i, c_i = np.nonzero(ins)
+            k_i = cols[r_i, c_i]
+            x = (grid[rows[r_i], k_i] - t_old[hs][r_i]) / hh[r_i]
+            yy = np.zeros((12, r_i.size))
+            for i, Fi in enumerate(F[::-1]):
+                yy += Fi[:, r_i]
+                yy *= x if i % 2 == 0 else (1.0 - x)
+            out[rows[r_i], k_i] = (yy + yo[:, r_i]).T
+            cnt = ins.sum(axis=1)
+            nxt[rows] += cnt
+            full = cnt == _SAMPLE_WINDOW
+            if not np.any(full):
+                break
+            hs, F, yo, hh = hs[full], F[:, :, full], yo[:, full], hh[full]
+    return nfev
+
+
 def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
               atol_leader_km=ATOL_LEADER_KM, atol_rho_km=ATOL_RHO_KM, control=None, j2=None):
     """Propagate a batch of leader/follower pairs under point-mass gravity.
@@ -267,42 +311,7 @@ def propagate(leader0, follower0, t_eval, mu, n_eval=None, rtol=RTOL,
         h_acc = ha[sel]
         t_new = t_old + h_acc
         t_new = np.where(t_end[acc] - t_new < 1e-12 * t_end[acc], t_end[acc], t_new)
-        # Samples inside (t_old, t_new] come from the dense output.
-        hs = np.flatnonzero(grid[acc, nxt[acc]] <= t_new)
-        if hs.size:
-            m = hs.size
-            Kd = K[:, :, sel[hs]]
-            yo, hh = ya[:, sel[hs]], h_acc[hs]
-            for s_, a in enumerate(_A_EXTRA, start=_NS + 1):  # autonomous: no stage times
-                Kd[s_] = encke_rhs(yo + _combine(a, Kd, s_, m) * hh, mua[sel[hs]],
-                                   None if ctla is None else tuple(c[..., sel[hs]] for c in ctla),
-                                   None if j2a is None else j2a[sel[hs]])
-            nfev += 3
-            dlt = y_new[:, sel[hs]] - yo
-            F = np.empty((_dop.INTERPOLATOR_POWER, 12, m))
-            F[0] = dlt
-            F[1] = hh * Kd[0] - dlt
-            F[2] = 2.0 * dlt - hh * (Kd[_NS] + Kd[0])
-            for q in range(_D.shape[0]):
-                F[3 + q] = hh * _combine(_D[q], Kd, Kd.shape[0], m)
-            while True:
-                rows = acc[hs]
-                cols = nxt[rows][:, None] + np.arange(_SAMPLE_WINDOW)[None, :]
-                ins = np.take_along_axis(grid[rows], cols, axis=1) <= t_new[hs][:, None]
-                r_i, c_i = np.nonzero(ins)
-                k_i = cols[r_i, c_i]
-                x = (grid[rows[r_i], k_i] - t_old[hs][r_i]) / hh[r_i]
-                yy = np.zeros((12, r_i.size))
-                for i, Fi in enumerate(F[::-1]):
-                    yy += Fi[:, r_i]
-                    yy *= x if i % 2 == 0 else (1.0 - x)
-                out[rows[r_i], k_i] = (yy + yo[:, r_i]).T
-                cnt = ins.sum(axis=1)
-                nxt[rows] += cnt
-                full = cnt == _SAMPLE_WINDOW
-                if not np.any(full):
-                    break
-                hs, F, yo, hh = hs[full], F[:, :, full], yo[:, full], hh[full]
+        nfev += _sample_dense(grid, nxt, out, acc, sel, t_old, t_new, h_acc, K, ya, y_new, mua, ctla, j2a)
         t[acc] = t_new
         y[:, acc] = y_new[:, sel]
         f[:, acc] = K[_NS][:, sel]

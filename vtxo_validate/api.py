@@ -127,6 +127,11 @@ class Run:
         return f"<Run {self.run_id} ({len(self.case_ids)} cases, {where})>"
 
     @property
+    def summary_rows(self):
+        """summary.csv's rows as dicts (strings as read from disk)."""
+        return list(self._rows)
+
+    @property
     def run_id(self):
         return self.manifest.get("run_id", "?")
 

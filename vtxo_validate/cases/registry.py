@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from vtxo_validate.constants import MU_EARTH_km3_s2, R_EARTH_EQ_km
-from vtxo_validate.model.kepler import elements_to_state, period_s
+from vtxo_validate.model.kepler import elements_to_state, period_s, semi_major_axis
 
 _TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit", "sweep", "analysis",
              "truth"}
@@ -366,10 +366,9 @@ def _follower_problem(state, mu):
     rn = float(np.linalg.norm(r))
     if rn <= R_EARTH_EQ_km:
         return f"the FollowerSat starts {rn:.1f} km from the Earth's centre, inside the Earth"
-    energy = 0.5 * float(v @ v) - mu / rn
-    if energy >= 0.0:
+    a = float(semi_major_axis(r, v, mu))
+    if not a > 0.0:  # vis-viva: negative (or infinite) for an unbound state
         return "the FollowerSat starts on an unbound (parabolic or hyperbolic) orbit"
-    a = -mu / (2.0 * energy)
     h = np.cross(r, v)
     e = math.sqrt(max(0.0, 1.0 - float(h @ h) / (mu * a)))
     if a * (1.0 - e) <= R_EARTH_EQ_km:
@@ -422,9 +421,8 @@ def _analysis_settings(chk, doc):
     return out
 
 
-def _doc_cases(path, sha, doc, suffix="", given=()):
-    """Check one (sweep-expanded) document and resolve its cases."""
-    chk = _Checker(path)
+def _doc_settings(chk, doc):
+    """The settings a document shares across its orbits, checked (None where bad)."""
     chk.unknown(doc, _TOP_KEYS, "")
     for sec, keys in _SECTION_KEYS.items():
         if sec in doc:
@@ -479,6 +477,54 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
     final_thr = chk.number(gate, "final_error_percent", "gate", required=False, positive=True)
     base_tol = chk.number(gate, "baseline_tolerance_percent", "gate", required=False, positive=True)
     at = _gate_at(chk, gate)
+    return dict(family=family, desc=desc, analysis=analysis, perturbations=perturbations, sep=sep, relv=relv,
+                kp=kp, kd=kd, orbits=orbits, step=step, mu=mu, thr=thr, final_thr=final_thr, base_tol=base_tol,
+                at=at)
+
+def _orbit_size(chk, ot, where):
+    """(sma_km, ecc) of an orbit table, checked: either pair of keys, a bound
+    orbit, a perigee above the Earth; None for what is bad."""
+    has_ae = ("sma_km" in ot) or ("ecc" in ot)
+    has_pa = ("perigee_radius_km" in ot) or ("apogee_radius_km" in ot)
+    sma = ecc = None
+    if has_ae and has_pa:
+        chk.bad(where, "gives both sma_km/ecc and perigee_radius_km/apogee_radius_km",
+                "keep one pair")
+    elif has_pa:
+        rp = chk.number(ot, "perigee_radius_km", where, positive=True)
+        ra = chk.number(ot, "apogee_radius_km", where, positive=True)
+        if rp is not None and ra is not None:
+            if ra < rp:
+                chk.bad(f"{where}.apogee_radius_km", f"apogee {ra} km is below perigee {rp} km",
+                        "swap the two values")
+            else:
+                sma, ecc = 0.5 * (rp + ra), (ra - rp) / (ra + rp)
+    elif has_ae:
+        sma = chk.number(ot, "sma_km", where, positive=True)
+        ecc = chk.number(ot, "ecc", where, nonneg=True)
+        if ecc is not None and ecc >= 1.0:
+            chk.bad(f"{where}.ecc", f"ecc = {ecc} is not an ellipse",
+                    "give 0 <= ecc < 1 (the harness models bound orbits only)")
+            ecc = None
+    else:
+        chk.bad(where, "no orbit size", "add perigee_radius_km + apogee_radius_km, or sma_km + ecc")
+    if sma is not None and ecc is not None:
+        rp = sma * (1.0 - ecc)
+        if rp <= R_EARTH_EQ_km:
+            key = "perigee_radius_km" if has_pa else "sma_km"
+            chk.bad(f"{where}.{key}", f"perigee radius {rp:.1f} km is inside the Earth "
+                    f"(equatorial radius {R_EARTH_EQ_km} km)",
+                    "raise the perigee (radii are from the Earth's centre, not altitudes)")
+            sma = None
+    return sma, ecc
+
+def _doc_cases(path, sha, doc, suffix="", given=()):
+    """Check one (sweep-expanded) document and resolve its cases."""
+    chk = _Checker(path)
+    st = _doc_settings(chk, doc)
+    family, desc, analysis, perturbations = st["family"], st["desc"], st["analysis"], st["perturbations"]
+    sep, relv, kp, kd, orbits, step, mu = (st[k] for k in ("sep", "relv", "kp", "kd", "orbits", "step", "mu"))
+    thr, final_thr, base_tol, at = st["thr"], st["final_thr"], st["base_tol"], st["at"]
 
     orbit_tables = doc.get("orbit")
     if orbit_tables is None:
@@ -510,38 +556,7 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
         if name:
             where = f"orbit[{k}] ({name})"
         chk.unknown(ot, _ORBIT_KEYS, where)
-        has_ae = ("sma_km" in ot) or ("ecc" in ot)
-        has_pa = ("perigee_radius_km" in ot) or ("apogee_radius_km" in ot)
-        sma = ecc = None
-        if has_ae and has_pa:
-            chk.bad(where, "gives both sma_km/ecc and perigee_radius_km/apogee_radius_km",
-                    "keep one pair")
-        elif has_pa:
-            rp = chk.number(ot, "perigee_radius_km", where, positive=True)
-            ra = chk.number(ot, "apogee_radius_km", where, positive=True)
-            if rp is not None and ra is not None:
-                if ra < rp:
-                    chk.bad(f"{where}.apogee_radius_km", f"apogee {ra} km is below perigee {rp} km",
-                            "swap the two values")
-                else:
-                    sma, ecc = 0.5 * (rp + ra), (ra - rp) / (ra + rp)
-        elif has_ae:
-            sma = chk.number(ot, "sma_km", where, positive=True)
-            ecc = chk.number(ot, "ecc", where, nonneg=True)
-            if ecc is not None and ecc >= 1.0:
-                chk.bad(f"{where}.ecc", f"ecc = {ecc} is not an ellipse",
-                        "give 0 <= ecc < 1 (the harness models bound orbits only)")
-                ecc = None
-        else:
-            chk.bad(where, "no orbit size", "add perigee_radius_km + apogee_radius_km, or sma_km + ecc")
-        if sma is not None and ecc is not None:
-            rp = sma * (1.0 - ecc)
-            if rp <= R_EARTH_EQ_km:
-                key = "perigee_radius_km" if has_pa else "sma_km"
-                chk.bad(f"{where}.{key}", f"perigee radius {rp:.1f} km is inside the Earth "
-                        f"(equatorial radius {R_EARTH_EQ_km} km)",
-                        "raise the perigee (radii are from the Earth's centre, not altitudes)")
-                sma = None
+        sma, ecc = _orbit_size(chk, ot, where)
         ang = [chk.number(ot, key, where) for key in _ANGLE_KEYS]
         ang_ok = all(a is not None for a in ang)
         if ang_ok and not 0.0 <= ang[0] <= 180.0:

@@ -31,7 +31,7 @@ import dataclasses
 import numpy as np
 
 from vtxo_validate.errors import InputError
-from vtxo_validate.model.kepler import kepler_tangent
+from vtxo_validate.model.kepler import anomaly_constants, kepler_tangent
 from vtxo_validate.model.linear import propagate_linear
 
 AXIS_NAMES = ["apse", "inplane", "normal", "apse_inplane", "apse_normal", "inplane_normal", "diagonal"]
@@ -76,14 +76,9 @@ class Setup:
     def apogee_time(self, k=None):
         """Time of the k-th apogee passage after t = 0 (k = 1, 2, ...)."""
         k = self.apogee if k is None else k
-        r, v = self.leader0[:3], self.leader0[3:]
-        rn = np.linalg.norm(r)
-        a = 1.0 / (2.0 / rn - v @ v / self.mu)
-        n = np.sqrt(self.mu / a ** 3)
-        ecosE, esinE = 1.0 - rn / a, (r @ v) / np.sqrt(self.mu * a)
-        E0 = np.arctan2(esinE, ecosE)
-        M0 = E0 - esinE
-        return ((np.pi - M0) % (2.0 * np.pi)) / n + (k - 1) * self.period_s
+        ac = anomaly_constants(self.leader0, self.mu, "apogee_time")
+        M0 = np.arctan2(ac.esinE0, ac.ecosE0) - ac.esinE0  # Kepler's equation at t = 0
+        return float(((np.pi - M0) % (2.0 * np.pi)) / ac.n) + (k - 1) * self.period_s
 
     def check_window(self, t_lo, t_hi):
         if t_lo < 0.0 or t_hi > self.orbits * self.period_s:

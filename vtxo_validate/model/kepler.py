@@ -1,10 +1,20 @@
-"""Orbit set-up and the LeaderSat's Keplerian motion, for the linear model.
+"""Orbit set-up and the LeaderSat's Keplerian motion, for the model under test.
 
-Element conversion follows GMAT's Keplerian set (sma, ecc, inc, raan, aop,
-ta) in the EarthMJ2000Eq frame. The propagation uses universal variables with
-Stumpff functions (Vallado, *Fundamentals of Astrodynamics and Applications*,
-4th ed., Algorithm 8), a different formulation from the eccentric-anomaly
-oracle in ``truth.kepler`` so that one bug cannot hide in both.
+The one home of the model side's two-body arithmetic: element conversion
+(GMAT's Keplerian set, sma, ecc, inc, raan, aop, ta, in EarthMJ2000Eq), the
+vis-viva semi-major axis, the eccentric-anomaly constants and Kepler's
+equation in the anomaly's increment (:func:`kepler_increment`), and the
+universal-variable propagation with Stumpff functions (Vallado,
+*Fundamentals of Astrodynamics and Applications*, 4th ed., Algorithm 8)
+with its exact tangent.
+
+Independence from the truth: the free-drift model (:func:`kepler_tangent`)
+and :func:`kepler_states` use universal variables, a formulation apart from
+the eccentric-anomaly solver of ``truth.kepler``. The controlled model's
+collocation grid (:mod:`vtxo_validate.model.linear`) steps the leader in
+its eccentric anomaly, the same formulation as the truth's oracle, so there
+the independence is of code only; its tests use SciPy's integrators and a
+leader from the truth as the oracle instead.
 """
 
 from typing import NamedTuple
@@ -39,12 +49,77 @@ def elements_to_state(sma_km, ecc, inc, raan, aop, ta, mu):
                            np.einsum("...ij,...j->...i", Q, v_pf)], axis=-1)
 
 
+def semi_major_axis(r, v, mu):
+    """Vis-viva semi-major axis (km) of position/velocity arrays (..., 3):
+    1/a = 2/|r| - |v|^2/mu; negative for an unbound state."""
+    return 1.0 / (2.0 / np.linalg.norm(r, axis=-1) - np.sum(v * v, axis=-1) / mu)
+
+
 def period_s(state, mu):
     """Keplerian period (s) of ECI states (..., 6)."""
-    r = np.linalg.norm(state[..., 0:3], axis=-1)
-    v2 = np.sum(state[..., 3:6] ** 2, axis=-1)
-    a = 1.0 / (2.0 / r - v2 / mu)
+    a = semi_major_axis(state[..., 0:3], state[..., 3:6], mu)
     return 2.0 * np.pi * np.sqrt(a ** 3 / mu)
+
+
+class AnomalyConstants(NamedTuple):
+    """Eccentric-anomaly constants of initial states (N, 6): |r0|, a, the
+    mean motion n, e sin E0 and e cos E0 (all (N,))."""
+
+    r0: np.ndarray
+    a: np.ndarray
+    n: np.ndarray
+    esinE0: np.ndarray
+    ecosE0: np.ndarray
+
+
+def anomaly_constants(state0, mu, who="anomaly_constants"):
+    """:class:`AnomalyConstants` of elliptic states (N, 6); ValueError otherwise.
+
+    e cos E0 = 1 - r0/a and e sin E0 = r0 . v0 / sqrt(mu a) (Vallado, eqs. 2-9)."""
+    r0v, v0v = state0[..., 0:3], state0[..., 3:6]
+    a = semi_major_axis(r0v, v0v, mu)
+    if np.any(a <= 0.0):
+        raise ValueError(f"{who}: the leader orbit is not elliptic")
+    r0 = np.linalg.norm(r0v, axis=-1)
+    return AnomalyConstants(r0, a, np.sqrt(mu / a ** 3), np.sum(r0v * v0v, axis=-1) / np.sqrt(mu * a),
+                            1.0 - r0 / a)
+
+
+#: Newton iterations of Kepler's equation: from Danby's start it converges
+#: in under 6 for e < 0.99; the bound only guards against a bad input.
+_MAX_KEPLER = 60
+
+
+def kepler_increment(M, esinE0, ecosE0, iterations=None):
+    """The eccentric-anomaly increment dE reached after a mean-anomaly
+    increment M, from Kepler's equation written in the increment,
+
+    .. math:: \\Delta E + e\\sin E_0\\,(1 - \\cos\\Delta E) - e\\cos E_0 \\sin\\Delta E = M,
+
+    by Newton's method from Danby's start E = M_abs + 0.85 e sgn(sin M_abs)
+    (Vallado, sec. 2.2). With ``iterations`` it takes exactly that many steps
+    (a starter); otherwise each element stops once its own step is below
+    1e-15 of itself, so it never depends on the other elements.
+    """
+    E0 = np.arctan2(esinE0, ecosE0)
+    e = np.hypot(esinE0, ecosE0)
+    M_abs = E0 - esinE0 + M
+    dE = M_abs + 0.85 * e * np.sign(np.sin(M_abs)) - E0
+    done = np.zeros(np.shape(dE), dtype=bool)
+    for _ in range(iterations if iterations is not None else _MAX_KEPLER):
+        s, c = np.sin(dE), np.cos(dE)
+        F = dE + esinE0 * (1.0 - c) - ecosE0 * s - M
+        d = F / (1.0 + esinE0 * s - ecosE0 * c)
+        if iterations is not None:
+            dE = dE - d
+            continue
+        dE = np.where(done, dE, dE - d)
+        done |= np.abs(d) < 1e-15 * (1.0 + np.abs(dE))
+        if np.all(done):
+            return dE
+    if iterations is None:
+        raise RuntimeError(f"kepler_increment: Newton did not converge in {_MAX_KEPLER} steps")
+    return dE
 
 
 #: Below this |psi| the Stumpff functions come from their Taylor series, which
@@ -74,18 +149,10 @@ def _stumpff(psi):
 
 def _starter(r0, sig0, alpha, mu, tr):
     """Starting universal anomaly chi = sqrt(a) (E - E0) from four Newton steps
-    on Kepler's equation in the eccentric anomaly E, begun at Danby's
-    E = M + 0.85 e sgn(sin M) (Vallado, sec. 2.2); the universal-variable
-    Newton iteration then needs one or two steps to converge."""
-    ecE0 = 1.0 - r0 * alpha
-    esE0 = sig0 * np.sqrt(alpha)
-    e = np.hypot(ecE0, esE0)
-    E0 = np.arctan2(esE0, ecE0)
-    M = E0 - esE0 + np.sqrt(mu * alpha ** 3) * tr
-    E = M + 0.85 * e * np.sign(np.sin(M))
-    for _ in range(4):
-        E = E - (E - e * np.sin(E) - M) / (1.0 - e * np.cos(E))
-    return (E - E0) / np.sqrt(alpha)
+    of :func:`kepler_increment`; the universal-variable Newton iteration then
+    needs one or two steps to converge."""
+    dE = kepler_increment(np.sqrt(mu * alpha ** 3) * tr, sig0 * np.sqrt(alpha), 1.0 - r0 * alpha, iterations=4)
+    return dE / np.sqrt(alpha)
 
 
 class _Orbit(NamedTuple):

@@ -44,7 +44,7 @@ delta_ddot at the two nodes.
 
 import numpy as np
 
-from vtxo_validate.model.kepler import kepler_tangent
+from vtxo_validate.model.kepler import anomaly_constants, kepler_increment, kepler_tangent
 
 _S15 = np.sqrt(15.0)
 #: Gauss-Legendre s = 3 Butcher tableau (Hairer-Norsett-Wanner, Table 7.4).
@@ -168,13 +168,9 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
     # (a Sundman transformation, dt = r/(n a) dE): even steps in E are short
     # at perigee, where Gamma_GG changes fastest, and long at apogee.
     r0v, v0v = leader0[:, 0:3], leader0[:, 3:6]
-    r0 = np.linalg.norm(r0v, axis=1)
-    a = 1.0 / (2.0 / r0 - np.sum(v0v * v0v, axis=1) / mu)
-    if np.any(a <= 0.0):
-        raise ValueError("propagate_linear: the leader orbit is not elliptic")
-    n = np.sqrt(mu / a ** 3)
-    sig = np.sum(r0v * v0v, axis=1) / np.sqrt(mu * a)  # e sin E0
-    consts = (r0v, v0v, r0, a, n, sig)
+    ac = anomaly_constants(leader0, mu, "propagate_linear")
+    r0, a, n = ac.r0, ac.a, ac.n
+    consts = (r0v, v0v, r0, a, n, ac.esinE0)
     dE_end = _dE_at_time(consts, t_end)
     H = 2.0 * np.pi / steps_per_orbit
     # Steps of size H, the last one partial, zero-length steps as padding so
@@ -321,20 +317,11 @@ def _stage_matrices(consts, mu, kp, kd, R_ref, tableau, E0, Hc, has_kd):
 
 
 def _dE_at_time(consts, t):
-    """Eccentric-anomaly increment reached at time t (N,), by bounded Newton."""
+    """Eccentric-anomaly increment reached at time t (N,) (whole periods apart)."""
     r0v, v0v, r0, a, n, sig = consts
-    ecosE0 = 1.0 - r0 / a
     P = 2.0 * np.pi / n
     k = np.floor(t / P)
-    M = n * (t - k * P)
-    dE = M.copy()
-    for _ in range(60):
-        F = dE + sig * (1.0 - np.cos(dE)) - ecosE0 * np.sin(dE) - M
-        d = F / (1.0 + sig * np.sin(dE) - ecosE0 * np.cos(dE))
-        dE -= d
-        if np.all(np.abs(d) < 1e-15 * (1.0 + np.abs(dE))):
-            return dE + 2.0 * np.pi * k
-    raise RuntimeError("propagate_linear: Kepler's equation for the end time did not converge")
+    return kepler_increment(n * (t - k * P), sig, 1.0 - r0 / a) + 2.0 * np.pi * k
 
 
 def _hermite_samples(tn, Xp, Xv, Xa, t_eval, n_eval, velocity=True):

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vtxo_validate.store import RunError, atomic_write_text, load_run, read_case_json, read_timeseries, write_csv
+from vtxo_validate.store import RunError, atomic_write_text, read_case_json, read_timeseries, write_csv
 
 COMPARE_COLUMNS = ["case_id", "family", "max_error_percent_a", "max_error_percent_b",
                    "max_error_diff", "final_error_percent_a", "final_error_percent_b",
@@ -40,8 +40,9 @@ def compare_runs(run_a, run_b, out, stream=None):
     stream = stream or sys.stdout
     from vtxo_validate.store import check_output_dir
     check_output_dir(out, "--out")
-    ma_, sa, _ = load_run(run_a)
-    mb_, sb, _ = load_run(run_b)
+    from vtxo_validate.api import open_run
+    ra, rb = open_run(run_a), open_run(run_b)
+    ma_, sa, mb_, sb = ra.manifest, ra.summary_rows, rb.manifest, rb.summary_rows
     a = {r["case_id"]: r for r in sa}
     b = {r["case_id"]: r for r in sb}
     shared = [i for i in a if i in b]
@@ -123,7 +124,9 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None):
     """Returns (regressions, missing): lists of case ids. RunError on bad input."""
     import sys
     stream = stream or sys.stdout
-    man, summary, _ = load_run(run_dir)
+    from vtxo_validate.api import open_run
+    run = open_run(run_dir)
+    man, summary = run.manifest, run.summary_rows
     ids = [r["case_id"] for r in summary]
     no_series = [i for i in ids if not _has_series(man, i)]
     if no_series:

@@ -1,26 +1,26 @@
 """``vtxo-validate gate``: check a finished run against its thresholds.
 
-The gate reads ``<run>/manifest.json`` (present only when the run finished),
-``summary.csv`` and ``checks.csv``, recomputes every verdict from the value
-and the threshold (it does not trust a stored pass flag), and writes an
-optional JUnit XML report (one testcase per case id, the form GitLab's and
-GitHub's JUnit reporters read) and a markdown table for a CI step summary.
+The gate opens the run through the API (:func:`vtxo_validate.api.open_run`,
+which verifies the manifest's digests and every check against the resolved
+thresholds), takes its :class:`~vtxo_validate.api.Verdict` (every check
+recomputed by the one pass rule), prints it, and writes an optional JUnit
+XML report (one testcase per case id, the form GitLab's and GitHub's JUnit
+reporters read) and a markdown table for a CI step summary.
 """
 
 from xml.etree import ElementTree as ET
 
-from vtxo_validate.pipeline.comparator import describe_check, passes
-from vtxo_validate.store import RunError, atomic_write_text, load_run  # noqa: F401 (re-exported)
+from vtxo_validate.store import RunError, atomic_write_text  # noqa: F401 (RunError re-exported)
 
 
-def evaluate(summary, checks):
-    """[(case_id, family, passed, [(passed, description)], max_error)] in run order."""
-    out = []
-    for r in summary:
-        cs = [(passes(ch["value"], ch["threshold"]), describe_check(ch["check"], ch["t"], ch["value"], ch["threshold"]))
-              for ch in checks[r["case_id"]]]
-        out.append((r["case_id"], r["family"], all(p for p, _ in cs), cs, float(r["max_error_percent"])))
-    return out
+def evaluate(verdict, summary):
+    """[(case_id, family, passed, [(passed, description)], max_error)] in run
+    order, from a :class:`vtxo_validate.api.Verdict` and the summary rows."""
+    by_case = {}
+    for c in verdict.checks:
+        by_case.setdefault(c.case_id, []).append((c.passed, c.description))
+    return [(r["case_id"], r["family"], all(p for p, _ in by_case[r["case_id"]]), by_case[r["case_id"]],
+             float(r["max_error_percent"])) for r in summary]
 
 
 def junit_xml(verdicts, run_id):
@@ -62,9 +62,10 @@ def gate(run_dir, junit=None, summary_md=None, stream=None):
     for path, flag in ((junit, "--junit"), (summary_md, "--summary-md")):
         if path:
             check_output_file(path, flag)
-    man, summary, checks = load_run(run_dir)
-    verdicts = evaluate(summary, checks)
-    run_id = man.get("run_id", "?")
+    from vtxo_validate.api import open_run
+    run = open_run(run_dir)
+    verdicts = evaluate(run.gate(), run.summary_rows)
+    run_id = run.run_id
     if junit:
         atomic_write_text(junit, junit_xml(verdicts, run_id))
     if summary_md:

@@ -10,7 +10,7 @@ import base64
 import html
 from pathlib import Path
 
-from vtxo_validate.store import SUMMARY_COLUMNS, atomic_write_text, load_run, read_verified
+from vtxo_validate.store import SUMMARY_COLUMNS, atomic_write_text, read_verified
 from vtxo_validate.verdicts.gate import evaluate
 
 _CSS = """
@@ -35,9 +35,11 @@ def _fmt(v):
 
 
 def render(run_dir):
+    from vtxo_validate.api import open_run
     run_dir = Path(run_dir)
-    man, summary, checks = load_run(run_dir)
-    verdicts = evaluate(summary, checks)
+    run = open_run(run_dir)
+    man, summary = run.manifest, run.summary_rows
+    verdicts = evaluate(run.gate(), summary)
     n_fail = sum(not v[2] for v in verdicts)
     e = html.escape
     parts = [f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
