@@ -71,18 +71,23 @@ def pd_thrust(y, ctl):
                       + (kp[i, 0] * e[0] + kp[i, 1] * e[1] + kp[i, 2] * e[2]) for i in range(3)])
 
 
-def j2_acceleration(r, mu, j2re2):
-    """Acceleration of the Earth's J2 term, component-major: r (3, n) km,
-    mu (n,), j2re2 = J2 * R_e^2 (n,) km^2; z is the Earth's polar axis.
+def j2_terms(x, y, z, mu, j2re2, sqrt):
+    """The three components of the Earth's J2 acceleration at (x, y, z) km;
+    z is the Earth's polar axis, j2re2 = J2 R_e^2 (km^2), ``sqrt`` the square
+    root of the arithmetic (numpy's, or heyoka's for its expressions):
 
     a = -(3/2) J2 mu R_e^2 / r^5 [x (1 - 5 z^2/r^2), y (1 - 5 z^2/r^2), z (3 - 5 z^2/r^2)]
     (Vallado, eq. 8-30), the gradient of the J2 part of the geopotential.
     """
-    x, y, z = r
     r2 = x * x + y * y + z * z
-    k = -1.5 * j2re2 * mu / (r2 * r2 * np.sqrt(r2))
+    k = -1.5 * j2re2 * mu / (r2 * r2 * sqrt(r2))
     s = 5.0 * z * z / r2
-    return np.stack([k * x * (1.0 - s), k * y * (1.0 - s), k * z * (3.0 - s)])
+    return [k * x * (1.0 - s), k * y * (1.0 - s), k * z * (3.0 - s)]
+
+
+def j2_acceleration(r, mu, j2re2):
+    """:func:`j2_terms` component-major: r (3, n) km, mu (n,), j2re2 (n,)."""
+    return np.stack(j2_terms(r[0], r[1], r[2], mu, j2re2, np.sqrt))
 
 
 def encke_rhs(y, mu, ctl=None, j2re2=None):

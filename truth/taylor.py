@@ -21,6 +21,7 @@ state's size): over four orbits rho stays within 0.02 mm of exact Kepler
 import numpy as np
 
 from .constants import J2_EARTH_EGM2008, R_EARTH_EGM2008_km
+from .propagate import j2_terms
 
 #: heyoka's tolerance: with it rho is within 0.02 mm of exact Kepler over four
 #: GTO orbits (tests/test_truth.py); 1e-14 lets it drift to ~0.1 mm.
@@ -84,13 +85,8 @@ def _integrator(control, j2, batch):
         j2re2 = hy.par[1]
         n_par = 2
 
-        def a_j2(X, Y, Z):
-            rr2 = X * X + Y * Y + Z * Z
-            kk = -1.5 * j2re2 * mu / (rr2 * rr2 * hy.sqrt(rr2))
-            s = 5.0 * Z * Z / rr2
-            return [kk * X * (1.0 - s), kk * Y * (1.0 - s), kk * Z * (3.0 - s)]
-        jl = a_j2(x, y, z)
-        jf = a_j2(x + px, y + py, z + pz)
+        jl = j2_terms(x, y, z, mu, j2re2, hy.sqrt)
+        jf = j2_terms(x + px, y + py, z + pz, mu, j2re2, hy.sqrt)
         a_l = [a + b for a, b in zip(a_l, jl)]
         # A plain difference, as in truth.propagate.encke_rhs (its docstring
         # bounds the round-off: 1e-11 of the differential J2 at 100 m).

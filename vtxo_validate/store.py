@@ -401,17 +401,7 @@ def prepare_out(out, flag="--out"):
     and a non-empty directory that is not a vtxo-validate run (a run deletes
     its stale files, so it must not be pointed at a user's folder).
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise RunError(f"{flag} {out}: is a file, not a directory; give a directory (it is created if missing)")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".probe.", suffix=".tmp", dir=out)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise RunError(f"{flag} {out}: cannot write there ({exc.strerror}); "
-                       "give a directory you can write") from None
+    out = check_output_dir(out, flag)
     is_run = (out / MANIFEST).is_file() or (out / PARTS_DIR).is_dir()
     foreign = sorted(p.name for p in out.iterdir()
                      if p.name not in _RUN_NAMES and not (p.name.startswith(".") and p.name.endswith(".tmp")))

@@ -105,21 +105,30 @@ def kepler_increment(M, esinE0, ecosE0, iterations=None):
     e = np.hypot(esinE0, ecosE0)
     M_abs = E0 - esinE0 + M
     dE = M_abs + 0.85 * e * np.sign(np.sin(M_abs)) - E0
-    done = np.zeros(np.shape(dE), dtype=bool)
-    for _ in range(iterations if iterations is not None else _MAX_KEPLER):
-        s, c = np.sin(dE), np.cos(dE)
-        F = dE + esinE0 * (1.0 - c) - ecosE0 * s - M
-        d = F / (1.0 + esinE0 * s - ecosE0 * c)
-        if iterations is not None:
-            dE = dE - d
-            continue
-        dE = np.where(done, dE, dE - d)
-        done |= np.abs(d) < 1e-15 * (1.0 + np.abs(dE))
+
+    def step(x):
+        s, c = np.sin(x), np.cos(x)
+        return (x + esinE0 * (1.0 - c) - ecosE0 * s - M) / (1.0 + esinE0 * s - ecosE0 * c)
+    return _newton(dE, step, 1e-15, iterations, _MAX_KEPLER, "kepler_increment")
+
+
+def _newton(x, step, tol, iterations, max_iterations, who):
+    """Newton's method, x <- x - step(x), elementwise. With ``iterations``:
+    exactly that many steps. Otherwise each element stops once its own step
+    is below ``tol (1 + |x|)``, so its root never depends on which other
+    elements share the array; RuntimeError after ``max_iterations``."""
+    if iterations is not None:
+        for _ in range(iterations):
+            x = x - step(x)
+        return x
+    done = np.zeros(np.shape(x), dtype=bool)
+    for _ in range(max_iterations):
+        d = step(x)
+        x = np.where(done, x, x - d)
+        done |= np.abs(d) < tol * (1.0 + np.abs(x))
         if np.all(done):
-            return dE
-    if iterations is None:
-        raise RuntimeError(f"kepler_increment: Newton did not converge in {_MAX_KEPLER} steps")
-    return dE
+            return x
+    raise RuntimeError(f"{who}: Newton did not converge in {max_iterations} steps")
 
 
 #: Below this |psi| the Stumpff functions come from their Taylor series, which
@@ -180,7 +189,7 @@ def _orbit(state0, t, mu, who="kepler_states"):
     r0 = np.sqrt(np.sum(r0v * r0v, axis=-1))  # no conjugate: analytic for complex step
     smu = np.sqrt(mu)
     sig0 = np.sum(r0v * v0v, axis=-1) / smu
-    alpha = 2.0 / r0 - np.sum(v0v * v0v, axis=-1) / mu
+    alpha = 2.0 / r0 - np.sum(v0v * v0v, axis=-1) / mu  # 1/a by vis-viva, with no norm: analytic for complex step
     if np.any(np.real(alpha) <= 0.0):
         raise ValueError(f"{who}: the leader orbit is not elliptic")
     P = 2.0 * np.pi / np.sqrt(mu * alpha ** 3)
@@ -197,26 +206,15 @@ def _solve_chi(o, chi=None, newton=_MAX_NEWTON):
     """
     if chi is None:
         chi = _starter(o.r0, o.sig0, o.alpha, o.mu, o.tr)
-    # Each sample stops iterating once its own step is below the tolerance,
-    # so its root never depends on which other samples share the batch.
-    done = np.zeros(np.shape(chi), dtype=bool)
-    for _ in range(newton):
-        psi = o.alpha * chi * chi
+
+    def step(x):
+        psi = o.alpha * x * x
         c2, c3 = _stumpff(psi)
-        chi2 = chi * chi
-        r = chi2 * c2 + o.sig0 * chi * (1.0 - psi * c3) + o.r0 * (1.0 - psi * c2)
-        F = o.sig0 * chi2 * c2 + (1.0 - o.r0 * o.alpha) * chi2 * chi * c3 + o.r0 * chi - o.smu * o.tr
-        d = F / r
-        if newton != _MAX_NEWTON:
-            chi = chi - d
-            continue
-        chi = np.where(done, chi, chi - d)
-        done |= np.abs(d) < 1e-13 * (1.0 + np.abs(chi))
-        if np.all(done):
-            return chi
-    if newton == _MAX_NEWTON:
-        raise RuntimeError(f"kepler_states: universal-variable Newton did not converge in {_MAX_NEWTON} steps")
-    return chi
+        x2 = x * x
+        r = x2 * c2 + o.sig0 * x * (1.0 - psi * c3) + o.r0 * (1.0 - psi * c2)
+        return (o.sig0 * x2 * c2 + (1.0 - o.r0 * o.alpha) * x2 * x * c3 + o.r0 * x - o.smu * o.tr) / r
+    return _newton(chi, step, 1e-13, None if newton == _MAX_NEWTON else newton, _MAX_NEWTON,
+                   "kepler_states: universal-variable")
 
 
 def _fg(o, chi):
