@@ -59,3 +59,20 @@ def test_api_errors(tmp_path):
     with pytest.raises(vv.InputError, match="no case 'drift-100m-le' in this run .did you mean 'drift-100m-leo'"):
         r.timeseries("drift-100m-le")
     assert issubclass(vv.RunError, vv.UserError) and issubclass(vv.UserError, ValueError)
+
+
+def test_figures_survive_a_lost_drawing_process(tmp_path):
+    """The spawned drawer killed mid-run: the figures are drawn here instead,
+    none is missing and the run still completes."""
+    from vtxo_validate.figures_worker import FigureDrawer
+    from vtxo_validate.pipeline.engine import run_batch
+    cases = vv.load_cases(write_cases(tmp_path / "c", pair=PAIR))
+    results = run_batch(cases)
+    d = FigureDrawer(tmp_path / "o", {"pair": [c.case_id for c in cases]}, parallel=True)
+    d.proc.kill()
+    d.proc.join()
+    for r in results:
+        d.offer(r["case"].case_id, r)
+    paths = d.finish(lambda i: pytest.fail("nothing to load"))
+    assert paths == ["figures/pair-error.png", "figures/pair-paths.png"]
+    assert all((tmp_path / "o" / p).stat().st_size > 10_000 for p in paths)

@@ -47,10 +47,13 @@ class FigureDrawer:
         if parallel:
             import multiprocessing as mp
             ctx = mp.get_context("spawn")
-            self.conn, child = ctx.Pipe()
-            self.proc = ctx.Process(target=_serve, args=(child, self.out_dir), daemon=True)
-            self.proc.start()
-            child.close()
+            try:
+                self.conn, child = ctx.Pipe()
+                self.proc = ctx.Process(target=_serve, args=(child, self.out_dir), daemon=True)
+                self.proc.start()
+                child.close()
+            except OSError:  # no process to spare (limits, sandbox): draw here instead
+                self.proc = self.conn = None
 
     @property
     def keep(self):

@@ -388,10 +388,11 @@ def load_run(run_dir):
     return man, summary, checks
 
 
-#: Names a run directory may hold besides its own files: ``baseline`` is the
-#: committed baselines beside the default ``--out results``.
+#: Names a run directory may hold besides its own files: ``baseline`` (the
+#: committed baselines) and ``analysis`` (the default output of ``analyze``)
+#: sit beside the default ``--out results``; a run never touches them.
 _RUN_NAMES = {MANIFEST, LOCK, PARTS_DIR, "summary.csv", "checks.csv", "cases", "figures", "report.html",
-              "baseline"}
+              "baseline", "analysis"}
 
 
 def prepare_out(out, flag="--out"):
