@@ -1,6 +1,10 @@
 """The linearized inertial-frame relative-motion model: VTXO paper, eqs. 1-4.
 
-For a batch of cases (leading axis N) it integrates
+"The VTXO paper" throughout this project: K. Rankin, S. Stochaj, N. Shah,
+J. Krizmanic and A. Naseri, *VTXO – Virtual Telescope for X-ray
+Observations* (conference paper; the project's copy names no venue), whose
+eqs. 1-4 this module implements. For a batch of cases (leading axis N) it
+integrates
 
 .. math::
 
