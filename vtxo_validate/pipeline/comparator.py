@@ -13,8 +13,13 @@ import numpy as np
 
 def error_curves(rho_truth_km, rho_linear_km):
     """separation_km, error_km, error_percent for (..., 3) position arrays."""
-    sep = np.linalg.norm(rho_truth_km, axis=-1)
-    err = np.linalg.norm(rho_linear_km - rho_truth_km, axis=-1)
+    # Written out: a norm over a trailing axis of 3 costs numpy a strided
+    # reduction (15 against 4 ms on 100 four-orbit cases), for the same sum.
+    def norm3(v):
+        x, y, z = v[..., 0], v[..., 1], v[..., 2]
+        return np.sqrt(x * x + y * y + z * z)
+    sep = norm3(rho_truth_km)
+    err = norm3(rho_linear_km - rho_truth_km)
     with np.errstate(invalid="ignore", divide="ignore"):
         pct = 100.0 * err / sep
     return sep, err, pct

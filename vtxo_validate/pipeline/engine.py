@@ -71,12 +71,14 @@ def run_batch(cases):
     """Propagate a list of cases together; returns one result dict per case, in order."""
     t_all, n_all = padded_grids(cases)
     T = t_all.shape[1]
-    rho_t = np.full((len(cases), T, 3), np.nan)
-    leader_t = np.full((len(cases), T, 3), np.nan)
-    rho_l = np.full((len(cases), T, 3), np.nan)
-    for (controlled, j2), idx in _groups(cases):
+    groups = _groups(cases)
+    if len(groups) > 1:
+        rho_t = np.full((len(cases), T, 3), np.nan)
+        leader_t = np.full((len(cases), T, 3), np.nan)
+        rho_l = np.full((len(cases), T, 3), np.nan)
+    for (controlled, j2), idx in groups:
         sub = [cases[i] for i in idx]
-        t, n = padded_grids(sub)
+        t, n = (t_all, n_all) if len(groups) == 1 else padded_grids(sub)
         leader0 = np.array([c.leader_state0_km_kms for c in sub])
         follower0 = np.array([c.follower_state0_km_kms for c in sub])
         mu = np.array([c.mu_km3_s2 for c in sub])
@@ -94,6 +96,9 @@ def run_batch(cases):
         delta = propagate_linear(leader0, sep0, delta0, t, mu, n_eval=n,
                                  kp=kp if controlled else None, kd=kd if controlled else None,
                                  velocity=False)
+        if len(groups) == 1:  # the common case: the group is the batch, nothing to scatter
+            leader_t, rho_t, rho_l = lt[..., 0:3], rt[..., 0:3], sep0[:, None, :] + delta[..., 0:3]
+            break
         w = t.shape[1]
         leader_t[idx, :w] = lt[..., 0:3]
         rho_t[idx, :w] = rt[..., 0:3]
