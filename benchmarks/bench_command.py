@@ -159,6 +159,8 @@ def main():
           f"{'held' if floor <= 1e-6 else 'BROKEN'})")
     print(f"  vtxo-validate --help:                   {t_help:8.3f} s         target < 0.3     "
           f"{'MET' if t_help < 0.3 else 'NOT MET'}")
+    print("  (the ms targets were set on a machine about 1.6x faster than these 2-CPU machines measure now;"
+          " the ratios to the naive baselines, here and in bench_engine.py, do not depend on the machine)")
 
 
 if __name__ == "__main__":

@@ -116,6 +116,10 @@ def main():
     print(f"    of which linear model, closed form:           {lin_exact:9.2f} ms/case"
           f"   GL3 integrator: {lin_gl3:6.2f} ms/case ({lin_gl3 / lin_exact:4.1f}x)")
     print(f"  engine vs naive error curves: max |diff| = {agree:.2e} percentage points")
+    # The review's target, <= 2 ms/case, was set on a machine where this naive
+    # baseline took 830 ms/case (README of 0.1.0): >= 415x the naive, in any machine's units.
+    print(f"  target: <= 2 ms/case where naive took 830 ms/case, i.e. >= {830 / 2:.0f}x the naive: "
+          f"measured {nai / eng:.0f}x, {'MET' if nai / eng >= 415 else 'NOT MET'}")
 
 
 if __name__ == "__main__":
