@@ -396,3 +396,19 @@ def test_every_registry_case_alone_equals_it_in_a_mixed_batch():
         alone = run_batch([c])[0]
         for k in ("leader_km", "rho_truth_km", "rho_linear_km", "error_percent"):
             assert np.array_equal(alone[k], mixed[c.case_id][k]), (c.case_id, k)
+
+
+def test_runaway_memory_and_analysis_gains_are_refused(tmp_path, capsys):
+    """A batch whose estimated memory exceeds the limit, a PD loop too fast
+    for the truth to fly, a list of a thousand runs: refused before any work."""
+    many = SWEEP.replace("sample_step_s = 300.0", "sample_step_s = 0.2").replace(
+        '"orbit.inc_deg" = {start = 10, stop = 70, step = 30}', '"orbit.inc_deg" = {start = 1, stop = 60, num = 60}')
+    d = write_cases(tmp_path / "c", sweep=many)
+    code, _, err = _cli(capsys, "run", "--cases", d, "--out", tmp_path / "o")
+    assert code == 2 and "--batch-size 100: batches of cases with up to" in err and "GiB" in err
+    assert "give --batch-size" in err and not (tmp_path / "o").exists()
+    code, _, err = _cli(capsys, "analyze", "window", "--kp", "1e8", "--out", tmp_path / "a")
+    assert code == 2 and "--kp/--kd: the fastest PD pole" in err and _one_line(err)
+    with pytest.raises(SystemExit) as ei:
+        main(["analyze", "focal", "--focal-m", ",".join(str(i + 1) for i in range(1001))])
+    assert ei.value.code == 2 and "1,001 values, more than the 1,000" in capsys.readouterr().err

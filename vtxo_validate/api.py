@@ -219,6 +219,26 @@ def _check_jobs(jobs, cases=(), summary_only=False):
     return jobs
 
 
+#: Peak memory of one batch, per sample of its longest case: the truth's
+#: states (12 floats), the model's (6), the engine's curves and temporaries
+#: (about 20): 320 bytes. A batch above MAX_BATCH_BYTES is refused.
+_BYTES_PER_SAMPLE = 320
+MAX_BATCH_BYTES = 4 * 2 ** 30
+
+
+def check_memory(cases, batch_size):
+    """Refuse a batch whose estimated peak memory exceeds MAX_BATCH_BYTES,
+    with the estimate and the batch size that fits."""
+    samples = max(c.duration_s / c.sample_step_s + 2 for c in cases)
+    per_case = samples * _BYTES_PER_SAMPLE
+    need = min(batch_size, len(cases)) * per_case
+    if need > MAX_BATCH_BYTES:
+        fit = max(1, int(MAX_BATCH_BYTES // per_case))
+        raise InputError(f"--batch-size {batch_size}: batches of cases with up to {samples:,.0f} samples need about "
+                         f"{need / 2 ** 30:.1f} GiB each, more than the {MAX_BATCH_BYTES / 2 ** 30:.0f} GiB limit; "
+                         f"give --batch-size {fit} or less (API: batch_size=), or raise run.sample_step_s")
+
+
 def check_work(cases, max_steps=MAX_STEPS_PER_CASE):
     """Refuse, before anything runs, cases whose estimated work exceeds the
     limit; the message gives the estimate, the file and key, and the option
@@ -273,6 +293,7 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
                                    or batch_size < 1):
         raise InputError(f"batch_size = {batch_size!r}: give a whole number >= 1")
     batch_size = batch_size or BATCH_SIZE
+    check_memory(cases, batch_size)
     started = now_utc()
     if out is None:
         return _run_in_memory(cases, jobs, scheduler, batch_size, started)

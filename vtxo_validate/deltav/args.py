@@ -5,6 +5,8 @@ import argparse
 import math
 
 DEFAULT_FAMILY = "analysis-gto"
+#: Most values of a --windows-h or --focal-m list.
+MAX_LIST = 1000
 DEFAULT_WINDOWS_H = [0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0]
 DEFAULT_FOCAL_M = [100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0, 900.0, 1000.0]
 
@@ -60,4 +62,7 @@ def _float_list(s):
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {s!r}") from None
     if not v or any(not math.isfinite(x) or x <= 0 for x in v):
         raise argparse.ArgumentTypeError(f"expected positive numbers, got {s!r}")
+    if len(v) > MAX_LIST:
+        raise argparse.ArgumentTypeError(f"{len(v):,} values, more than the {MAX_LIST:,} a list may hold "
+                                         "(each is a run of its own)")
     return v

@@ -21,6 +21,8 @@ from vtxo_validate.store import RunError, atomic_write_text, write_csv
 #: Most sky directions ``analyze pointing`` computes: at 5 deg (2,664
 #: directions) the map takes 0.8 s, so 100,000 is about 30 s.
 MAX_DIRECTIONS = 100_000
+#: Most truth steps a closed-loop analysis may take (about a minute).
+MAX_TRUTH_STEPS = 2e7
 
 
 def _setup(args):
@@ -46,6 +48,16 @@ def _setup(args):
         s.kd = args.kd * np.eye(3)
     if not (np.any(s.kp) or np.any(s.kd)):
         raise RunError(f"{cases[0].source_file}: the analysis needs gains; add [control] kp_s2 and kd_s")
+    # The truth flies the loop at steps of at most 2/|fastest pole| over the
+    # search range and the windows (at most 2 search_h + the longest window).
+    Z = np.zeros((3, 3))
+    lam = float(np.abs(np.linalg.eigvals(np.block([[Z, np.eye(3)], [-s.kp, -s.kd]]))).max())
+    span_s = (2.0 * s.search_h + max(getattr(args, "windows_h", None) or [s.window_h])) * 3600.0
+    steps = span_s * lam / 2.0
+    if steps > MAX_TRUTH_STEPS:
+        raise InputError(f"--kp/--kd: the fastest PD pole, {lam:.3g} rad/s, needs about {steps:.3g} truth steps "
+                         f"over the {span_s / 3600.0:g} h the analysis flies, more than {MAX_TRUTH_STEPS:.0e}; "
+                         "give gains of order 1 (the paper's Kp = Kd = 1)")
     return s
 
 
