@@ -363,10 +363,10 @@ def test_two_runs_at_once_one_refused_one_complete(tmp_path):
 def test_resume_key_includes_the_numerical_libraries():
     from vtxo_validate.pipeline.campaign import _code_fingerprint, fingerprint_of, library_versions
     v = library_versions()
-    assert set(v) == {"numpy", "scipy", "truth"}
+    assert {"numpy", "scipy", "truth"} <= set(v)
     assert _code_fingerprint() == fingerprint_of(v)
     keys = {fingerprint_of(v)} | {fingerprint_of({**v, k: "0.0.0"}) for k in v}
-    assert len(keys) == 4  # each library's version changes the key
+    assert len(keys) == len(v) + 1  # each library's version changes the key
 
 
 def test_truth_reads_no_private_scipy_module():

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 TRUTH = Path(__file__).resolve().parent.parent / "truth"
-ALLOWED = {"numpy", "scipy", "heyoka"} | set(sys.stdlib_module_names)
+ALLOWED = {"numpy", "scipy", "heyoka", "satkit", "satkit_data", "astropy_iers_data"} | set(sys.stdlib_module_names)
 
 
 def _imports(path):
@@ -21,12 +21,12 @@ def _imports(path):
                 yield node.module.split(".")[0], node.lineno
 
 
-def test_truth_imports_only_numpy_scipy_heyoka_and_stdlib():
+def test_truth_imports_only_kept_libraries_and_stdlib():
     files = sorted(TRUTH.glob("*.py"))
     assert files, "truth/ has no modules"
     bad = [f"{f.name}:{line}: import {mod}" for f in files for mod, line in _imports(f)
            if mod not in ALLOWED]
-    assert not bad, "truth/ imports outside numpy/scipy/heyoka/stdlib:\n" + "\n".join(bad)
+    assert not bad, "truth/ imports outside numpy/scipy/heyoka/satkit/stdlib:\n" + "\n".join(bad)
 
 
 def test_the_checker_catches_a_cross_import(tmp_path):

@@ -106,4 +106,5 @@ def test_j2_perturbation_is_recorded_in_the_case(tmp_path):
     _write(tmp_path, "a.toml", TEMPLATE.replace("[run]", '[truth]\nperturbations = ["j2"]\n[run]'))
     (c,) = load_registry(tmp_path)
     assert c.perturbations == ("j2",)
-    assert c.to_json()["truth"] == {"force_model": "point-mass Earth + J2", "perturbations": ["j2"]}
+    assert c.to_json()["truth"] == {"backend": "encke", "force_model": "point-mass Earth + J2",
+                                    "perturbations": ["j2"], "mu_km3_s2": 398600.4418}

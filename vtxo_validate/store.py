@@ -115,6 +115,7 @@ def manifest(cases, started, finished, settings, files=None):
         "python": sys.version.split()[0],
         "numpy": numpy.__version__,
         "scipy": scipy.__version__,
+        "libraries": _libraries(),
         "platform": platform.platform(),
         "case_files": [{"path": p, "sha256": h} for p, h in sorted(sources.items())],
         "case_ids": [c.case_id for c in cases],
@@ -124,6 +125,12 @@ def manifest(cases, started, finished, settings, files=None):
         "thresholds": {c.case_id: case_thresholds(c) for c in cases},
         "files": dict(sorted((files or {}).items())),
     }
+
+
+def _libraries():
+    """The numerical libraries behind the numbers (the resume key hashes them too)."""
+    from vtxo_validate.pipeline.campaign import library_versions
+    return library_versions()
 
 
 def case_thresholds(c):

@@ -21,17 +21,33 @@ from vtxo_validate.constants import MU_EARTH_km3_s2, R_EARTH_EQ_km
 from vtxo_validate.model.kepler import elements_to_state, period_s, semi_major_axis
 
 _TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit", "sweep", "analysis",
-             "truth"}
+             "truth", "leader", "follower"}
 _SECTION_KEYS = {
     "formation": {"separation_km", "relative_velocity_km_s"},
     "control": {"kp_s2", "kd_s"},
     "run": {"orbits", "sample_step_s", "mu_km3_s2"},
     "gate": {"max_error_percent", "final_error_percent", "at", "baseline_tolerance_percent"},
     "analysis": {"focal_m", "window_h", "sample_step_s", "apogee", "search_h"},
-    "truth": {"perturbations"},
+    "truth": {"perturbations", "backend", "epoch_utc", "gravity_model", "gravity_degree", "gravity_order",
+              "sun", "moon", "srp", "drag"},
+    "leader": {"mass_kg", "srp_area_m2", "cr", "drag_area_m2", "cd"},
+    "follower": {"mass_kg", "srp_area_m2", "cr", "drag_area_m2", "cd"},
 }
-#: Perturbations the truth can add to the point-mass Earth.
+#: Perturbations the encke truth can add to the point-mass Earth.
 PERTURBATIONS = ("j2",)
+#: Truth backends: our Encke propagator, and the real environment on satkit.
+#: ("gmat" is named by the design and not yet available.)
+BACKENDS = ("encke", "satkit")
+#: The VTXO pair's defaults for the satkit backend. LeaderSat: the lens craft,
+#: a 6U CubeSat at the CubeSat Design Specification's 6U mass limit (12 kg),
+#: 0.1 m^2 face (a 6U's largest, 0.1 x 0.36 m, rounded) for both SRP and drag.
+#: FollowerSat: the ESPA-class detector craft (the VTXO SmallSat study, Krizmanic
+#: et al., SPIE 11444, 2020), at the ESPA port's 180 kg, 1.5 m^2. Cr 1.5 / 1.3 and
+#: Cd 2.2, the usual cannonball values; state your own in [leader]/[follower].
+SPACECRAFT_DEFAULTS = {
+    "leader": {"mass_kg": 12.0, "srp_area_m2": 0.1, "cr": 1.5, "drag_area_m2": 0.1, "cd": 2.2},
+    "follower": {"mass_kg": 180.0, "srp_area_m2": 1.5, "cr": 1.3, "drag_area_m2": 1.5, "cd": 2.2},
+}
 #: [analysis] defaults: the paper's 1 km focal length, a 1 h window at the
 #: second apogee, 10 s samples, best window centre searched within +-3 h.
 ANALYSIS_DEFAULTS = {"focal_m": 1000.0, "window_h": 1.0, "sample_step_s": 10.0, "apogee": 2,
@@ -107,6 +123,11 @@ class Case:
     sweep: tuple = ()                            # ((key, value), ...) that made this case
     analysis: dict | None = None                 # [analysis] settings: an analysis family
     perturbations: tuple = ()                    # [truth] perturbations, e.g. ("j2",)
+    truth_backend: str = "encke"                 # [truth] backend
+    epoch_utc: str | None = None                 # [truth] epoch_utc (satkit)
+    forces: tuple = ()                           # ((key, value), ...): the satkit backend's forces
+    leader_props: tuple = ()                     # ((key, value), ...): [leader] (satkit)
+    follower_props: tuple = ()                   # ((key, value), ...): [follower] (satkit)
 
     def time_grid(self):
         """Samples from t = 0 every sample_step_s, plus the final instant."""
@@ -132,8 +153,17 @@ class Case:
         d["sweep"] = {k: v for k, v in d["sweep"]}
         if d["analysis"] is None:
             d.pop("analysis")
-        d["truth"] = {"force_model": "point-mass Earth" + "".join(f" + {p.upper()}" for p in d["perturbations"]),
-                      "perturbations": list(d.pop("perturbations"))}
+        backend = d.pop("truth_backend")
+        forces, lp, fp = dict(d.pop("forces")), dict(d.pop("leader_props")), dict(d.pop("follower_props"))
+        epoch = d.pop("epoch_utc")
+        if backend == "encke":
+            d["truth"] = {"backend": "encke",
+                          "force_model": "point-mass Earth" + "".join(f" + {p.upper()}" for p in d["perturbations"]),
+                          "perturbations": list(d.pop("perturbations")), "mu_km3_s2": self.mu_km3_s2}
+        else:
+            d.pop("perturbations")
+            d["truth"] = {"backend": backend, "epoch_utc": epoch, "forces": forces, "mu_km3_s2": self.mu_km3_s2,
+                          "leader": lp, "follower": fp}
         for k in ("leader_state0_km_kms", "follower_state0_km_kms", "separation_km",
                   "relative_velocity_km_s"):
             d[k] = list(d[k])
@@ -421,6 +451,94 @@ def _analysis_settings(chk, doc):
     return out
 
 
+def _truth_settings(chk, doc):
+    """(backend, epoch_utc, forces, {"leader": props, "follower": props}) of
+    [truth], [leader] and [follower], checked; every problem reported."""
+    import datetime as dt
+    tab = doc.get("truth", {}) if isinstance(doc.get("truth", {}), dict) else {}
+    backend = tab.get("backend", "encke")
+    if backend not in BACKENDS:
+        fix = ("the gmat backend is not available yet in this version; use \"satkit\" (the real environment)"
+               if backend == "gmat" else f"use one of {', '.join(BACKENDS)}")
+        chk.bad("truth.backend", f"unknown backend {backend!r}", fix)
+        return "encke", None, (), {}
+    sat_keys = [k for k in ("epoch_utc", "gravity_model", "gravity_degree", "gravity_order", "sun", "moon",
+                            "srp", "drag") if k in tab]
+    if backend == "encke":
+        for k in sat_keys:
+            chk.bad(f"truth.{k}", "is a setting of the satkit backend; the encke truth is a point-mass Earth "
+                    "(with [truth] perturbations = [\"j2\"])", 'add backend = "satkit" or remove the key')
+        for sec in ("leader", "follower"):
+            if sec in doc:
+                chk.bad(sec, "spacecraft properties are used by the satkit backend only (the encke truth "
+                        "has no radiation pressure or drag)", f'add [truth] backend = "satkit" or remove [{sec}]')
+        return "encke", None, (), {}
+    from truth.satkit_backend import EPHEMERIS_YEARS, GRAVITY_MODELS, MAX_DEGREE, available, space_weather_span
+    if not available():
+        chk.bad("truth.backend", "the satkit backend needs satkit, satkit-data and astropy-iers-data, which are "
+                "not installed", "python3 -m pip install 'vtxo-validate[env]'")
+        return "encke", None, (), {}
+    epoch = tab.get("epoch_utc")
+    if epoch is None:
+        chk.bad("truth.epoch_utc", "missing (the satkit backend needs the date: Sun, Moon, Earth rotation)",
+                'add e.g. epoch_utc = "2026-03-20T00:00:00Z"')
+    elif not isinstance(epoch, str):
+        chk.bad("truth.epoch_utc", f"expected an ISO 8601 UTC string, got {epoch!r}",
+                'write e.g. epoch_utc = "2026-03-20T00:00:00Z" (quoted)')
+        epoch = None
+    else:
+        try:
+            when = dt.datetime.fromisoformat(epoch.replace("Z", "+00:00"))
+            if when.tzinfo is None or when.utcoffset() != dt.timedelta(0):
+                raise ValueError("not UTC")
+        except ValueError:
+            chk.bad("truth.epoch_utc", f"{epoch!r} is not an ISO 8601 UTC time", 'write e.g. "2026-03-20T00:00:00Z"')
+            epoch = None
+        else:
+            if not EPHEMERIS_YEARS[0] <= when.year < EPHEMERIS_YEARS[1]:
+                chk.bad("truth.epoch_utc", f"{epoch} is outside DE440's span ({EPHEMERIS_YEARS[0]}-"
+                        f"{EPHEMERIS_YEARS[1]})", "give an epoch within it")
+                epoch = None
+    model = tab.get("gravity_model", "EGM2008")
+    if model not in GRAVITY_MODELS:
+        near = difflib.get_close_matches(str(model), GRAVITY_MODELS, n=1)
+        chk.bad("truth.gravity_model", f"unknown gravity model {model!r}",
+                f"use one of {', '.join(GRAVITY_MODELS)}" + (f" (did you mean {near[0]!r}?)" if near else ""))
+        model = "EGM2008"
+    forces = {"gravity_model": model}
+    for k, default in (("gravity_degree", 8), ("gravity_order", None)):
+        v = tab.get(k, forces.get("gravity_degree") if default is None else default)
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_DEGREE:
+            chk.bad(f"truth.{k}", f"expected a whole number 0 to {MAX_DEGREE} (satkit's limit), got {v!r}",
+                    f"give e.g. {k} = 8 (0 is a point-mass Earth)")
+            v = 0
+        forces[k] = v
+    if forces["gravity_order"] > forces["gravity_degree"]:
+        chk.bad("truth.gravity_order", f"order {forces['gravity_order']} exceeds degree {forces['gravity_degree']}",
+                "give an order at most the degree")
+    for k in ("sun", "moon", "srp", "drag"):
+        v = tab.get(k, False)
+        if not isinstance(v, bool):
+            chk.bad(f"truth.{k}", f"expected true or false, got {v!r}", f"write {k} = true or {k} = false")
+            v = False
+        forces[k] = v
+    if forces["drag"] and epoch is not None:
+        first, last = space_weather_span()
+        if not first <= epoch[:10] <= last:
+            chk.bad("truth.drag", f"the epoch {epoch} is outside the space-weather table ({first} to {last}): "
+                    "NRLMSISE-00 has no solar flux there", "switch drag off or give an epoch within the table")
+    props = {}
+    for sec in ("leader", "follower"):
+        t = doc.get(sec, {}) if isinstance(doc.get(sec, {}), dict) else {}
+        p = dict(SPACECRAFT_DEFAULTS[sec])
+        for k in p:
+            if k in t:
+                v = chk.number(t, k, sec, positive=True)
+                p[k] = p[k] if v is None else v
+        props[sec] = p
+    return "satkit", epoch, forces, props
+
+
 def _doc_settings(chk, doc):
     """The settings a document shares across its orbits, checked (None where bad)."""
     chk.unknown(doc, _TOP_KEYS, "")
@@ -439,6 +557,7 @@ def _doc_settings(chk, doc):
         family = None
     desc = doc.get("description", "")
     analysis = _analysis_settings(chk, doc)
+    backend, epoch, forces, props = _truth_settings(chk, doc)
     perturbations = ()
     pert = doc.get("truth", {}).get("perturbations", []) if isinstance(doc.get("truth", {}), dict) else []
     if not isinstance(pert, list) or any(p not in PERTURBATIONS for p in pert):
@@ -468,6 +587,13 @@ def _doc_settings(chk, doc):
     orbits = chk.number(run, "orbits", "run", positive=True)
     step = chk.number(run, "sample_step_s", "run", positive=True)
     mu = chk.number(run, "mu_km3_s2", "run", required=False, default=MU_EARTH_km3_s2, positive=True)
+    if backend == "satkit":
+        from truth.satkit_backend import GM_GRAVITY_MODEL_km3_s2
+        if "mu_km3_s2" in run:
+            chk.bad("run.mu_km3_s2", "the satkit backend uses its gravity model's GM "
+                    f"({GM_GRAVITY_MODEL_km3_s2} km^3/s^2) and takes no other",
+                    "remove run.mu_km3_s2 (the model under test uses the same GM)")
+        mu = GM_GRAVITY_MODEL_km3_s2
     gate = doc.get("gate", {})
     if "gate" not in doc and analysis is None:
         chk.bad("gate", "missing", "add a [gate] table with max_error_percent")
@@ -477,9 +603,15 @@ def _doc_settings(chk, doc):
     final_thr = chk.number(gate, "final_error_percent", "gate", required=False, positive=True)
     base_tol = chk.number(gate, "baseline_tolerance_percent", "gate", required=False, positive=True)
     at = _gate_at(chk, gate)
+    if backend == "satkit" and (any(kp) or any(kd)):
+        chk.bad("control", "the satkit backend cannot fly the PD loop (satkit's thrust is fixed arcs, not "
+                "feedback)", 'remove [control], or use backend = "encke" for a controlled case')
+    if backend == "satkit" and perturbations:
+        chk.bad("truth.perturbations", "is the encke backend's J2; the satkit backend sets its field with "
+                "gravity_model/gravity_degree/gravity_order", "remove perturbations (e.g. gravity_degree = 2)")
     return dict(family=family, desc=desc, analysis=analysis, perturbations=perturbations, sep=sep, relv=relv,
                 kp=kp, kd=kd, orbits=orbits, step=step, mu=mu, thr=thr, final_thr=final_thr, base_tol=base_tol,
-                at=at)
+                at=at, backend=backend, epoch=epoch, forces=forces, props=props)
 
 def _orbit_size(chk, ot, where):
     """(sma_km, ecc) of an orbit table, checked: either pair of keys, a bound
@@ -525,6 +657,7 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
     family, desc, analysis, perturbations = st["family"], st["desc"], st["analysis"], st["perturbations"]
     sep, relv, kp, kd, orbits, step, mu = (st[k] for k in ("sep", "relv", "kp", "kd", "orbits", "step", "mu"))
     thr, final_thr, base_tol, at = st["thr"], st["final_thr"], st["base_tol"], st["at"]
+    backend, epoch, forces, props = st["backend"], st["epoch"], st["forces"], st["props"]
 
     orbit_tables = doc.get("orbit")
     if orbit_tables is None:
@@ -604,7 +737,10 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             duration_s=duration, sample_step_s=step, kp_s2=kp, kd_s=kd,
             max_error_percent=case_thr, final_error_percent=final_thr, error_at=tuple(error_at),
             baseline_tolerance_percent=base_tol, sweep=tuple(given), analysis=analysis,
-            perturbations=perturbations))
+            perturbations=perturbations, truth_backend=backend, epoch_utc=epoch,
+            forces=tuple(sorted(dict(forces).items())),
+            leader_props=tuple(sorted(props.get("leader", {}).items())),
+            follower_props=tuple(sorted(props.get("follower", {}).items()))))
     return cases, chk.problems
 
 

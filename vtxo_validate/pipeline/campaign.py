@@ -56,7 +56,11 @@ def library_versions():
     import numpy
 
     import truth
-    return {"numpy": numpy.__version__, "scipy": version("scipy"), "truth": truth.integrator_version()}
+    from truth import satkit_backend
+    out = {"numpy": numpy.__version__, "scipy": version("scipy"), "truth": truth.integrator_version()}
+    if satkit_backend.available():
+        out["satkit"] = f"{version('satkit')}, data {version('satkit-data')}, iers {version('astropy-iers-data')}"
+    return out
 
 
 def fingerprint_of(versions):

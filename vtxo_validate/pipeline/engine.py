@@ -63,7 +63,7 @@ def _groups(cases):
     numbers never depend on which other cases share its batch."""
     g = {}
     for i, c in enumerate(cases):
-        g.setdefault((_controlled(c), "j2" in c.perturbations), []).append(i)
+        g.setdefault((_controlled(c), "j2" in c.perturbations, c.truth_backend), []).append(i)
     return list(g.items())
 
 
@@ -76,7 +76,7 @@ def run_batch(cases):
         rho_t = np.full((len(cases), T, 3), np.nan)
         leader_t = np.full((len(cases), T, 3), np.nan)
         rho_l = np.full((len(cases), T, 3), np.nan)
-    for (controlled, j2), idx in groups:
+    for (controlled, j2, backend), idx in groups:
         sub = [cases[i] for i in idx]
         t, n = (t_all, n_all) if len(groups) == 1 else padded_grids(sub)
         leader0 = np.array([c.leader_state0_km_kms for c in sub])
@@ -88,9 +88,15 @@ def run_batch(cases):
         kd = np.array([np.reshape(c.kd_s, (3, 3)) for c in sub])
         # A case with gains closes the same PD loop on the truth (R_ref = the
         # initial separation), so the two sides fly the same controlled formation.
-        lt, rt, _ = truth.propagate(leader0, follower0, t, mu, n_eval=n,
-                                    control=(kp, kd, sep0) if controlled else None,
-                                    j2=np.ones(len(sub), dtype=bool) if j2 else None)
+        if backend == "satkit":  # the real environment, case by case (its own epoch and forces)
+            from truth import satkit_backend
+            lt, rt, _ = satkit_backend.propagate(
+                leader0, follower0, t, n, [c.epoch_utc for c in sub], [dict(c.forces) for c in sub],
+                [dict(c.leader_props) for c in sub], [dict(c.follower_props) for c in sub])
+        else:
+            lt, rt, _ = truth.propagate(leader0, follower0, t, mu, n_eval=n,
+                                        control=(kp, kd, sep0) if controlled else None,
+                                        j2=np.ones(len(sub), dtype=bool) if j2 else None)
         # Free drift: R_ref is the initial separation and delta(0) = [0, relv].
         delta0 = np.concatenate([np.zeros_like(sep0), relv], axis=1)
         delta = propagate_linear(leader0, sep0, delta0, t, mu, n_eval=n,

@@ -1,0 +1,142 @@
+"""The satkit truth backend: its rho floor against exact Kepler, forces that
+act where they should, and every bad [truth], [leader] or [follower] key
+refused with the file, the key and the fix."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import truth
+import vtxo_validate as vv
+from truth import satkit_backend
+from vtxo_validate.cli import main
+from vtxo_validate.pipeline.engine import run_batch
+
+from .campaign_cases import write_cases
+
+pytestmark = pytest.mark.skipif(not satkit_backend.available(), reason="satkit not installed ([env] extra)")
+
+ENV = """\
+family = "env"
+description = "an eccentric inclined orbit, skew offset, on the satkit backend"
+[formation]
+separation_km = [0.06, -0.05, 0.055]
+[run]
+orbits = {orbits}
+sample_step_s = 120.0
+[gate]
+max_error_percent = 1000.0
+[truth]
+backend = "satkit"
+epoch_utc = "2026-03-20T00:00:00Z"
+{forces}
+[[orbit]]
+name = "heo"
+perigee_radius_km = 6978.0
+apogee_radius_km = 42164.0
+inc_deg = 27.0
+raan_deg = 40.0
+aop_deg = 178.0
+ta_deg = 33.0
+"""
+
+#: The floor design.md asks of a backend that propagates the two spacecraft
+#: separately: 1 cm over four orbits at 100 m. Measured: 0.03 mm.
+TOL_RHO_KM = 1e-5
+
+
+def _cases(tmp_path, forces, orbits=4, name="c"):
+    return vv.load_cases(write_cases(tmp_path / name, env=ENV.format(forces=forces, orbits=orbits)))
+
+
+def test_point_mass_satkit_is_exact_kepler_to_its_floor(tmp_path):
+    (c,) = _cases(tmp_path, "gravity_degree = 0")
+    assert c.mu_km3_s2 == satkit_backend.GM_GRAVITY_MODEL_km3_s2  # the model uses satkit's GM too
+    (r,) = run_batch([c])
+    t = r["t_s"][None]
+    ex = (truth.kepler_propagate(np.array([c.follower_state0_km_kms]), t, c.mu_km3_s2)
+          - truth.kepler_propagate(np.array([c.leader_state0_km_kms]), t, c.mu_km3_s2))[0, :, :3]
+    err = np.linalg.norm(r["rho_truth_km"] - ex, axis=1).max()
+    print(f"satkit point mass: rho within {err * 1e6:.4f} mm of exact Kepler over four orbits")
+    assert err < TOL_RHO_KM, f"rho floor {err * 1e6:.4f} mm"
+    # And the encke truth agrees with it at the same GM.
+    lt, rt, _ = truth.propagate(np.array([c.leader_state0_km_kms]), np.array([c.follower_state0_km_kms]), t,
+                                c.mu_km3_s2)
+    assert np.linalg.norm(rt[0, :, :3] - r["rho_truth_km"], axis=1).max() < TOL_RHO_KM
+
+
+def test_each_force_acts_and_srp_is_differential(tmp_path):
+    """Two orbits: the field and third bodies move rho by kilometres (J2 alone
+    ~30 km on a GTO pair, real-environment notes); SRP on the dissimilar VTXO
+    pair moves it by millimetres or more, on identical craft by far less
+    (only the separation changes their SRP)."""
+    base = _cases(tmp_path, "gravity_degree = 0", orbits=2, name="a")[0]
+    runs = {}
+    for name, forces in {"pm": "gravity_degree = 0", "field": "gravity_degree = 8",
+                         "sunmoon": "gravity_degree = 0\nsun = true\nmoon = true",
+                         "srp": "gravity_degree = 0\nsrp = true"}.items():
+        (c,) = _cases(tmp_path, forces, orbits=2, name=name)
+        runs[name] = run_batch([c])[0]["rho_truth_km"]
+    d = {k: np.linalg.norm(v - runs["pm"], axis=1).max() for k, v in runs.items()}
+    print("max |rho - rho_point_mass| over two orbits, km:", {k: f"{v:.3e}" for k, v in d.items()})
+    assert d["field"] > 1.0 and d["sunmoon"] > 1e-3
+    assert d["srp"] > 1e-6
+    same = dataclasses.replace(base, follower_props=base.leader_props,
+                               forces=tuple(sorted({**dict(base.forces), "srp": True}.items())))
+    rho_same = run_batch([same])[0]["rho_truth_km"]
+    d_same = np.linalg.norm(rho_same - runs["pm"], axis=1).max()
+    print(f"SRP on identical craft: {d_same:.3e} km")
+    assert d_same < 0.1 * d["srp"], (d_same, d["srp"])
+
+
+@pytest.mark.parametrize("truth_table,extra,message", [
+    ('backend = "orekit"', "", 'truth.backend: unknown backend \'orekit\'; use one of encke, satkit'),
+    ('backend = "gmat"', "", "the gmat backend is not available yet"),
+    ('backend = "satkit"', "", "truth.epoch_utc: missing"),
+    ('backend = "satkit"\nepoch_utc = "yesterday"', "", "'yesterday' is not an ISO 8601 UTC time"),
+    ('backend = "satkit"\nepoch_utc = "2700-01-01T00:00:00Z"', "", "outside DE440's span"),
+    ('backend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"\ngravity_model = "EGM2009"', "",
+     "unknown gravity model 'EGM2009'; use one of EGM2008"),
+    ('backend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"\ngravity_degree = 71', "",
+     "truth.gravity_degree: expected a whole number 0 to 70"),
+    ('backend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"\ngravity_degree = 4\ngravity_order = 6', "",
+     "truth.gravity_order: order 6 exceeds degree 4"),
+    ('backend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"\nsun = "yes"', "", "truth.sun: expected true or false"),
+    ('backend = "satkit"\nepoch_utc = "2060-03-20T00:00:00Z"\ndrag = true', "",
+     "truth.drag: the epoch 2060-03-20T00:00:00Z is outside the space-weather table"),
+    ('backend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"', "[leader]\nmass_kg = -3.0\n",
+     "leader.mass_kg: must be > 0"),
+    ('backend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"', "[follower]\nmass = 3.0\n",
+     "follower.mass: unknown key; remove it (did you mean `mass_kg`?)"),
+    ('perturbations = ["j2"]', "[leader]\nmass_kg = 12.0\n", "leader: spacecraft properties are used by the satkit"),
+    ('epoch_utc = "2026-03-20T00:00:00Z"', "", "truth.epoch_utc: is a setting of the satkit backend"),
+    ('backend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"', "[control]\nkp_s2 = 1.0\nkd_s = 1.0\n",
+     "control: the satkit backend cannot fly the PD loop"),
+])
+def test_bad_truth_keys_exit_2(tmp_path, capsys, truth_table, extra, message):
+    text = ENV.format(forces="", orbits=1).replace(
+        '[truth]\nbackend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"\n', extra + "[truth]\n" + truth_table + "\n")
+    d = write_cases(tmp_path / "c", env=text)
+    capsys.readouterr()
+    assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "env.toml" in err, err
+
+
+def test_satkit_backend_refuses_a_user_mu(tmp_path, capsys):
+    text = ENV.format(forces="", orbits=1).replace("sample_step_s = 120.0",
+                                                   "sample_step_s = 120.0\nmu_km3_s2 = 398600.4418")
+    d = write_cases(tmp_path / "c", env=text)
+    assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o")]) == 2
+    assert "run.mu_km3_s2: the satkit backend uses its gravity model's GM" in capsys.readouterr().err
+
+
+def test_case_json_records_the_backend_and_its_forces(tmp_path):
+    cases = _cases(tmp_path, "gravity_degree = 4\nsun = true", orbits=1)
+    r = vv.run(cases, out=tmp_path / "o", jobs=1, figures=False)
+    import json
+    cj = json.loads((tmp_path / "o" / "cases" / "env-heo" / "case.json").read_text())
+    assert cj["truth"]["backend"] == "satkit" and cj["truth"]["forces"]["gravity_degree"] == 4
+    assert cj["truth"]["follower"]["mass_kg"] == 180.0 and cj["truth"]["mu_km3_s2"] == 398600.4415
+    assert "satkit" in r.manifest["libraries"]

@@ -1,0 +1,133 @@
+"""Real-environment truth on satkit (PyPI ``satkit``, ``satkit-data``; MIT or
+Apache-2.0): the Earth's gravity field to degree and order 70 (EGM2008,
+EGM96, JGM3, JGM2, ITU GRACE16), Sun and Moon from JPL's DE440, cannonball
+radiation pressure with a conical Earth shadow, and NRLMSISE-00 drag with
+satkit's shipped space weather. Force models and data are satkit's; this
+module only sets them up and samples the result.
+
+Conventions, and where they differ from the encke truth:
+
+- satkit propagates each spacecraft on its own steps, so rho is the
+  difference of two independent solutions: its floor is measured in
+  tests/test_satkit.py (tolerance halving and exact Kepler), not assumed.
+- States are taken to be GCRF; the harness's axes are J2000 (EME2000). The
+  frame bias between them, 23 mas, rotates a 1 km separation by 0.1 mm.
+- The GM is the gravity model's (3.986004415e14 m^3/s^2 for every model
+  shipped, each file's ``earth_gravity_constant``), not the harness default:
+  satkit takes no user GM, so a satkit case uses this GM on both sides.
+- Solid tides and relativity are off (GMAT's defaults), so that a force
+  switched on is exactly what the case file names.
+- Works offline: satkit's search path is set to the data of the installed
+  ``satkit_data`` and ``astropy_iers_data`` packages (DE440, space weather,
+  Earth orientation); nothing is downloaded.
+"""
+
+import numpy as np
+
+#: Gravity models satkit ships, by the names a case file uses.
+GRAVITY_MODELS = ("EGM2008", "EGM96", "JGM3", "JGM2", "ITU_GRACE16")
+#: Highest degree and order satkit evaluates (its own limit, for every model).
+MAX_DEGREE = 70
+#: GM of every shipped model (their files' ``earth_gravity_constant``), km^3/s^2.
+GM_GRAVITY_MODEL_km3_s2 = 398600.4415
+#: Integrator tolerances: with these, rho agrees with exact Kepler to 0.03 mm
+#: over four GTO orbits at 100 m (tests/test_satkit.py measures it).
+REL_ERROR = 1e-13
+ABS_ERROR_M = 1e-9
+#: DE440's span, the ephemeris file shipped (linux_p1550p2650.440).
+EPHEMERIS_YEARS = (1550, 2650)
+
+_READY = False
+
+
+def available():
+    """Whether satkit and its data packages import."""
+    try:
+        import astropy_iers_data  # noqa: F401
+        import satkit  # noqa: F401
+        import satkit_data  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _setup():
+    """Offline, with the installed data packages on satkit's search path."""
+    global _READY
+    import os
+
+    import astropy_iers_data
+    import satkit as sk
+    import satkit_data
+    if not _READY:
+        sk.utils.set_offline(True)
+        sk.utils.add_search_dir(os.path.join(os.path.dirname(satkit_data.__file__), "data"))
+        sk.utils.add_search_dir(os.path.join(os.path.dirname(astropy_iers_data.__file__), "data"))
+        _READY = True
+    return sk
+
+
+def version():
+    import satkit as sk
+    return f"satkit {sk.__version__}"
+
+
+def space_weather_span():
+    """(first, last) dates (YYYY-MM-DD) of the shipped space-weather table,
+    observed and predicted; drag outside it has no flux to use."""
+    import os
+
+    import satkit_data
+    path = os.path.join(os.path.dirname(satkit_data.__file__), "data", "SW-All.csv")
+    with open(path, "rb") as fh:
+        fh.readline()
+        first = fh.readline().split(b",", 1)[0].decode()
+        fh.seek(max(0, os.path.getsize(path) - 4096))
+        last = fh.read().splitlines()[-1].split(b",", 1)[0].decode()
+    return first, last
+
+
+def data_files():
+    """The data files a run uses, for provenance."""
+    return ["linux_p1550p2650.440 (DE440)", "SW-All.csv (space weather)", "EOP-All.csv, finals2000A.all (EOP)",
+            "the gravity model's coefficients"]
+
+
+def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_props, follower_props):
+    """Propagate each pair on satkit. Arrays as :func:`truth.propagate.propagate`
+    (km, km/s, (N, 6), (N, T) grids, (N,) sample counts); per case: an epoch
+    (ISO 8601 UTC), ``forces`` (dict: gravity_model, gravity_degree,
+    gravity_order, sun, moon, srp, drag) and the two spacecraft's properties
+    (dicts: mass_kg, srp_area_m2, cr, drag_area_m2, cd). Returns (leader
+    (N, T, 6), rho (N, T, 6), stats) with NaN past each case's samples."""
+    sk = _setup()
+    leader0 = np.atleast_2d(np.asarray(leader0, dtype=float))
+    follower0 = np.atleast_2d(np.asarray(follower0, dtype=float))
+    t_eval = np.atleast_2d(np.asarray(t_eval, dtype=float))
+    N, T = t_eval.shape
+    out = np.full((N, T, 12), np.nan)
+    for i in range(N):
+        f = forces[i]
+        ps = sk.propsettings(
+            abs_error=ABS_ERROR_M, rel_error=REL_ERROR,
+            gravity_model=getattr(sk.gravmodel, f["gravity_model"].lower()),
+            gravity_degree=int(f["gravity_degree"]), gravity_order=int(f["gravity_order"]),
+            use_sun_gravity=bool(f["sun"]), use_moon_gravity=bool(f["moon"]),
+            use_spaceweather=bool(f["drag"]), tide_model=sk.tidemodel.none,
+            use_relativistic_correction=False)
+        t0 = sk.time.from_string(epochs_utc[i])
+        k = int(n_eval[i])
+        times = [t0 + sk.duration(seconds=float(x)) for x in t_eval[i, :k]]
+        states = []
+        for s0, props in ((leader0[i], leader_props[i]), (follower0[i], follower_props[i])):
+            # satkit applies drag and SRP whenever the coefficient is nonzero,
+            # whatever else is set: a force off is a zero coefficient.
+            sp = sk.satproperties(
+                cdaoverm=props["cd"] * props["drag_area_m2"] / props["mass_kg"] if f["drag"] else 0.0,
+                craoverm=props["cr"] * props["srp_area_m2"] / props["mass_kg"] if f["srp"] else 0.0)
+            r = sk.propagate(np.asarray(s0) * 1e3, t0, duration_secs=float(t_eval[i, k - 1]), propsettings=ps,
+                             satproperties=sp)
+            states.append(np.asarray(r.interp(times)) / 1e3)
+        out[i, :k, 0:6] = states[0]
+        out[i, :k, 6:12] = states[1] - states[0]
+    return out[..., 0:6], out[..., 6:12], {}
