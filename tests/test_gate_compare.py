@@ -289,7 +289,8 @@ def test_committed_baselines_match_the_registry(tmp_path, capsys):
     assert main(["run", "--out", str(run), "--no-figures", "--no-progress", "--jobs", "1"]) == 0
     capsys.readouterr()
     assert main(["compare", "--baseline", str(run)]) == 0  # default: the shipped baselines
-    assert "14 within tolerance, 0 regressed, 0 without baseline" in capsys.readouterr().out
+    n = len(vv.load_cases())
+    assert f"{n} within tolerance, 0 regressed, 0 without baseline" in capsys.readouterr().out
 
 
 class _Page(HTMLParser):

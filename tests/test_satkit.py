@@ -15,7 +15,7 @@ from vtxo_validate.pipeline.engine import run_batch
 
 from .campaign_cases import write_cases
 
-pytestmark = pytest.mark.skipif(not satkit_backend.available(), reason="satkit not installed ([env] extra)")
+pytestmark = pytest.mark.skipif(not satkit_backend.available(), reason="satkit not installed")
 
 ENV = """\
 family = "env"

@@ -476,7 +476,8 @@ def _truth_settings(chk, doc):
     from truth.satkit_backend import EPHEMERIS_YEARS, GRAVITY_MODELS, MAX_DEGREE, available, space_weather_span
     if not available():
         chk.bad("truth.backend", "the satkit backend needs satkit, satkit-data and astropy-iers-data, which are "
-                "not installed", "python3 -m pip install 'vtxo-validate[env]'")
+                "not installed", "python3 -m pip install satkit satkit-data astropy-iers-data (dependencies of "
+                "vtxo-validate: reinstall it)")
         return "encke", None, (), {}
     epoch = tab.get("epoch_utc")
     if epoch is None:
