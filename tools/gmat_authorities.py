@@ -58,12 +58,12 @@ CASES = {  # name: (orbit, orbits, separation km, forces)
 def state_from_elements(rp, ra, inc, raan, aop, ta, mu=GM_km3_s2):
     """ECI state from perigee/apogee radii and angles in degrees (Vallado, Algorithm 10)."""
     a, e = 0.5 * (rp + ra), (ra - rp) / (ra + rp)
-    i, O, w, nu = (math.radians(x) for x in (inc, raan, aop, ta))
+    i, Om, w, nu = (math.radians(x) for x in (inc, raan, aop, ta))
     p = a * (1 - e * e)
     r = p / (1 + e * math.cos(nu))
     rpf = (r * math.cos(nu), r * math.sin(nu), 0.0)
     vpf = (-math.sqrt(mu / p) * math.sin(nu), math.sqrt(mu / p) * (e + math.cos(nu)), 0.0)
-    cO, sO, ci, si, cw, sw = math.cos(O), math.sin(O), math.cos(i), math.sin(i), math.cos(w), math.sin(w)
+    cO, sO, ci, si, cw, sw = math.cos(Om), math.sin(Om), math.cos(i), math.sin(i), math.cos(w), math.sin(w)
     Q = ((cO * cw - sO * sw * ci, -cO * sw - sO * cw * ci, sO * si),
          (sO * cw + cO * sw * ci, -sO * sw + cO * cw * ci, -cO * si),
          (sw * si, cw * si, ci))
