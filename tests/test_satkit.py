@@ -66,6 +66,42 @@ def test_point_mass_satkit_is_exact_kepler_to_its_floor(tmp_path):
     assert np.linalg.norm(rt[0, :, :3] - r["rho_truth_km"], axis=1).max() < TOL_RHO_KM
 
 
+#: Measured floors of rho over four orbits at 100 m (tolerance 1e-13 against
+#: 1e-14, tools-free: this test prints them): gravity to 8x8 with Sun and
+#: Moon 0.02 mm; SRP alone 5 mm; drag alone 19 mm; all forces 174 mm. satkit
+#: steps each craft on its own, so a shadow entry or a density change falls
+#: inside different steps for the two and the difference keeps that error:
+#: with SRP or drag the floor is above design.md's 1 cm. Bounds: 1 mm
+#: without them (the requirement, with margin), 1 m with them (the known
+#: limitation, stated in the README, measured here so that it cannot grow
+#: unseen). The env-gto conclusions rest on differences of 20-90 m.
+FLOOR_BOUNDS_KM = {"gravity_degree = 8\nsun = true\nmoon = true": 1e-6,
+                   "gravity_degree = 8\nsun = true\nmoon = true\nsrp = true\ndrag = true": 1e-3}
+
+
+@pytest.mark.parametrize("forces", list(FLOOR_BOUNDS_KM), ids=["gravity-sun-moon", "every-force"])
+def test_rho_floor_by_tolerance_tightening(tmp_path, forces):
+    """The floor of rho, shown as design.md asks: the case at the default
+    tolerance against 10x tighter."""
+    (c,) = _cases(tmp_path, forces)
+    args = (np.array([c.leader_state0_km_kms]), np.array([c.follower_state0_km_kms]), c.time_grid()[None],
+            np.array([len(c.time_grid())]), [c.epoch_utc], [dict(c.forces)], [dict(c.leader_props)],
+            [dict(c.follower_props)])
+    _, a, _ = satkit_backend.propagate(*args)
+    _, b, _ = satkit_backend.propagate(*args, rel_error=satkit_backend.REL_ERROR / 10, abs_error_m=1e-10)
+    d = np.linalg.norm(a[0, :, :3] - b[0, :, :3], axis=1).max()
+    print(f"satkit, {forces.replace(chr(10), ', ')}: rho moves {d * 1e6:.3f} mm when the tolerance is tightened")
+    assert d < FLOOR_BOUNDS_KM[forces]
+
+
+def test_drag_above_the_atmosphere_is_refused(tmp_path, capsys):
+    text = ENV.format(forces="drag = true", orbits=1).replace("perigee_radius_km = 6978.0",
+                                                               "perigee_radius_km = 7500.0")
+    d = write_cases(tmp_path / "c", env=text)
+    assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o")]) == 2
+    assert "truth.drag: orbit 'heo' never comes below 1000 km altitude" in capsys.readouterr().err
+
+
 def test_each_force_acts_and_srp_is_differential(tmp_path):
     """Two orbits: the field and third bodies move rho by kilometres (J2 alone
     ~30 km on a GTO pair, real-environment notes); SRP on the dissimilar VTXO
@@ -139,4 +175,5 @@ def test_case_json_records_the_backend_and_its_forces(tmp_path):
     cj = json.loads((tmp_path / "o" / "cases" / "env-heo" / "case.json").read_text())
     assert cj["truth"]["backend"] == "satkit" and cj["truth"]["forces"]["gravity_degree"] == 4
     assert cj["truth"]["follower"]["mass_kg"] == 180.0 and cj["truth"]["mu_km3_s2"] == 398600.4415
+    assert cj["truth"]["version"].startswith("satkit 0.") and any("DE440" in f for f in cj["truth"]["data_files"])
     assert "satkit" in r.manifest["libraries"]

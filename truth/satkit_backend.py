@@ -93,13 +93,16 @@ def data_files():
             "the gravity model's coefficients"]
 
 
-def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_props, follower_props):
+def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_props, follower_props,
+              rel_error=REL_ERROR, abs_error_m=ABS_ERROR_M):
     """Propagate each pair on satkit. Arrays as :func:`truth.propagate.propagate`
     (km, km/s, (N, 6), (N, T) grids, (N,) sample counts); per case: an epoch
     (ISO 8601 UTC), ``forces`` (dict: gravity_model, gravity_degree,
     gravity_order, sun, moon, srp, drag) and the two spacecraft's properties
-    (dicts: mass_kg, srp_area_m2, cr, drag_area_m2, cd). Returns (leader
-    (N, T, 6), rho (N, T, 6), stats) with NaN past each case's samples."""
+    (dicts: mass_kg, srp_area_m2, cr, drag_area_m2, cd). ``rel_error`` and
+    ``abs_error_m`` set the integrator (the tests tighten them to show the
+    floor). Returns (leader (N, T, 6), rho (N, T, 6), stats) with NaN past
+    each case's samples."""
     sk = _setup()
     leader0 = np.atleast_2d(np.asarray(leader0, dtype=float))
     follower0 = np.atleast_2d(np.asarray(follower0, dtype=float))
@@ -109,7 +112,7 @@ def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_pro
     for i in range(N):
         f = forces[i]
         ps = sk.propsettings(
-            abs_error=ABS_ERROR_M, rel_error=REL_ERROR,
+            abs_error=abs_error_m, rel_error=rel_error,
             gravity_model=getattr(sk.gravmodel, f["gravity_model"].lower()),
             gravity_degree=int(f["gravity_degree"]), gravity_order=int(f["gravity_order"]),
             use_sun_gravity=bool(f["sun"]), use_moon_gravity=bool(f["moon"]),

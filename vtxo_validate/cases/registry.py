@@ -35,6 +35,8 @@ _SECTION_KEYS = {
 }
 #: Perturbations the encke truth can add to the point-mass Earth.
 PERTURBATIONS = ("j2",)
+#: Highest altitude at which satkit applies drag (its atmosphere model's validity).
+DRAG_CEILING_KM = 1000.0
 #: Truth backends: our Encke propagator, and the real environment on satkit.
 #: ("gmat" is named by the design and not yet available.)
 BACKENDS = ("encke", "satkit")
@@ -162,7 +164,9 @@ class Case:
                           "perturbations": list(d.pop("perturbations")), "mu_km3_s2": self.mu_km3_s2}
         else:
             d.pop("perturbations")
-            d["truth"] = {"backend": backend, "epoch_utc": epoch, "forces": forces, "mu_km3_s2": self.mu_km3_s2,
+            from truth import satkit_backend
+            d["truth"] = {"backend": backend, "version": satkit_backend.version(), "epoch_utc": epoch,
+                          "forces": forces, "mu_km3_s2": self.mu_km3_s2, "data_files": satkit_backend.data_files(),
                           "leader": lp, "follower": fp}
         for k in ("leader_state0_km_kms", "follower_state0_km_kms", "separation_km",
                   "relative_velocity_km_s"):
@@ -691,6 +695,11 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             where = f"orbit[{k}] ({name})"
         chk.unknown(ot, _ORBIT_KEYS, where)
         sma, ecc = _orbit_size(chk, ot, where)
+        if forces and dict(forces).get("drag") and sma is not None and ecc is not None \
+                and sma * (1.0 - ecc) - R_EARTH_EQ_km > DRAG_CEILING_KM:
+            chk.bad("truth.drag", f"orbit {ot.get('name')!r} never comes below {DRAG_CEILING_KM:.0f} km altitude "
+                    f"(perigee {sma * (1.0 - ecc) - R_EARTH_EQ_km:.0f} km), where satkit's NRLMSISE-00 drag stops",
+                    "switch drag off for this family, or lower the perigee")
         ang = [chk.number(ot, key, where) for key in _ANGLE_KEYS]
         ang_ok = all(a is not None for a in ang)
         if ang_ok and not 0.0 <= ang[0] <= 180.0:
