@@ -80,3 +80,71 @@ def test_encke_truth_agrees_with_gmat_point_mass():
     _, rho, _ = truth.propagate(np.array([doc["leader0"]]), np.array([doc["follower0"]]), t, doc["gm_km3_s2"])
     rho_g = np.array(doc["follower"]) - np.array(doc["leader"])
     assert np.linalg.norm(rho[0, :, :3] - rho_g[:, :3], axis=1).max() < 1e-6
+
+
+GMAT = pytest.mark.skipif(not __import__("truth.gmat_backend").gmat_backend.available()[0],
+                          reason="GMAT not available (set VTXO_GMAT_PYTHON to a Python >= 3.12 with gmatpy)")
+
+GMAT_CASE = """\
+family = "gmat"
+description = "the gto-8x8-sun-moon-srp authority, as a case on the gmat backend"
+[formation]
+separation_km = [0.1, 0.0, 0.0]
+[run]
+orbits = 4
+sample_step_s = 300.0
+[gate]
+max_error_percent = 70.0
+[truth]
+backend = "gmat"
+epoch_utc = "2026-03-20T00:00:00Z"
+gravity_model = "EGM96"
+gravity_degree = 8
+sun = true
+moon = true
+srp = true
+[[orbit]]
+name = "gto"
+perigee_radius_km = 6778.0
+apogee_radius_km = 42164.0
+inc_deg = 0.0
+raan_deg = 0.0
+aop_deg = 0.0
+ta_deg = 0.0
+"""
+
+
+@GMAT
+def test_gmat_backend_reproduces_its_committed_authority(tmp_path):
+    """The same settings through the harness's gmat backend give GMAT's
+    committed ephemeris (same engine, same inputs; 1 um for the initial states,
+    which the harness converts from elements itself)."""
+    import vtxo_validate as vv
+
+    from .campaign_cases import write_cases
+    (c,) = vv.load_cases(write_cases(tmp_path / "c", gmat=GMAT_CASE))
+    r = vv.run([c], out=tmp_path / "o", jobs=1, figures=False)
+    doc = json.loads(next(p for p in AUTH if p.stem == "gto-8x8-sun-moon-srp").read_text())
+    ts = r.timeseries("gmat-gto")
+    rho = ts[["rho_truth_x_km", "rho_truth_y_km", "rho_truth_z_km"]].to_numpy()
+    rho_g = (np.array(doc["follower"]) - np.array(doc["leader"]))[:, :3]
+    assert len(rho) == len(rho_g)
+    assert np.linalg.norm(rho - rho_g, axis=1).max() < 1e-6
+
+
+def test_gmat_backend_without_gmat_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    from truth import gmat_backend
+    from vtxo_validate.cli import main
+
+    from .campaign_cases import write_cases
+    monkeypatch.setattr(gmat_backend, "_in_process", lambda: False)
+    monkeypatch.setattr(gmat_backend, "_AVAILABLE", {})
+    monkeypatch.setenv(gmat_backend.ENV, str(tmp_path / "no-python"))
+    d = write_cases(tmp_path / "c", gmat=GMAT_CASE)
+    assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "truth.backend: GMAT is not available" in err and "VTXO_GMAT_PYTHON=" in err and "no-python" in err
+    monkeypatch.delenv(gmat_backend.ENV)
+    monkeypatch.setattr(gmat_backend, "_AVAILABLE", {})
+    assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o")]) == 2
+    assert "set VTXO_GMAT_PYTHON to such an interpreter" in capsys.readouterr().err

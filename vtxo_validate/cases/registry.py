@@ -37,9 +37,9 @@ _SECTION_KEYS = {
 PERTURBATIONS = ("j2",)
 #: Highest altitude at which satkit applies drag (its atmosphere model's validity).
 DRAG_CEILING_KM = 1000.0
-#: Truth backends: our Encke propagator, and the real environment on satkit.
-#: ("gmat" is named by the design and not yet available.)
-BACKENDS = ("encke", "satkit")
+#: Truth backends: our Encke propagator, the real environment on satkit, and
+#: GMAT itself (gmatpy, in process or through VTXO_GMAT_PYTHON).
+BACKENDS = ("encke", "satkit", "gmat")
 #: The VTXO pair's defaults for the satkit backend. LeaderSat: the lens craft,
 #: a 6U CubeSat at the CubeSat Design Specification's 6U mass limit (12 kg),
 #: 0.1 m^2 face (a 6U's largest, 0.1 x 0.36 m, rounded) for both SRP and drag.
@@ -164,10 +164,12 @@ class Case:
                           "perturbations": list(d.pop("perturbations")), "mu_km3_s2": self.mu_km3_s2}
         else:
             d.pop("perturbations")
-            from truth import satkit_backend
-            d["truth"] = {"backend": backend, "version": satkit_backend.version(), "epoch_utc": epoch,
-                          "forces": forces, "mu_km3_s2": self.mu_km3_s2, "data_files": satkit_backend.data_files(),
-                          "leader": lp, "follower": fp}
+            from truth import gmat_backend, satkit_backend
+            lib = satkit_backend if backend == "satkit" else gmat_backend
+            d["truth"] = {"backend": backend, "version": lib.version(), "epoch_utc": epoch,
+                          "forces": forces, "mu_km3_s2": self.mu_km3_s2,
+                          "data_files": satkit_backend.data_files() if backend == "satkit" else
+                          ["gmatpy's DE405, EGM96/JGM3, EOP and leap seconds"], "leader": lp, "follower": fp}
         for k in ("leader_state0_km_kms", "follower_state0_km_kms", "separation_km",
                   "relative_velocity_km_s"):
             d[k] = list(d[k])
@@ -462,9 +464,7 @@ def _truth_settings(chk, doc):
     tab = doc.get("truth", {}) if isinstance(doc.get("truth", {}), dict) else {}
     backend = tab.get("backend", "encke")
     if backend not in BACKENDS:
-        fix = ("the gmat backend is not available yet in this version; use \"satkit\" (the real environment)"
-               if backend == "gmat" else f"use one of {', '.join(BACKENDS)}")
-        chk.bad("truth.backend", f"unknown backend {backend!r}", fix)
+        chk.bad("truth.backend", f"unknown backend {backend!r}", f"use one of {', '.join(BACKENDS)}")
         return "encke", None, (), {}
     sat_keys = [k for k in ("epoch_utc", "gravity_model", "gravity_degree", "gravity_order", "sun", "moon",
                             "srp", "drag") if k in tab]
@@ -477,12 +477,24 @@ def _truth_settings(chk, doc):
                 chk.bad(sec, "spacecraft properties are used by the satkit backend only (the encke truth "
                         "has no radiation pressure or drag)", f'add [truth] backend = "satkit" or remove [{sec}]')
         return "encke", None, (), {}
-    from truth.satkit_backend import EPHEMERIS_YEARS, GRAVITY_MODELS, MAX_DEGREE, available, space_weather_span
-    if not available():
-        chk.bad("truth.backend", "the satkit backend needs satkit, satkit-data and astropy-iers-data, which are "
-                "not installed", "python3 -m pip install satkit satkit-data astropy-iers-data (dependencies of "
-                "vtxo-validate: reinstall it)")
-        return "encke", None, (), {}
+    if backend == "gmat":
+        from truth import gmat_backend as lib
+        ok, why = lib.available()
+        if not ok:
+            chk.bad("truth.backend", "GMAT is not available", why)
+            return "encke", None, (), {}
+        models = lib.GRAVITY_MODELS  # name -> highest degree
+        default_model = "EGM96"
+    else:
+        from truth import satkit_backend as lib
+        if not lib.available():
+            chk.bad("truth.backend", "the satkit backend needs satkit, satkit-data and astropy-iers-data, which "
+                    "are not installed", "python3 -m pip install satkit satkit-data astropy-iers-data "
+                    "(dependencies of vtxo-validate: reinstall it)")
+            return "encke", None, (), {}
+        models = {m: lib.MAX_DEGREE for m in lib.GRAVITY_MODELS}
+        default_model = "EGM2008"
+    EPHEMERIS_YEARS = lib.EPHEMERIS_YEARS
     epoch = tab.get("epoch_utc")
     if epoch is None:
         chk.bad("truth.epoch_utc", "missing (the satkit backend needs the date: Sun, Moon, Earth rotation)",
@@ -501,20 +513,21 @@ def _truth_settings(chk, doc):
             epoch = None
         else:
             if not EPHEMERIS_YEARS[0] <= when.year < EPHEMERIS_YEARS[1]:
-                chk.bad("truth.epoch_utc", f"{epoch} is outside DE440's span ({EPHEMERIS_YEARS[0]}-"
-                        f"{EPHEMERIS_YEARS[1]})", "give an epoch within it")
+                chk.bad("truth.epoch_utc", f"{epoch} is outside the {backend} ephemeris's span "
+                        f"({EPHEMERIS_YEARS[0]}-{EPHEMERIS_YEARS[1]})", "give an epoch within it")
                 epoch = None
-    model = tab.get("gravity_model", "EGM2008")
-    if model not in GRAVITY_MODELS:
-        near = difflib.get_close_matches(str(model), GRAVITY_MODELS, n=1)
-        chk.bad("truth.gravity_model", f"unknown gravity model {model!r}",
-                f"use one of {', '.join(GRAVITY_MODELS)}" + (f" (did you mean {near[0]!r}?)" if near else ""))
-        model = "EGM2008"
+    model = tab.get("gravity_model", default_model)
+    if model not in models:
+        near = difflib.get_close_matches(str(model), list(models), n=1)
+        chk.bad("truth.gravity_model", f"unknown gravity model {model!r} for the {backend} backend",
+                f"use one of {', '.join(models)}" + (f" (did you mean {near[0]!r}?)" if near else ""))
+        model = default_model
+    max_degree = models[model]
     forces = {"gravity_model": model}
     for k, default in (("gravity_degree", 8), ("gravity_order", None)):
         v = tab.get(k, forces.get("gravity_degree") if default is None else default)
-        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_DEGREE:
-            chk.bad(f"truth.{k}", f"expected a whole number 0 to {MAX_DEGREE} (satkit's limit), got {v!r}",
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= max_degree:
+            chk.bad(f"truth.{k}", f"expected a whole number 0 to {max_degree} ({model} on {backend}), got {v!r}",
                     f"give e.g. {k} = 8 (0 is a point-mass Earth)")
             v = 0
         forces[k] = v
@@ -527,8 +540,8 @@ def _truth_settings(chk, doc):
             chk.bad(f"truth.{k}", f"expected true or false, got {v!r}", f"write {k} = true or {k} = false")
             v = False
         forces[k] = v
-    if forces["drag"] and epoch is not None:
-        first, last = space_weather_span()
+    if forces["drag"] and epoch is not None and backend == "satkit":  # GMAT's drag uses a constant flux
+        first, last = lib.space_weather_span()
         if not first <= epoch[:10] <= last:
             chk.bad("truth.drag", f"the epoch {epoch} is outside the space-weather table ({first} to {last}): "
                     "NRLMSISE-00 has no solar flux there", "switch drag off or give an epoch within the table")
@@ -541,7 +554,7 @@ def _truth_settings(chk, doc):
                 v = chk.number(t, k, sec, positive=True)
                 p[k] = p[k] if v is None else v
         props[sec] = p
-    return "satkit", epoch, forces, props
+    return backend, epoch, forces, props
 
 
 def _doc_settings(chk, doc):
@@ -592,10 +605,10 @@ def _doc_settings(chk, doc):
     orbits = chk.number(run, "orbits", "run", positive=True)
     step = chk.number(run, "sample_step_s", "run", positive=True)
     mu = chk.number(run, "mu_km3_s2", "run", required=False, default=MU_EARTH_km3_s2, positive=True)
-    if backend == "satkit":
-        from truth.satkit_backend import GM_GRAVITY_MODEL_km3_s2
+    if backend in ("satkit", "gmat"):
+        from truth.satkit_backend import GM_GRAVITY_MODEL_km3_s2  # gmat's fields have the same GM
         if "mu_km3_s2" in run:
-            chk.bad("run.mu_km3_s2", "the satkit backend uses its gravity model's GM "
+            chk.bad("run.mu_km3_s2", f"the {backend} backend uses its gravity model's GM "
                     f"({GM_GRAVITY_MODEL_km3_s2} km^3/s^2) and takes no other",
                     "remove run.mu_km3_s2 (the model under test uses the same GM)")
         mu = GM_GRAVITY_MODEL_km3_s2
@@ -608,11 +621,11 @@ def _doc_settings(chk, doc):
     final_thr = chk.number(gate, "final_error_percent", "gate", required=False, positive=True)
     base_tol = chk.number(gate, "baseline_tolerance_percent", "gate", required=False, positive=True)
     at = _gate_at(chk, gate)
-    if backend == "satkit" and (any(kp) or any(kd)):
-        chk.bad("control", "the satkit backend cannot fly the PD loop (satkit's thrust is fixed arcs, not "
-                "feedback)", 'remove [control], or use backend = "encke" for a controlled case')
-    if backend == "satkit" and perturbations:
-        chk.bad("truth.perturbations", "is the encke backend's J2; the satkit backend sets its field with "
+    if backend != "encke" and (any(kp) or any(kd)):
+        chk.bad("control", f"the {backend} backend cannot fly the PD loop (its thrust is fixed arcs or "
+                "impulses, not feedback)", 'remove [control], or use backend = "encke" for a controlled case')
+    if backend != "encke" and perturbations:
+        chk.bad("truth.perturbations", f"is the encke backend's J2; the {backend} backend sets its field with "
                 "gravity_model/gravity_degree/gravity_order", "remove perturbations (e.g. gravity_degree = 2)")
     return dict(family=family, desc=desc, analysis=analysis, perturbations=perturbations, sep=sep, relv=relv,
                 kp=kp, kd=kd, orbits=orbits, step=step, mu=mu, thr=thr, final_thr=final_thr, base_tol=base_tol,
@@ -695,10 +708,11 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             where = f"orbit[{k}] ({name})"
         chk.unknown(ot, _ORBIT_KEYS, where)
         sma, ecc = _orbit_size(chk, ot, where)
+        ceiling = DRAG_CEILING_KM if backend == "satkit" else 2500.0  # NRLMSISE-00 in satkit; Jacchia-Roberts
         if forces and dict(forces).get("drag") and sma is not None and ecc is not None \
-                and sma * (1.0 - ecc) - R_EARTH_EQ_km > DRAG_CEILING_KM:
-            chk.bad("truth.drag", f"orbit {ot.get('name')!r} never comes below {DRAG_CEILING_KM:.0f} km altitude "
-                    f"(perigee {sma * (1.0 - ecc) - R_EARTH_EQ_km:.0f} km), where satkit's NRLMSISE-00 drag stops",
+                and sma * (1.0 - ecc) - R_EARTH_EQ_km > ceiling:
+            chk.bad("truth.drag", f"orbit {ot.get('name')!r} never comes below {ceiling:.0f} km altitude "
+                    f"(perigee {sma * (1.0 - ecc) - R_EARTH_EQ_km:.0f} km), where the {backend} atmosphere stops",
                     "switch drag off for this family, or lower the perigee")
         ang = [chk.number(ot, key, where) for key in _ANGLE_KEYS]
         ang_ok = all(a is not None for a in ang)

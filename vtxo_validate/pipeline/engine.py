@@ -88,9 +88,10 @@ def run_batch(cases):
         kd = np.array([np.reshape(c.kd_s, (3, 3)) for c in sub])
         # A case with gains closes the same PD loop on the truth (R_ref = the
         # initial separation), so the two sides fly the same controlled formation.
-        if backend == "satkit":  # the real environment, case by case (its own epoch and forces)
-            from truth import satkit_backend
-            lt, rt, _ = satkit_backend.propagate(
+        if backend in ("satkit", "gmat"):  # the real environment, case by case (its own epoch and forces)
+            from truth import gmat_backend, satkit_backend
+            lib = satkit_backend if backend == "satkit" else gmat_backend
+            lt, rt, _ = lib.propagate(
                 leader0, follower0, t, n, [c.epoch_utc for c in sub], [dict(c.forces) for c in sub],
                 [dict(c.leader_props) for c in sub], [dict(c.follower_props) for c in sub])
         else:
