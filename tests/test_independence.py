@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 TRUTH = Path(__file__).resolve().parent.parent / "truth"
-ALLOWED = {"numpy", "scipy", "heyoka", "satkit", "satkit_data", "astropy_iers_data"} | set(sys.stdlib_module_names)
+ALLOWED = {"numpy", "scipy", "heyoka", "satkit", "satkit_data", "astropy_iers_data", "gmatpy"} | set(
+    sys.stdlib_module_names)
 
 
 def _imports(path):
@@ -26,7 +27,7 @@ def test_truth_imports_only_kept_libraries_and_stdlib():
     assert files, "truth/ has no modules"
     bad = [f"{f.name}:{line}: import {mod}" for f in files for mod, line in _imports(f)
            if mod not in ALLOWED]
-    assert not bad, "truth/ imports outside numpy/scipy/heyoka/satkit/stdlib:\n" + "\n".join(bad)
+    assert not bad, "truth/ imports outside numpy/scipy/heyoka/satkit/gmatpy/stdlib:\n" + "\n".join(bad)
 
 
 def test_the_checker_catches_a_cross_import(tmp_path):

@@ -127,13 +127,12 @@ def test_each_force_acts_and_srp_is_differential(tmp_path):
 
 
 @pytest.mark.parametrize("truth_table,extra,message", [
-    ('backend = "orekit"', "", 'truth.backend: unknown backend \'orekit\'; use one of encke, satkit'),
-    ('backend = "gmat"', "", "the gmat backend is not available yet"),
+    ('backend = "orekit"', "", 'truth.backend: unknown backend \'orekit\'; use one of encke, satkit, gmat'),
     ('backend = "satkit"', "", "truth.epoch_utc: missing"),
     ('backend = "satkit"\nepoch_utc = "yesterday"', "", "'yesterday' is not an ISO 8601 UTC time"),
-    ('backend = "satkit"\nepoch_utc = "2700-01-01T00:00:00Z"', "", "outside DE440's span"),
+    ('backend = "satkit"\nepoch_utc = "2700-01-01T00:00:00Z"', "", "outside the satkit ephemeris's span (1550-2650)"),
     ('backend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"\ngravity_model = "EGM2009"', "",
-     "unknown gravity model 'EGM2009'; use one of EGM2008"),
+     "unknown gravity model 'EGM2009' for the satkit backend; use one of EGM2008"),
     ('backend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"\ngravity_degree = 71', "",
      "truth.gravity_degree: expected a whole number 0 to 70"),
     ('backend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"\ngravity_degree = 4\ngravity_order = 6', "",
