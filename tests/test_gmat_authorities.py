@@ -21,9 +21,9 @@ pytestmark = pytest.mark.skipif(not satkit_backend.available(), reason="satkit n
 #: bias between them (23 mas, 1.1e-7 rad) rotates rho by 1.1e-7 of its size,
 #: and the two engines' Earth-orientation models turn the gravity field
 #: differently on inclined orbits (measured: the leaders part by 1-2 m over
-#: three or four HEO/GTO orbits, 5e-8 of the radius, and rho by 1.6e-7 of
+#: three or four HEO/GTO orbits, 5e-8 of the radius, and rho by 1.5e-7 of
 #: itself). 5e-7 of |rho| is three times the worst measured, plus 1 mm for
-#: the integrators' floors (GMAT RK89 at 1e-12, satkit RKV98 at 1e-13).
+#: the integrators' floors (GMAT RK89 at 1e-12, satkit RKV98 at 1e-15).
 TOL_REL_RHO = 5e-7
 TOL_RHO_FLOOR_KM = 1e-6
 #: Leader, no drag: 5 m (measured 5.5 cm equatorial, 2.0 m on the HEO).

@@ -9,7 +9,8 @@ Conventions, and where they differ from the encke truth:
 
 - satkit propagates each spacecraft on its own steps, so rho is the
   difference of two independent solutions: its floor is measured in
-  tests/test_satkit.py (tolerance halving and exact Kepler), not assumed.
+  tests/test_satkit.py (tolerance tightening, exact Kepler, and a fixed-step
+  integrator on shared steps), not assumed.
 - States are taken to be GCRF; the harness's axes are J2000 (EME2000). The
   frame bias between them, 23 mas, rotates a 1 km separation by 0.1 mm.
 - The GM is the gravity model's (3.986004415e14 m^3/s^2 for every model
@@ -30,10 +31,14 @@ GRAVITY_MODELS = ("EGM2008", "EGM96", "JGM3", "JGM2", "ITU_GRACE16")
 MAX_DEGREE = 70
 #: GM of every shipped model (their files' ``earth_gravity_constant``), km^3/s^2.
 GM_GRAVITY_MODEL_km3_s2 = 398600.4415
-#: Integrator tolerances: with these, rho agrees with exact Kepler to 0.03 mm
-#: over four GTO orbits at 100 m (tests/test_satkit.py measures it).
-REL_ERROR = 1e-13
-ABS_ERROR_M = 1e-9
+#: Integrator tolerances. Each craft is stepped on its own, so a shadow entry
+#: or a density change falls in different steps for the two; at 1e-13 that
+#: left rho 0.17 m off over four orbits with every force on. At 1e-15 rho
+#: moves by 0.19 mm when the tolerance is tightened threefold and agrees with
+#: satkit's fixed-step Gauss-Jackson 8 at 1.25 s to 4 mm (tests/test_satkit.py),
+#: at twice the cost (0.09 s a four-orbit pair).
+REL_ERROR = 1e-15
+ABS_ERROR_M = 1e-11
 #: DE440's span, the ephemeris file shipped (linux_p1550p2650.440).
 EPHEMERIS_YEARS = (1550, 2650)
 
@@ -94,14 +99,16 @@ def data_files():
 
 
 def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_props, follower_props,
-              rel_error=REL_ERROR, abs_error_m=ABS_ERROR_M):
+              rel_error=REL_ERROR, abs_error_m=ABS_ERROR_M, gauss_jackson_step_s=None):
     """Propagate each pair on satkit. Arrays as :func:`truth.propagate.propagate`
     (km, km/s, (N, 6), (N, T) grids, (N,) sample counts); per case: an epoch
     (ISO 8601 UTC), ``forces`` (dict: gravity_model, gravity_degree,
     gravity_order, sun, moon, srp, drag) and the two spacecraft's properties
     (dicts: mass_kg, srp_area_m2, cr, drag_area_m2, cd). ``rel_error`` and
     ``abs_error_m`` set the integrator (the tests tighten them to show the
-    floor). Returns (leader (N, T, 6), rho (N, T, 6), stats) with NaN past
+    floor); ``gauss_jackson_step_s`` switches to satkit's fixed-step
+    Gauss-Jackson 8 at that step, the same steps for both craft (the tests'
+    second opinion). Returns (leader (N, T, 6), rho (N, T, 6), stats) with NaN past
     each case's samples."""
     sk = _setup()
     leader0 = np.atleast_2d(np.asarray(leader0, dtype=float))
@@ -111,8 +118,10 @@ def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_pro
     out = np.full((N, T, 12), np.nan)
     for i in range(N):
         f = forces[i]
+        fixed = {} if gauss_jackson_step_s is None else {
+            "integrator": sk.integrator.gauss_jackson8, "gj_step_seconds": float(gauss_jackson_step_s)}
         ps = sk.propsettings(
-            abs_error=abs_error_m, rel_error=rel_error,
+            **fixed, abs_error=abs_error_m, rel_error=rel_error,
             gravity_model=getattr(sk.gravmodel, f["gravity_model"].lower()),
             gravity_degree=int(f["gravity_degree"]), gravity_order=int(f["gravity_order"]),
             use_sun_gravity=bool(f["sun"]), use_moon_gravity=bool(f["moon"]),
