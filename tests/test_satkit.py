@@ -187,3 +187,17 @@ def test_case_json_records_the_backend_and_its_forces(tmp_path):
     assert cj["truth"]["follower"]["mass_kg"] == 180.0 and cj["truth"]["mu_km3_s2"] == 398600.4415
     assert cj["truth"]["version"].startswith("satkit 0.") and any("DE440" in f for f in cj["truth"]["data_files"])
     assert "satkit" in r.manifest["libraries"]
+
+
+def test_satkit_cases_are_bit_identical_across_executors(tmp_path):
+    """The real-environment truth runs in pool workers as in this process
+    (each worker sets satkit offline on its own) and gives the same bytes."""
+    a = _cases(tmp_path, "gravity_degree = 4\nsun = true\nsrp = true", orbits=1, name="a")
+    b = [dataclasses.replace(a[0], case_id="env-heo2", separation_km=(0.3, 0.2, -0.1),
+                             follower_state0_km_kms=tuple(np.array(a[0].leader_state0_km_kms)
+                                                          + np.array([0.3, 0.2, -0.1, 0, 0, 0])))]
+    one = vv.run(a + b, out=tmp_path / "one", jobs=1, figures=False)
+    two = vv.run(a + b, out=tmp_path / "two", jobs=2, batch_size=1, figures=False)
+    assert (tmp_path / "one" / "summary.csv").read_bytes() == (tmp_path / "two" / "summary.csv").read_bytes()
+    for i in one.case_ids:
+        assert one.timeseries(i).equals(two.timeseries(i))
