@@ -184,9 +184,9 @@ def test_the_two_integrators_agree_within_their_floors():
 
 def test_taylor_closes_the_pd_loop_as_dop853_does():
     """The controlled truth (Kp = Kd = I, the paper's gains) by both
-    integrators, 0.2 orbit of the paper's GTO from apogee: the loop holds rho
-    near R_ref to ~1e-6 of it, and the two agree to 1e-9 km (measured 2e-13
-    over four orbits)."""
+    integrators, 0.2 orbit of an inclined GTO (every angle nonzero) with a skew
+    R_ref: the two agree to 1e-9 km (measured 2e-13 over four orbits of the
+    paper's GTO)."""
     if not truth.taylor.available():
         pytest.skip("heyoka not installed")
     l0 = leader_state(*ORBITS["skewed-gto"])[None]

@@ -91,6 +91,11 @@ def _probe():
     return True, f"{exe} (gmatpy {r.stdout.split()[0]})"
 
 
+def data_files():
+    """The data files a run uses, for provenance."""
+    return ["gmatpy's DE405, EGM96/JGM3, EOP and leap seconds"]
+
+
 def version():
     ok, how = available()
     return f"gmatpy, {how}" if ok else "gmatpy unavailable"

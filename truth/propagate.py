@@ -90,6 +90,22 @@ def j2_acceleration(r, mu, j2re2):
     return np.stack(j2_terms(r[0], r[1], r[2], mu, j2re2, np.sqrt))
 
 
+def encke_terms(x, y, z, px, py, pz, mu, sqrt):
+    """The leader's and the relative acceleration of the module docstring's
+    equations, component by component: ([a_x, a_y, a_z], [ddrho_x, ...]) for
+    the leader at (x, y, z) and the follower at rho = (px, py, pz) from it;
+    ``sqrt`` the square root of the arithmetic (numpy's, or heyoka's for its
+    expressions), so that both integrators fly the same formulas."""
+    r2 = x * x + y * y + z * z
+    q = (px * (px + 2.0 * x) + py * (py + 2.0 * y) + pz * (pz + 2.0 * z)) / r2
+    s32 = (1.0 + q) * sqrt(1.0 + q)
+    f = q * (3.0 + 3.0 * q + q * q) / (s32 * (1.0 + s32))
+    k = mu / (r2 * sqrt(r2))
+    kf = k * f
+    ks = k - kf
+    return [-k * x, -k * y, -k * z], [kf * x - ks * px, kf * y - ks * py, kf * z - ks * pz]
+
+
 def encke_rhs(y, mu, ctl=None, j2re2=None):
     """Time derivative of the pair state, component-major: y is (12, n) with
     rows [r (3), v (3), rho (3), rho_dot (3)]; mu is (n,). With ``ctl`` the
@@ -97,20 +113,12 @@ def encke_rhs(y, mu, ctl=None, j2re2=None):
     (n,) both spacecraft feel the Earth's J2. The relative J2 term is a plain
     difference a_J2(r + rho) - a_J2(r): |a_J2| <= 1.3e-5 km/s^2, so its
     round-off is 3e-21 km/s^2, 1e-11 of the differential J2 at 100 m."""
-    x, yy, z = y[0], y[1], y[2]
-    px, py, pz = y[6], y[7], y[8]
-    r2 = x * x + yy * yy + z * z
-    q = (px * (px + 2.0 * x) + py * (py + 2.0 * yy) + pz * (pz + 2.0 * z)) / r2
-    s32 = (1.0 + q) * np.sqrt(1.0 + q)
-    f = q * (3.0 + 3.0 * q + q * q) / (s32 * (1.0 + s32))
-    k = mu / (r2 * np.sqrt(r2))
-    kf = k * f
-    ks = k - kf
+    a_l, a_r = encke_terms(y[0], y[1], y[2], y[6], y[7], y[8], mu, np.sqrt)
     out = np.empty_like(y)
     out[0:3] = y[3:6]
-    out[3:6] = -k * y[0:3]
+    out[3:6] = a_l
     out[6:9] = y[9:12]
-    out[9:12] = kf * y[0:3] - ks * y[6:9]
+    out[9:12] = a_r
     if ctl is not None:
         out[9:12] += pd_thrust(y, ctl)
     if j2re2 is not None:

@@ -23,6 +23,8 @@ Conventions, and where they differ from the encke truth:
   Earth orientation); nothing is downloaded.
 """
 
+import functools
+
 import numpy as np
 
 #: Gravity models satkit ships, by the names a case file uses.
@@ -41,6 +43,10 @@ REL_ERROR = 1e-15
 ABS_ERROR_M = 1e-11
 #: DE440's span, the ephemeris file shipped (linux_p1550p2650.440).
 EPHEMERIS_YEARS = (1550, 2650)
+#: Highest altitude at which satkit applies drag (where its NRLMSISE-00 stops).
+DRAG_CEILING_KM = 1000.0
+#: The harness's name for GM_GRAVITY_MODEL_km3_s2, as every backend module has it.
+GM_km3_s2 = GM_GRAVITY_MODEL_km3_s2
 
 _READY = False
 
@@ -77,6 +83,7 @@ def version():
     return f"satkit {sk.__version__}"
 
 
+@functools.lru_cache(maxsize=1)
 def space_weather_span():
     """(first, last) dates (YYYY-MM-DD) of the shipped space-weather table,
     observed and predicted; drag outside it has no flux to use."""

@@ -21,7 +21,7 @@ state's size): over four orbits rho stays within 0.02 mm of exact Kepler
 import numpy as np
 
 from .constants import J2_EARTH_EGM2008, R_EARTH_EGM2008_km
-from .propagate import j2_terms
+from .propagate import encke_terms, j2_terms
 
 #: heyoka's tolerance: with it rho is within 0.02 mm of exact Kepler over four
 #: GTO orbits (tests/test_truth.py); 1e-14 lets it drift to ~0.1 mm.
@@ -71,15 +71,7 @@ def _integrator(control, j2, batch):
     x, y, z, vx, vy, vz, px, py, pz, qx, qy, qz = hy.make_vars(
         "x", "y", "z", "vx", "vy", "vz", "px", "py", "pz", "qx", "qy", "qz")
     mu = hy.par[0]
-    r2 = x * x + y * y + z * z
-    q = (px * (px + 2.0 * x) + py * (py + 2.0 * y) + pz * (pz + 2.0 * z)) / r2
-    s32 = (1.0 + q) * hy.sqrt(1.0 + q)
-    f = q * (3.0 + 3.0 * q + q * q) / (s32 * (1.0 + s32))
-    k = mu / (r2 * hy.sqrt(r2))
-    kf = k * f
-    ks = k - kf
-    a_l = [-k * x, -k * y, -k * z]
-    a_r = [kf * x - ks * px, kf * y - ks * py, kf * z - ks * pz]
+    a_l, a_r = encke_terms(x, y, z, px, py, pz, mu, hy.sqrt)
     n_par = 1
     if j2:
         j2re2 = hy.par[1]

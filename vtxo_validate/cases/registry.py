@@ -35,8 +35,6 @@ _SECTION_KEYS = {
 }
 #: Perturbations the encke truth can add to the point-mass Earth.
 PERTURBATIONS = ("j2",)
-#: Highest altitude at which satkit applies drag (its atmosphere model's validity).
-DRAG_CEILING_KM = 1000.0
 #: Truth backends: our Encke propagator, the real environment on satkit, and
 #: GMAT itself (gmatpy, in process or through VTXO_GMAT_PYTHON).
 BACKENDS = ("encke", "satkit", "gmat")
@@ -164,12 +162,10 @@ class Case:
                           "perturbations": list(d.pop("perturbations")), "mu_km3_s2": self.mu_km3_s2}
         else:
             d.pop("perturbations")
-            from truth import gmat_backend, satkit_backend
-            lib = satkit_backend if backend == "satkit" else gmat_backend
+            lib = _backend_lib(backend)
             d["truth"] = {"backend": backend, "version": lib.version(), "epoch_utc": epoch,
-                          "forces": forces, "mu_km3_s2": self.mu_km3_s2,
-                          "data_files": satkit_backend.data_files() if backend == "satkit" else
-                          ["gmatpy's DE405, EGM96/JGM3, EOP and leap seconds"], "leader": lp, "follower": fp}
+                          "forces": forces, "mu_km3_s2": self.mu_km3_s2, "data_files": lib.data_files(),
+                          "leader": lp, "follower": fp}
         for k in ("leader_state0_km_kms", "follower_state0_km_kms", "separation_km",
                   "relative_velocity_km_s"):
             d[k] = list(d[k])
@@ -457,6 +453,12 @@ def _analysis_settings(chk, doc):
     return out
 
 
+def _backend_lib(backend):
+    """The truth module of a real-environment backend."""
+    from truth import gmat_backend, satkit_backend
+    return {"satkit": satkit_backend, "gmat": gmat_backend}[backend]
+
+
 def _truth_settings(chk, doc):
     """(backend, epoch_utc, forces, {"leader": props, "follower": props}) of
     [truth], [leader] and [follower], checked; every problem reported."""
@@ -512,6 +514,9 @@ def _truth_settings(chk, doc):
             chk.bad("truth.epoch_utc", f"{epoch!r} is not an ISO 8601 UTC time", 'write e.g. "2026-03-20T00:00:00Z"')
             epoch = None
         else:
+            # One spelling for every equal instant (3.11's fromisoformat also takes
+            # the basic "20260320T000000Z", which the backends' parsers do not).
+            epoch = when.strftime("%Y-%m-%dT%H:%M:%S") + (f".{when.microsecond:06d}" if when.microsecond else "") + "Z"
             if not EPHEMERIS_YEARS[0] <= when.year < EPHEMERIS_YEARS[1]:
                 chk.bad("truth.epoch_utc", f"{epoch} is outside the {backend} ephemeris's span "
                         f"({EPHEMERIS_YEARS[0]}-{EPHEMERIS_YEARS[1]})", "give an epoch within it")
@@ -542,7 +547,7 @@ def _truth_settings(chk, doc):
         forces[k] = v
     if forces["drag"] and epoch is not None and backend == "satkit":  # GMAT's drag uses a constant flux
         first, last = lib.space_weather_span()
-        if not first <= epoch[:10] <= last:
+        if not first <= epoch[:10] <= last:  # epoch is normalised: YYYY-MM-DD first
             chk.bad("truth.drag", f"the epoch {epoch} is outside the space-weather table ({first} to {last}): "
                     "NRLMSISE-00 has no solar flux there", "switch drag off or give an epoch within the table")
     props = {}
@@ -606,12 +611,12 @@ def _doc_settings(chk, doc):
     step = chk.number(run, "sample_step_s", "run", positive=True)
     mu = chk.number(run, "mu_km3_s2", "run", required=False, default=MU_EARTH_km3_s2, positive=True)
     if backend in ("satkit", "gmat"):
-        from truth.satkit_backend import GM_GRAVITY_MODEL_km3_s2  # gmat's fields have the same GM
+        gm = _backend_lib(backend).GM_km3_s2
         if "mu_km3_s2" in run:
             chk.bad("run.mu_km3_s2", f"the {backend} backend uses its gravity model's GM "
-                    f"({GM_GRAVITY_MODEL_km3_s2} km^3/s^2) and takes no other",
+                    f"({gm} km^3/s^2) and takes no other",
                     "remove run.mu_km3_s2 (the model under test uses the same GM)")
-        mu = GM_GRAVITY_MODEL_km3_s2
+        mu = gm
     gate = doc.get("gate", {})
     if "gate" not in doc and analysis is None:
         chk.bad("gate", "missing", "add a [gate] table with max_error_percent")
@@ -708,7 +713,7 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             where = f"orbit[{k}] ({name})"
         chk.unknown(ot, _ORBIT_KEYS, where)
         sma, ecc = _orbit_size(chk, ot, where)
-        ceiling = DRAG_CEILING_KM if backend == "satkit" else 2500.0  # NRLMSISE-00 in satkit; Jacchia-Roberts
+        ceiling = _backend_lib(backend).DRAG_CEILING_KM if backend != "encke" else None
         if forces and dict(forces).get("drag") and sma is not None and ecc is not None \
                 and sma * (1.0 - ecc) - R_EARTH_EQ_km > ceiling:
             chk.bad("truth.drag", f"orbit {ot.get('name')!r} never comes below {ceiling:.0f} km altitude "

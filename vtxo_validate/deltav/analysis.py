@@ -27,6 +27,7 @@ to the orbit plane:
 """
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -168,6 +169,12 @@ def window_dv(t, C, lo, hi):
         w = (x - t[k]) / (t[k + 1] - t[k])
         return C[..., k] * (1.0 - w) + C[..., k + 1] * w
     return at(hi) - at(lo)
+
+
+def sky_grid_size(step_deg):
+    """How many directions :func:`sky_grid` gives, counted without building it
+    (np.arange's length, ceil((stop - start) / step), on both axes)."""
+    return math.ceil((360.0 - 1e-9) / step_deg) * math.ceil((180.0 + 1e-9) / step_deg)
 
 
 def sky_grid(step_deg):

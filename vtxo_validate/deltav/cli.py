@@ -7,15 +7,14 @@ its focal length, window and gains.
 """
 
 import json
-import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from vtxo_validate.deltav import analysis as an
-from vtxo_validate.deltav.args import DEFAULT_FAMILY  # noqa: F401
 from vtxo_validate.errors import InputError
+from vtxo_validate.model.linear import fastest_pd_pole
 from vtxo_validate.store import RunError, atomic_write_text, write_csv
 
 #: Most sky directions ``analyze pointing`` computes: at 5 deg (2,664
@@ -50,8 +49,7 @@ def _setup(args):
         raise RunError(f"{cases[0].source_file}: the analysis needs gains; add [control] kp_s2 and kd_s")
     # The truth flies the loop at steps of at most 2/|fastest pole| over the
     # search range and the windows (at most 2 search_h + the longest window).
-    Z = np.zeros((3, 3))
-    lam = float(np.abs(np.linalg.eigvals(np.block([[Z, np.eye(3)], [-s.kp, -s.kd]]))).max())
+    lam = float(fastest_pd_pole(s.kp, s.kd))
     span_s = (2.0 * s.search_h + max(getattr(args, "windows_h", None) or [s.window_h])) * 3600.0
     steps = span_s * lam / 2.0
     if steps > MAX_TRUTH_STEPS:
@@ -131,8 +129,7 @@ def cmd_pointing(args):
     s = _setup(args)
     if not 0 < args.step_deg <= 90:
         raise RunError(f"--step-deg must be in (0, 90], got {args.step_deg}")
-    # The size of an.sky_grid's grid, counted before it is built.
-    n_dir = math.ceil((360.0 - 1e-9) / args.step_deg) * (math.floor((180.0 + 1e-9) / args.step_deg) + 1)
+    n_dir = an.sky_grid_size(args.step_deg)
     if n_dir > args.max_directions:
         raise InputError(f"--step-deg {args.step_deg:g}: {n_dir:,} sky directions (about "
                          f"{n_dir * 0.8 / 2664:,.0f} s at 0.3 ms each) exceed the limit of {args.max_directions:,}; "

@@ -86,6 +86,15 @@ _GROWTH = 1.1
 _H0_FRACTION = 0.025
 
 
+def fastest_pd_pole(kp, kd):
+    """|fastest pole| (1/s) of the PD loop delta'' = -Kd delta' - Kp delta,
+    the largest |eigenvalue| of [[0, I], [-Kp, -Kd]], for gains (..., 3, 3)."""
+    kp, kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
+    Z = np.zeros(kp.shape)
+    eye = np.broadcast_to(np.eye(3), kp.shape)
+    return np.abs(np.linalg.eigvals(np.block([[Z, eye], [-kp, -kd]]))).max(axis=-1)
+
+
 def gravity_gradient(r, mu):
     """Gamma_GG of eq. 2 for positions r (..., 3); mu broadcasts against r[..., 0]."""
     rn2 = np.sum(r * r, axis=-1)
@@ -184,8 +193,7 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
     if free:
         pre = np.zeros((N, 0))
     else:
-        rate = np.max(np.abs(np.linalg.eigvals(np.block([[np.zeros((N, 3, 3)), np.broadcast_to(
-            np.eye(3), (N, 3, 3))], [-kp, -kd]]))), axis=1)  # fastest PD pole, 1/s
+        rate = fastest_pd_pole(kp, kd)  # 1/s
         h0 = np.minimum(_H0_FRACTION / np.maximum(rate, 1e-300) * n * a / r0, H)  # in E
         K = int(np.ceil(np.log(H / h0.min()) / np.log(_GROWTH))) + 1
         pre = np.minimum(h0[:, None] * _GROWTH ** np.arange(K)[None, :], H)

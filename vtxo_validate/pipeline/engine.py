@@ -7,7 +7,7 @@ length, truth and the linear model integrate the whole batch at once.
 import numpy as np
 
 import truth
-from vtxo_validate.model.linear import propagate_linear
+from vtxo_validate.model.linear import fastest_pd_pole, propagate_linear
 from vtxo_validate.pipeline.comparator import error_curves, passes, summarize, threshold_checks
 
 #: Cases per array program, the one batch size of the harness (campaigns,
@@ -34,15 +34,13 @@ _FREE_STEPS_PER_ORBIT = 400
 
 def work_estimate(case):
     """Estimated truth integrator steps and samples of one case, before it runs."""
-    import numpy as _np
     steps = _FREE_STEPS_PER_ORBIT * case.orbits
     why = f"{case.orbits:g} orbits at about {_FREE_STEPS_PER_ORBIT} steps each"
-    kp = _np.reshape(case.kp_s2, (3, 3))
-    kd = _np.reshape(case.kd_s, (3, 3))
+    kp = np.reshape(case.kp_s2, (3, 3))
+    kd = np.reshape(case.kd_s, (3, 3))
     controlled = bool(kp.any() or kd.any())
     if controlled:
-        Z = _np.zeros((3, 3))
-        lam = float(_np.abs(_np.linalg.eigvals(_np.block([[Z, _np.eye(3)], [-kp, -kd]]))).max())
+        lam = float(fastest_pd_pole(kp, kd))
         if lam > 0:
             capped = case.duration_s * lam / 2.0
             if capped > steps:
