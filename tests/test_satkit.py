@@ -158,7 +158,7 @@ def test_each_force_acts_and_srp_is_differential(tmp_path):
     ('perturbations = ["j2"]', "[leader]\nmass_kg = 12.0\n", "leader: spacecraft properties are used by the satkit"),
     ('epoch_utc = "2026-03-20T00:00:00Z"', "", "truth.epoch_utc: is a setting of the satkit backend"),
     ('backend = "satkit"\nepoch_utc = "2026-03-20T00:00:00Z"', "[control]\nkp_s2 = 1.0\nkd_s = 1.0\n",
-     "control: the satkit backend cannot fly the PD loop"),
+     "control: the satkit backend flies the PD loop in `vtxo-validate analyze environment` only"),
 ])
 def test_bad_truth_keys_exit_2(tmp_path, capsys, truth_table, extra, message):
     text = ENV.format(forces="", orbits=1).replace(

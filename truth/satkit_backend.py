@@ -150,3 +150,90 @@ def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_pro
         out[i, :k, 0:6] = states[0]
         out[i, :k, 6:12] = states[1] - states[0]
     return out[..., 0:6], out[..., 6:12], {}
+
+
+def _settings(sk, f, rel_error, abs_error_m):
+    """satkit's propagator settings for a case's forces (tides and relativity off)."""
+    return sk.propsettings(
+        abs_error=abs_error_m, rel_error=rel_error,
+        gravity_model=getattr(sk.gravmodel, f["gravity_model"].lower()),
+        gravity_degree=int(f["gravity_degree"]), gravity_order=int(f["gravity_order"]),
+        use_sun_gravity=bool(f["sun"]), use_moon_gravity=bool(f["moon"]),
+        use_spaceweather=bool(f["drag"]), tide_model=sk.tidemodel.none,
+        use_relativistic_correction=False)
+
+
+def _satprops(sk, f, props, thrusts=()):
+    """satkit's spacecraft properties; a force off is a zero coefficient
+    (satkit applies drag and SRP whenever the coefficient is nonzero)."""
+    return sk.satproperties(
+        cdaoverm=props["cd"] * props["drag_area_m2"] / props["mass_kg"] if f["drag"] else 0.0,
+        craoverm=props["cr"] * props["srp_area_m2"] / props["mass_kg"] if f["srp"] else 0.0,
+        thrusts=list(thrusts))
+
+
+#: The PD law's sample-and-hold period on satkit, s: 1 Hz, a flight
+#: computer's rate. At the paper's Kp = Kd = I the held loop's poles are
+#: |z| = 0.71 a step (stable; the continuous loop's are 0.61), and the
+#: settled thrust, which cancels the slowly varying differential
+#: acceleration, differs from the continuous loop's by ~1e-5 of itself
+#: (tests/test_satkit_loop.py measures it against the encke truth's
+#: continuous loop).
+CONTROL_STEP_S = 1.0
+
+
+def fly_pd(leader0, epoch_utc, t_start_s, t_end_s, forces, leader_props, follower_props, r_ref_km, kp, kd,
+           control_step_s=CONTROL_STEP_S, rel_error=REL_ERROR, abs_error_m=ABS_ERROR_M):
+    """Close the follower's PD loop on satkit (eq. 4 of the VTXO paper,
+    u = -Kd rho_dot - Kp (rho - R_ref)), every force of the case on both
+    spacecraft.
+
+    The leader flies free from ``leader0`` (km, km/s, GCRF) at ``epoch_utc``
+    (t = 0) to ``t_end_s``. At ``t_start_s`` the follower is put in the
+    nominal formation, rho = R_ref (row of ``r_ref_km`` (M, 3)) with the
+    leader's velocity; from there the law is sampled every arc (the span
+    cut into equal arcs of at most ``control_step_s``) from the two states
+    and held over the arc as a constant GCRF thrust acceleration of the
+    follower, which satkit integrates with the forces (radiation pressure
+    and drag with each craft's own coefficients). ``kp``, ``kd`` (3, 3).
+
+    Returns (t (K + 1,) s, leader (K + 1, 6) and rho (M, K + 1, 6) km, km/s
+    at the arc edges, u (M, K, 3) km/s^2, the thrust held over each arc). The Delta-V of arcs
+    a..b is the exact integral sum(|u|) * arc for held thrust.
+    """
+    sk = _setup()
+    f = forces
+    R = np.atleast_2d(np.asarray(r_ref_km, dtype=float))
+    kp, kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
+    K = max(1, int(np.ceil((t_end_s - t_start_s) / control_step_s - 1e-9)))
+    t = t_start_s + (t_end_s - t_start_s) * np.arange(K + 1) / K
+    ps = _settings(sk, f, rel_error, abs_error_m)
+    t0 = sk.time.from_string(epoch_utc)
+    lp = _satprops(sk, f, leader_props)
+    x = np.asarray(leader0, dtype=float) * 1e3
+    if t_start_s > 0.0:
+        x = np.asarray(sk.propagate(x, t0, duration_secs=float(t_start_s), propsettings=ps, satproperties=lp).state)
+    # Both craft on the same arcs: the leader restarted at every arc edge as
+    # the follower is, so rho is a difference of like solutions. (Sampling a
+    # single leader arc by dense output instead leaves a micrometre jitter
+    # in rho, which the loop's Kp = 1 s^-2 turns into thrust noise: |u| 2 %
+    # high at 1 s arcs.)
+    times = [t0 + sk.duration(seconds=float(v)) for v in t]
+    L = np.empty((K + 1, 6))
+    L[0] = x
+    for k in range(K):
+        L[k + 1] = sk.propagate(L[k], times[k], end=times[k + 1], propsettings=ps, satproperties=lp).state
+    M = len(R)
+    rho = np.empty((M, K + 1, 6))
+    u = np.empty((M, K, 3))
+    for m in range(M):
+        xf = L[0] + np.concatenate([R[m] * 1e3, np.zeros(3)])
+        for k in range(K):
+            d = (xf - L[k]) / 1e3
+            rho[m, k] = d
+            u[m, k] = -(kd @ d[3:] + kp @ (d[:3] - R[m]))
+            arc = sk.thrust.constant(u[m, k] * 1e3, times[k], times[k + 1], frame=sk.frame.GCRF)
+            xf = np.asarray(sk.propagate(xf, times[k], end=times[k + 1], propsettings=ps,
+                                         satproperties=_satprops(sk, f, follower_props, [arc])).state)
+        rho[m, K] = (xf - L[K]) / 1e3
+    return t, L / 1e3, rho, u

@@ -453,6 +453,29 @@ def _analysis_settings(chk, doc):
     return out
 
 
+
+def check_epoch(epoch, backend):
+    """(normalised epoch or None, problem or None, fix) of an ISO 8601 UTC
+    epoch for a real-environment backend: one spelling for every equal
+    instant (3.11's fromisoformat also takes the basic "20260320T000000Z",
+    which the backends' parsers do not), within the backend's ephemeris."""
+    import datetime as dt
+    if not isinstance(epoch, str):
+        return None, f"expected an ISO 8601 UTC string, got {epoch!r}", \
+            'write e.g. epoch_utc = "2026-03-20T00:00:00Z" (quoted)'
+    try:
+        when = dt.datetime.fromisoformat(epoch.replace("Z", "+00:00"))
+        if when.tzinfo is None or when.utcoffset() != dt.timedelta(0):
+            raise ValueError("not UTC")
+    except ValueError:
+        return None, f"{epoch!r} is not an ISO 8601 UTC time", 'write e.g. "2026-03-20T00:00:00Z"'
+    epoch = when.strftime("%Y-%m-%dT%H:%M:%S") + (f".{when.microsecond:06d}" if when.microsecond else "") + "Z"
+    years = _backend_lib(backend).EPHEMERIS_YEARS
+    if not years[0] <= when.year < years[1]:
+        return None, f"{epoch} is outside the {backend} ephemeris's span ({years[0]}-{years[1]})", \
+            "give an epoch within it"
+    return epoch, None, None
+
 def _backend_lib(backend):
     """The truth module of a real-environment backend."""
     from truth import gmat_backend, satkit_backend
@@ -462,7 +485,6 @@ def _backend_lib(backend):
 def _truth_settings(chk, doc):
     """(backend, epoch_utc, forces, {"leader": props, "follower": props}) of
     [truth], [leader] and [follower], checked; every problem reported."""
-    import datetime as dt
     tab = doc.get("truth", {}) if isinstance(doc.get("truth", {}), dict) else {}
     backend = tab.get("backend", "encke")
     if backend not in BACKENDS:
@@ -496,31 +518,14 @@ def _truth_settings(chk, doc):
             return "encke", None, (), {}
         models = {m: lib.MAX_DEGREE for m in lib.GRAVITY_MODELS}
         default_model = "EGM2008"
-    EPHEMERIS_YEARS = lib.EPHEMERIS_YEARS
     epoch = tab.get("epoch_utc")
     if epoch is None:
         chk.bad("truth.epoch_utc", "missing (the satkit backend needs the date: Sun, Moon, Earth rotation)",
                 'add e.g. epoch_utc = "2026-03-20T00:00:00Z"')
-    elif not isinstance(epoch, str):
-        chk.bad("truth.epoch_utc", f"expected an ISO 8601 UTC string, got {epoch!r}",
-                'write e.g. epoch_utc = "2026-03-20T00:00:00Z" (quoted)')
-        epoch = None
     else:
-        try:
-            when = dt.datetime.fromisoformat(epoch.replace("Z", "+00:00"))
-            if when.tzinfo is None or when.utcoffset() != dt.timedelta(0):
-                raise ValueError("not UTC")
-        except ValueError:
-            chk.bad("truth.epoch_utc", f"{epoch!r} is not an ISO 8601 UTC time", 'write e.g. "2026-03-20T00:00:00Z"')
-            epoch = None
-        else:
-            # One spelling for every equal instant (3.11's fromisoformat also takes
-            # the basic "20260320T000000Z", which the backends' parsers do not).
-            epoch = when.strftime("%Y-%m-%dT%H:%M:%S") + (f".{when.microsecond:06d}" if when.microsecond else "") + "Z"
-            if not EPHEMERIS_YEARS[0] <= when.year < EPHEMERIS_YEARS[1]:
-                chk.bad("truth.epoch_utc", f"{epoch} is outside the {backend} ephemeris's span "
-                        f"({EPHEMERIS_YEARS[0]}-{EPHEMERIS_YEARS[1]})", "give an epoch within it")
-                epoch = None
+        epoch, problem, fix = check_epoch(epoch, backend)
+        if problem:
+            chk.bad("truth.epoch_utc", problem, fix)
     model = tab.get("gravity_model", default_model)
     if model not in models:
         near = difflib.get_close_matches(str(model), list(models), n=1)
@@ -626,9 +631,13 @@ def _doc_settings(chk, doc):
     final_thr = chk.number(gate, "final_error_percent", "gate", required=False, positive=True)
     base_tol = chk.number(gate, "baseline_tolerance_percent", "gate", required=False, positive=True)
     at = _gate_at(chk, gate)
-    if backend != "encke" and (any(kp) or any(kd)):
-        chk.bad("control", f"the {backend} backend cannot fly the PD loop (its thrust is fixed arcs or "
-                "impulses, not feedback)", 'remove [control], or use backend = "encke" for a controlled case')
+    if backend == "gmat" and (any(kp) or any(kd)):
+        chk.bad("control", "the gmat backend cannot fly the PD loop (GMAT's thrust is fixed arcs or "
+                "impulses, not feedback)", 'remove [control], or use backend = "satkit" or "encke"')
+    elif backend == "satkit" and (any(kp) or any(kd)) and analysis is None:
+        chk.bad("control", "the satkit backend flies the PD loop in `vtxo-validate analyze environment` only "
+                "(sampled at 1 Hz, two satkit calls a second: a four-orbit controlled run would take minutes)",
+                'add an [analysis] table (an analysis family), or use backend = "encke" for a controlled case')
     if backend != "encke" and perturbations:
         chk.bad("truth.perturbations", f"is the encke backend's J2; the {backend} backend sets its field with "
                 "gravity_model/gravity_degree/gravity_order", "remove perturbations (e.g. gravity_degree = 2)")

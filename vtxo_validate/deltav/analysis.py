@@ -407,3 +407,68 @@ def lifetime(setup, budget_m_s, axis="normal"):
         "hours_with_reconfiguration": budget_mm_s / (keep_mm + rec_mm) * setup.window_h,
         "paper": {"assumed_dv_per_hour_mm_s": 100.0, "hours": budget_mm_s / 100.0},
     }
+
+
+#: Settling time before the window of a closed-loop truth: the loop starts in
+#: the nominal formation and its transient (time constant 2 s at Kp = Kd = I)
+#: has died out, to 1e-26 of itself, long before the window opens.
+SETTLE_S = 120.0
+_POINT_MASS = {"gravity_degree": 0, "gravity_order": 0, "sun": False, "moon": False, "srp": False, "drag": False}
+
+
+def environment_steps(forces):
+    """[(label, forces)]: the point-mass Earth, then each force of ``forces``
+    (a satkit case's) switched on in turn, as the env-gto family does
+    (point mass, + J2, + the full field, + Sun and Moon, + SRP, + drag);
+    a force the family leaves off is skipped."""
+    f = dict(forces)
+    steps = [("point mass", dict(f, **_POINT_MASS))]
+    deg, order = int(f["gravity_degree"]), int(f["gravity_order"])
+    if deg >= 2:
+        steps.append(("+ J2", dict(steps[-1][1], gravity_degree=2, gravity_order=0)))
+    if deg > 2 or order > 0:
+        steps.append((f"{deg}x{order} {f['gravity_model']}", dict(steps[-1][1], gravity_degree=deg,
+                                                                  gravity_order=order)))
+    for key, label in (("sun", "+ Sun"), ("moon", "+ Moon"), ("srp", "+ SRP"), ("drag", "+ drag")):
+        if f[key]:
+            if key == "moon" and f["sun"]:
+                steps[-1] = ("+ Sun and Moon", dict(steps[-1][1], moon=True))
+                continue
+            steps.append((label, dict(steps[-1][1], **{key: True})))
+    return steps
+
+
+def sunlit_fraction(epoch_utc, t_s, states_km):
+    """Mean of satkit's shadow function (1 lit, 0 umbra; Montenbruck and
+    Gill 3.4.2) over the GCRF positions ``states_km`` (T, >= 3) at t_s."""
+    from truth import satkit_backend
+    sk = satkit_backend._setup()
+    t0 = sk.time.from_string(epoch_utc)
+    return float(np.mean([sk.sun.shadowfunc(np.asarray(sk.sun.pos_gcrf(t0 + sk.duration(seconds=float(t)))),
+                                            np.asarray(x[:3]) * 1e3) for t, x in zip(t_s, states_km)]))
+
+
+def environment_window_dv(setup, epoch_utc, forces, leader_props, follower_props, R, lo, hi,
+                          control_step_s=None, settle_s=SETTLE_S):
+    """The PD loop closed on the satkit truth with ``forces``, over [lo, hi]
+    for R_ref rows R (M, 3) km: the leader flies free from the case's state
+    at ``epoch_utc`` (GCRF, t = 0); the follower joins it in the nominal
+    formation settle_s before lo. Returns a dict: dv_km_s (M,) (the held
+    thrust's exact integral over the window), mean_u_km_s2 (M, 3) and the
+    leader's sunlit fraction over the window."""
+    from truth import satkit_backend
+    step = satkit_backend.CONTROL_STEP_S if control_step_s is None else control_step_s
+    k_w = max(1, math.ceil((hi - lo) / step - 1e-9))
+    arc = (hi - lo) / k_w  # equal arcs, lo and hi on their edges
+    start = lo - math.ceil(settle_s / arc - 1e-9) * arc
+    R = np.atleast_2d(R)
+    t, lead, rho, u = satkit_backend.fly_pd(setup.leader0, epoch_utc, start, hi, forces, leader_props,
+                                            follower_props, R, setup.kp, setup.kd, control_step_s=arc)
+    w = np.arange(len(t) - 1) >= len(t) - 1 - k_w  # the window's arcs
+    dts = np.diff(t)
+    dv = np.sum(np.linalg.norm(u[:, w], axis=-1) * dts[w], axis=1)
+    mean_u = np.sum(u[:, w] * dts[w, None], axis=1) / (hi - lo)
+    every = max(1, int(round(60.0 / arc)))  # the shadow sampled each minute
+    lit = sunlit_fraction(epoch_utc, t[-k_w - 1::every], lead[-k_w - 1::every])
+    return {"dv_km_s": dv, "mean_u_km_s2": mean_u, "arc_s": arc, "sunlit_fraction": lit,
+            "t_s": t[-k_w - 1:], "u_km_s2": u[:, w]}

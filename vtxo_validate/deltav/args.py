@@ -5,6 +5,8 @@ import argparse
 import math
 
 DEFAULT_FAMILY = "analysis-gto"
+#: The family of ``analyze environment``: the same orbit on the satkit truth.
+ENV_FAMILY = "analysis-gto-env"
 #: Most values of a --windows-h or --focal-m list.
 MAX_LIST = 1000
 DEFAULT_WINDOWS_H = [0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0]
@@ -15,9 +17,9 @@ def add_parser(sub, parser_class):
     pa = sub.add_parser("analyze", help="formation-keeping Delta-V analyses (paper Figs. 6-11, lifetime)")
     asub = pa.add_subparsers(dest="analysis", required=True, parser_class=parser_class)
 
-    def common(p, focal_list=False):
+    def common(p, focal_list=False, family=DEFAULT_FAMILY):
         p.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
-        p.add_argument("--family", default=DEFAULT_FAMILY, help=f"analysis family (default {DEFAULT_FAMILY})")
+        p.add_argument("--family", default=family, help=f"analysis family (default {family})")
         p.add_argument("--orbit", help="orbit of the family (default: its first)")
         p.add_argument("--out", metavar="DIR", default="results/analysis",
                        help="output directory (default: results/analysis)")
@@ -52,6 +54,13 @@ def add_parser(sub, parser_class):
     p = axis_opt(common(asub.add_parser("lifetime", help="observation hours a Delta-V budget buys")), many=False)
     p.add_argument("--budget-m-s", type=float, default=100.0, metavar="B", help="Delta-V budget, m/s")
     p.add_argument("--window-h", type=float, metavar="H")
+    p = axis_opt(common(asub.add_parser(
+        "environment", help="Delta-V per hour with the PD loop closed on the real-environment truth, each force "
+        "in turn, against no environment"), family=ENV_FAMILY), many=False)
+    p.add_argument("--window-h", type=float, metavar="H")
+    p.add_argument("--epoch", metavar="UTC", help="ISO 8601 UTC epoch of t = 0 (default: the family's epoch_utc)")
+    p.add_argument("--control-step-s", type=float, default=1.0, metavar="S",
+                   help="the PD law's sample-and-hold period on the satkit truth (default 1 s)")
     return pa
 
 

@@ -302,8 +302,97 @@ def cmd_lifetime(args):
     return 0
 
 
+def _env_case(args):
+    """The family's case, which must be a satkit one (the truth that flies the loop)."""
+    from vtxo_validate.cases.registry import load_registry
+    cases = [c for c in load_registry(args.cases, analysis=True) if c.family == args.family]
+    if args.orbit:
+        cases = [c for c in cases if c.orbit == args.orbit]
+    c = cases[0]
+    if c.truth_backend != "satkit":
+        raise InputError(f"{c.source_file}: [truth] backend is {c.truth_backend!r}; `analyze environment` closes the "
+                         'loop on the satkit truth: set [truth] backend = "satkit" with its forces (see '
+                         "cases/analysis-gto-env.toml)")
+    return c
+
+
+def cmd_environment(args):
+    """Delta-V per hour of an apogee window with the PD loop closed on the
+    satkit truth, each force of the family switched on in turn, beside the
+    linear model and the encke truth (no environment)."""
+    import time
+
+    from vtxo_validate.cases.registry import check_epoch
+    s = _setup(args)
+    c = _env_case(args)
+    epoch = c.epoch_utc
+    if args.epoch is not None:
+        epoch, problem, fix = check_epoch(args.epoch, "satkit")
+        if problem:
+            raise InputError(f"--epoch: {problem}; {fix}")
+    if not (np.isfinite(args.control_step_s) and 0.01 <= args.control_step_s <= 2.0 / fastest_pd_pole(s.kp, s.kd)):
+        raise InputError(f"--control-step-s {args.control_step_s:g}: give 0.01 s to "
+                         f"{2.0 / fastest_pd_pole(s.kp, s.kd):.3g} s (2 / the fastest PD pole; longer holds "
+                         "destabilise the loop)")
+    label, ax = an.resolve_axis(s, args.axis or "normal")
+    R = an.r_ref_km(ax, s.focal_m)[None]
+    H = s.window_h * 3600.0
+    ta = s.apogee_time()
+    lo, hi = ta - H / 2, ta + H / 2
+    s.check_window(lo - an.SETTLE_S, hi)
+    arcs = 2 * (H + an.SETTLE_S) / args.control_step_s
+    if arcs > MAX_TRUTH_STEPS / 100:  # each arc is two satkit calls, ~0.3 ms each
+        raise InputError(f"--window-h/--control-step-s: {arcs:.3g} satkit arcs a force step, more than "
+                         f"{MAX_TRUTH_STEPS / 100:.0e}; shorten the window or lengthen the step")
+    forces, lp, fp = dict(c.forces), dict(c.leader_props), dict(c.follower_props)
+    per_h = an.KM_S_TO_MM_S / s.window_h
+    rows = [{"step": "none: linear model", "truth": "linear model (eqs. 1-4, Keplerian leader)",
+             "dv_per_hour_mm_s": float(an.linear_window_dv(s, R, lo, hi)[0] * per_h)},
+            {"step": "none: encke truth", "truth": "encke, point mass, continuous loop",
+             "dv_per_hour_mm_s": float(an.truth_window_dv(s, R, lo, hi)[0] * per_h)}]
+    curves = {}
+    for name, f in an.environment_steps(forces):
+        tic = time.perf_counter()
+        r = an.environment_window_dv(s, epoch, f, lp, fp, R, lo, hi, control_step_s=args.control_step_s)
+        mu = r["mean_u_km_s2"][0] * an.KM_S2_TO_M_S2
+        rows.append({"step": name, "truth": f"satkit, {args.control_step_s:g} s held loop",
+                     "dv_per_hour_mm_s": float(r["dv_km_s"][0] * per_h), "mean_u_x_m_s2": mu[0],
+                     "mean_u_y_m_s2": mu[1], "mean_u_z_m_s2": mu[2], "sunlit_fraction": r["sunlit_fraction"],
+                     "seconds": time.perf_counter() - tic})
+        curves[name] = (r["t_s"], np.linalg.norm(r["u_km_s2"][0], axis=-1) * an.KM_S2_TO_M_S2)
+    ref = rows[0]["dv_per_hour_mm_s"]
+    for row in rows:
+        row["vs_no_environment_percent"] = 100.0 * (row["dv_per_hour_mm_s"] / ref - 1.0)
+    out = Path(args.out)
+    cols = ["step", "truth", "dv_per_hour_mm_s", "vs_no_environment_percent", "mean_u_x_m_s2", "mean_u_y_m_s2",
+            "mean_u_z_m_s2", "sunlit_fraction", "seconds"]
+    write_csv(out / "environment.csv", cols, ({k: r.get(k, "") for k in cols} for r in rows))
+    meta = {"case_id": c.case_id, "source_file": str(c.source_file), "epoch_utc": epoch, "axis": label,
+            "axis_eci": ax.tolist(), "focal_m": s.focal_m, "window_h": s.window_h, "apogee": s.apogee,
+            "window_s": [lo, hi], "control_step_s": args.control_step_s, "kp_s2": s.kp.tolist(),
+            "kd_s": s.kd.tolist(), "forces": forces, "leader": lp, "follower": fp, "rows": rows}
+    atomic_write_text(out / "environment.json", json.dumps(meta, indent=2) + "\n")
+    plt = _plt()
+    fig, axp = plt.subplots(figsize=(9, 4.5))
+    for name, (t, a) in curves.items():
+        axp.plot((t[:-1] - ta) / 3600.0, a * 1e6, lw=1.0, label=name, drawstyle="steps-post")
+    axp.set_xlabel(f"time from apogee {s.apogee} (h)")
+    axp.set_ylabel("|u| (micro m/s^2)")
+    axp.set_title(f"{c.case_id}: PD thrust closed on the satkit truth, {label} axis, focal {s.focal_m:g} m, "
+                  f"epoch {epoch[:10]}", fontsize=9)
+    f = _finish(fig, axp, out / "environment.png", legend=dict(ncol=2))
+    print(f"environment: {s.window_h:g} h window at apogee {s.apogee}, {label} axis, focal {s.focal_m:g} m, "
+          f"epoch {epoch}; Delta-V per hour:")
+    for row in rows:
+        lit = f"   sunlit {row['sunlit_fraction']:.2f}" if "sunlit_fraction" in row else ""
+        print(f"  {row['step']:<22} {row['dv_per_hour_mm_s']:.5f} mm/s/h  {row['vs_no_environment_percent']:+.3f} %"
+              f"{lit}")
+    print(f"environment: wrote {out / 'environment.csv'}, {out / 'environment.json'}, {f}")
+    return 0
+
+
 COMMANDS = {"accel": cmd_accel, "pointing": cmd_pointing, "window": cmd_window, "focal": cmd_focal,
-            "lifetime": cmd_lifetime}
+            "lifetime": cmd_lifetime, "environment": cmd_environment}
 
 
 def run(args):
