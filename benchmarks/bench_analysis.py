@@ -48,7 +48,7 @@ def main():
     ap.add_argument("--naive", type=int, default=1, help="directions timed for the naive baseline")
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
-    s = an.Setup.from_case(load_registry(analysis=True)[0])
+    s = an.Setup.from_case([c for c in load_registry(analysis=True) if c.family == "analysis-gto"][0])
 
     def best(fn):
         return best_of(fn, a.repeat)

@@ -21,7 +21,7 @@ from .conftest import MU, ORBITS, leader_state
 
 @pytest.fixture(scope="module")
 def paper():
-    return an.Setup.from_case(load_registry(analysis=True)[0])
+    return an.Setup.from_case([c for c in load_registry(analysis=True) if c.family == "analysis-gto"][0])
 
 
 def _skewed():

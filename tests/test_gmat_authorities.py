@@ -30,11 +30,14 @@ TOL_RHO_FLOOR_KM = 1e-6
 TOL_LEADER_KM = 5e-3
 #: Drag: satkit's NRLMSISE-00 with the March 2026 space weather against
 #: GMAT's Jacchia-Roberts at a constant F10.7 of 150 and Kp 3 (the density
-#: models and their inputs differ by tens of percent at perigee). Measured:
-#: the GTO leaders part by 4.6 km and rho by 95 m over four orbits, the LEO
-#: ones by 2.5 km and 11 m over eight. Bounded at twice that, and required
-#: to be far above the no-drag agreement, so that it is the drag.
-DRAG_BOUNDS_M = {"gto-8x8-sun-moon-srp-drag": 200.0, "leo-8x8-drag": 25.0}
+#: models and their inputs differ by tens of percent at perigee). The lens
+#: craft's Cd A / m is 0.70 of the detector craft's, so drag is differential:
+#: over four GTO orbits it moves rho by 1.45 km on satkit and 2.68 km on GMAT
+#: (GMAT's perigee density about 1.85 times satkit's), and the two rho part
+#: by 1.37 km; over eight LEO orbits by 0.95 and 1.70 km, parting by 0.76 km
+#: (tools: the no-drag replay beside each). Bounded at 1.5 times that, and
+#: required to be far above the no-drag agreement, so that it is the drag.
+DRAG_BOUNDS_M = {"gto-8x8-sun-moon-srp-drag": 2050.0, "leo-8x8-drag": 1150.0}
 
 
 def _replay(doc):

@@ -117,7 +117,7 @@ def test_differential_radiation_pressure_reaches_the_thrust(tmp_path):
     """At the June solstice the apogee is sunlit. Switching SRP on changes the
     window's mean thrust by the differential pressure the loop must cancel:
     u = -(a_F - a_L) = (c_F - c_L) P (AU/d)^2 s_hat, c = Cr A / m and s_hat
-    the unit vector to the Sun. The lens craft (Cr 1.5, 0.1 m^2, 12 kg) and
+    the unit vector to the Sun. The lens craft (Cr 1.5, SRP 0.1 m^2, 12 kg) and
     the detector craft (Cr 1.3, 1.5 m^2, 180 kg) differ by 1.67e-3 m^2/kg:
     7.4e-9 m/s^2. Measured: 2.1e-4 of it. Tolerance 0.5 %: SRP also moves
     the leader's orbit, which shifts the gravity gradient by up to ~1e-11

@@ -28,8 +28,9 @@ GM_km3_s2 = 398600.4415
 ACCURACY = 1e-12
 SAMPLE_STEP_S = 300.0
 
-#: The VTXO pair: a 12 kg 6U lens craft and a 180 kg ESPA-class detector craft.
-LEADER = {"mass_kg": 12.0, "drag_area_m2": 0.1, "srp_area_m2": 0.1, "cd": 2.2, "cr": 1.5}
+#: The VTXO pair (the registry's defaults): a 12 kg 6U lens craft and a 180 kg
+#: ESPA-class detector craft, with different Cd A / m and Cr A / m.
+LEADER = {"mass_kg": 12.0, "drag_area_m2": 0.07, "srp_area_m2": 0.1, "cd": 2.2, "cr": 1.5}
 FOLLOWER = {"mass_kg": 180.0, "drag_area_m2": 1.5, "srp_area_m2": 1.5, "cd": 2.2, "cr": 1.3}
 
 ORBITS = {  # perigee radius km, apogee radius km, inc, raan, aop, ta (deg)

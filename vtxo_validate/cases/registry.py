@@ -38,14 +38,19 @@ PERTURBATIONS = ("j2",)
 #: Truth backends: our Encke propagator, the real environment on satkit, and
 #: GMAT itself (gmatpy, in process or through VTXO_GMAT_PYTHON).
 BACKENDS = ("encke", "satkit", "gmat")
-#: The VTXO pair's defaults for the satkit backend. LeaderSat: the lens craft,
-#: a 6U CubeSat at the CubeSat Design Specification's 6U mass limit (12 kg),
-#: 0.1 m^2 face (a 6U's largest, 0.1 x 0.36 m, rounded) for both SRP and drag.
-#: FollowerSat: the ESPA-class detector craft (the VTXO SmallSat study, Krizmanic
-#: et al., SPIE 11444, 2020), at the ESPA port's 180 kg, 1.5 m^2. Cr 1.5 / 1.3 and
-#: Cd 2.2, the usual cannonball values; state your own in [leader]/[follower].
+#: The VTXO pair's defaults for the real-environment backends. LeaderSat: the
+#: lens craft, a 6U CubeSat at the CubeSat Design Specification's 6U mass
+#: limit (12 kg); SRP area 0.1 m^2, its largest face (0.226 x 0.366 m) with
+#: margin for the lens; drag area 0.07 m^2, the mean projected area of the
+#: 0.1 x 0.226 x 0.366 m box (a quarter of its surface, Cauchy's formula), as
+#: it turns with the pointing. FollowerSat: the ESPA-class detector craft (the
+#: VTXO SmallSat study, Krizmanic et al., SPIE 11444, 2020), at the ESPA
+#: port's 180 kg, 1.5 m^2. Cr 1.5 / 1.3 and Cd 2.2, the usual cannonball
+#: values. The ballistic coefficients Cd A / m differ (0.0128 against 0.0183
+#: m^2/kg), as do Cr A / m (0.0125 against 0.0108): drag and SRP are
+#: differential. State your own in [leader]/[follower].
 SPACECRAFT_DEFAULTS = {
-    "leader": {"mass_kg": 12.0, "srp_area_m2": 0.1, "cr": 1.5, "drag_area_m2": 0.1, "cd": 2.2},
+    "leader": {"mass_kg": 12.0, "srp_area_m2": 0.1, "cr": 1.5, "drag_area_m2": 0.07, "cd": 2.2},
     "follower": {"mass_kg": 180.0, "srp_area_m2": 1.5, "cr": 1.3, "drag_area_m2": 1.5, "cd": 2.2},
 }
 #: [analysis] defaults: the paper's 1 km focal length, a 1 h window at the
