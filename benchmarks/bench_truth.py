@@ -22,9 +22,9 @@ import vtxo_validate as vv
 from truth import gmat_backend, satkit_backend
 
 #: GMAT's time per pair when it cannot run here: gmatpy 0.2.1 through
-#: VTXO_GMAT_PYTHON on these 2-CPU machines, 8 such pairs in one call,
-#: start-up included (measured 2026-12-13 with this script).
-RECORDED_GMAT_S_PER_PAIR = 0.85
+#: VTXO_GMAT_PYTHON on these 2-CPU machines, 8 such pairs in one call, its
+#: propagations alone (start-up excluded; measured 2026-12-13 with this script).
+RECORDED_GMAT_S_PER_PAIR = 0.72
 
 
 def cases(n):
@@ -42,11 +42,10 @@ def cases(n):
 
 
 def args_of(cs):
-    from vtxo_validate.pipeline.engine import padded_grids
+    from vtxo_validate.pipeline.engine import environment_args, padded_grids
     t, n = padded_grids(cs)
     return (np.array([c.leader_state0_km_kms for c in cs]), np.array([c.follower_state0_km_kms for c in cs]), t, n,
-            [c.epoch_utc for c in cs], [dict(c.forces) for c in cs], [dict(c.leader_props) for c in cs],
-            [dict(c.follower_props) for c in cs])
+            *environment_args(cs))
 
 
 def main():
@@ -57,21 +56,35 @@ def main():
     cs = cases(a.n)
     args = args_of(cs)
     satkit_backend.propagate(*[x[:1] if hasattr(x, "__len__") else x for x in args])  # warm-up: data files
+    cpus = satkit_backend.usable_cpus()
     (_, rho_s, _), t_s = best_of(lambda: satkit_backend.propagate(*args), a.repeat)
+    (_, rho_1, _), t_1 = best_of(lambda: satkit_backend.propagate(*args, threads=1), a.repeat)
+    assert np.array_equal(rho_s, rho_1, equal_nan=True)
+    (_, rho_f, _), _ = best_of(lambda: satkit_backend.propagate(*args, rel_error=satkit_backend.REL_ERROR / 3), 1)
+    floor = np.nanmax(np.linalg.norm(rho_s[..., :3] - rho_f[..., :3], axis=-1)) * 1e6
     _, t_e = best_of(lambda: truth.propagate(args[0], args[1], args[2], cs[0].mu_km3_s2, n_eval=args[3]), a.repeat)
     ok, how = gmat_backend.available()
-    print(f"{a.n} four-orbit GTO pairs, 8x8 + Sun + Moon + SRP + drag, VTXO pair, 60 s samples")
-    print(f"  satkit truth:             {t_s / a.n:8.3f} s per pair")
-    print(f"  encke truth, point mass:  {t_e / a.n:8.4f} s per pair (scale)")
+    print(f"{a.n} four-orbit GTO pairs, 8x8 + Sun + Moon + SRP + drag, VTXO pair, 60 s samples; {cpus} CPUs")
+    print(f"  satkit truth, {cpus} threads:   {t_s / a.n:8.4f} s per pair (wall)")
+    print(f"  satkit truth, 1 thread:    {t_1 / a.n:8.4f} s per pair (bit-identical)")
+    print(f"  satkit rho floor: {floor:.2f} mm (moved by tightening the tolerance threefold)")
+    print(f"  encke truth, point mass:   {t_e / a.n:8.4f} s per pair (scale)")
+
+    def verdict(r):
+        return f"{r:5.1f}x ({'MET' if r >= 20 else 'NOT MET'}: target >= 20x)"
     if ok:
-        (_, rho_g, _), t_g = best_of(lambda: gmat_backend.propagate(*args), a.repeat)
+        (_, rho_g, st), t_g = best_of(lambda: gmat_backend.propagate(*args), a.repeat)
+        g = st["compute_s"] / a.n  # GMAT's propagations alone, as the satkit figures are after warm-up
         d = np.nanmax(np.linalg.norm(rho_s[..., :3] - rho_g[..., :3], axis=-1))
-        print(f"  GMAT ({how}): {t_g / a.n:8.3f} s per pair; satkit is {t_g / t_s:5.1f}x faster "
-              f"(target >= 20x: {'MET' if t_g / t_s >= 20 else 'NOT MET'}); rho differs by {d * 1e3:.1f} m "
-              "(the two atmospheres)")
+        print(f"  GMAT ({how}):")
+        print(f"    propagation alone:       {g:8.4f} s per pair; satkit is {verdict(g / (t_s / a.n))} wall, "
+              f"{g / (t_1 / a.n):4.1f}x on one thread")
+        print(f"    with its start-up:       {t_g / a.n:8.4f} s per pair; satkit is {verdict(t_g / t_s)} wall")
+        print(f"    rho differs by {d * 1e3:.0f} m (the two atmospheres)")
     else:
-        print(f"  GMAT not available ({how[:60]}...); recorded {RECORDED_GMAT_S_PER_PAIR} s per pair: "
-              f"satkit is {RECORDED_GMAT_S_PER_PAIR / (t_s / a.n):5.1f}x faster (target >= 20x)")
+        g = RECORDED_GMAT_S_PER_PAIR
+        print(f"  GMAT not available ({how[:60]}...); recorded {g} s per pair, propagation alone: "
+              f"satkit is {verdict(g / (t_s / a.n))} wall, {g / (t_1 / a.n):4.1f}x on one thread")
 
 
 if __name__ == "__main__":

@@ -201,3 +201,16 @@ def test_satkit_cases_are_bit_identical_across_executors(tmp_path):
     assert (tmp_path / "one" / "summary.csv").read_bytes() == (tmp_path / "two" / "summary.csv").read_bytes()
     for i in one.case_ids:
         assert one.timeseries(i).equals(two.timeseries(i))
+
+
+def test_threads_change_no_bit(tmp_path):
+    """The spacecraft propagate side by side in threads (satkit releases the
+    GIL); each propagation is its own, so the bytes equal one thread's."""
+    (c,) = _cases(tmp_path, "gravity_degree = 4\nsun = true\nmoon = true\nsrp = true\ndrag = true", orbits=1)
+    from vtxo_validate.pipeline.engine import environment_args, padded_grids
+    t, n = padded_grids([c, c])
+    args = (np.array([c.leader_state0_km_kms] * 2), np.array([c.follower_state0_km_kms] * 2), t, n,
+            *environment_args([c, c]))
+    one = satkit_backend.propagate(*args, threads=1)
+    four = satkit_backend.propagate(*args, threads=4)
+    assert np.array_equal(one[0], four[0], equal_nan=True) and np.array_equal(one[1], four[1], equal_nan=True)

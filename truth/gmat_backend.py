@@ -30,10 +30,11 @@ ENV = "VTXO_GMAT_PYTHON"
 #: The driver: run by the interpreter with gmatpy, one JSON request of many
 #: cases on stdin, one JSON answer on stdout. Shared with the in-process path.
 DRIVER = r'''
-import json, sys
+import json, sys, time
 import gmatpy
 
 def run(req):
+    tic = time.perf_counter()
     out = []
     for c in req["cases"]:
         f = c["forces"]
@@ -46,7 +47,7 @@ def run(req):
         res = gmatpy.propagate_many({"leader": c["leader0"], "follower": c["follower0"]}, c["epoch_utc"], c["t_s"],
                                     forces=forces, spacecraft=craft, accuracy=req["accuracy"])
         out.append({k: [list(s.state) for s in res[k]] for k in ("leader", "follower")})
-    return {"gmatpy": gmatpy.__version__, "cases": out}
+    return {"gmatpy": gmatpy.__version__, "cases": out, "compute_s": time.perf_counter() - tic}
 
 if __name__ == "__main__":
     json.dump(run(json.load(sys.stdin)), sys.stdout)
@@ -129,4 +130,5 @@ def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_pro
         L, F = np.array(c["leader"]), np.array(c["follower"])
         out[i, :k, 0:6] = L
         out[i, :k, 6:12] = F - L
-    return out[..., 0:6], out[..., 6:12], {"gmatpy": ans["gmatpy"]}
+    # compute_s: GMAT's own time for the propagations, its start-up excluded.
+    return out[..., 0:6], out[..., 6:12], {"gmatpy": ans["gmatpy"], "compute_s": ans["compute_s"]}

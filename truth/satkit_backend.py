@@ -48,7 +48,20 @@ DRAG_CEILING_KM = 1000.0
 #: The harness's name for GM_GRAVITY_MODEL_km3_s2, as every backend module has it.
 GM_km3_s2 = GM_GRAVITY_MODEL_km3_s2
 
+#: Threads :func:`propagate` uses when not told (None: the usable CPUs). A
+#: campaign's pool workers set it to 1, so that workers x threads fit the CPUs.
+THREADS = None
+
 _READY = False
+
+
+def usable_cpus():
+    """CPUs this process may run on."""
+    import os
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
 
 
 def available():
@@ -106,7 +119,7 @@ def data_files():
 
 
 def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_props, follower_props,
-              rel_error=REL_ERROR, abs_error_m=ABS_ERROR_M, gauss_jackson_step_s=None):
+              rel_error=REL_ERROR, abs_error_m=ABS_ERROR_M, gauss_jackson_step_s=None, threads=None):
     """Propagate each pair on satkit. Arrays as :func:`truth.propagate.propagate`
     (km, km/s, (N, 6), (N, T) grids, (N,) sample counts); per case: an epoch
     (ISO 8601 UTC), ``forces`` (dict: gravity_model, gravity_degree,
@@ -115,47 +128,52 @@ def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_pro
     ``abs_error_m`` set the integrator (the tests tighten them to show the
     floor); ``gauss_jackson_step_s`` switches to satkit's fixed-step
     Gauss-Jackson 8 at that step, the same steps for both craft (the tests'
-    second opinion). Returns (leader (N, T, 6), rho (N, T, 6), stats) with NaN past
-    each case's samples."""
+    second opinion). Each spacecraft of each case is one satkit propagation;
+    they run in ``threads`` threads (default :data:`THREADS`, else the usable
+    CPUs), the results bit-identical to one thread. Returns (leader (N, T, 6),
+    rho (N, T, 6), stats) with NaN past each case's samples."""
     sk = _setup()
     leader0 = np.atleast_2d(np.asarray(leader0, dtype=float))
     follower0 = np.atleast_2d(np.asarray(follower0, dtype=float))
     t_eval = np.atleast_2d(np.asarray(t_eval, dtype=float))
     N, T = t_eval.shape
     out = np.full((N, T, 12), np.nan)
-    for i in range(N):
+    fixed = {} if gauss_jackson_step_s is None else {
+        "integrator": sk.integrator.gauss_jackson8, "gj_step_seconds": float(gauss_jackson_step_s)}
+
+    def one(job):
+        """One spacecraft of one case: satkit releases the GIL while it
+        integrates, so the jobs run side by side in threads."""
+        i, craft = job
         f = forces[i]
-        fixed = {} if gauss_jackson_step_s is None else {
-            "integrator": sk.integrator.gauss_jackson8, "gj_step_seconds": float(gauss_jackson_step_s)}
-        ps = sk.propsettings(
-            **fixed, abs_error=abs_error_m, rel_error=rel_error,
-            gravity_model=getattr(sk.gravmodel, f["gravity_model"].lower()),
-            gravity_degree=int(f["gravity_degree"]), gravity_order=int(f["gravity_order"]),
-            use_sun_gravity=bool(f["sun"]), use_moon_gravity=bool(f["moon"]),
-            use_spaceweather=bool(f["drag"]), tide_model=sk.tidemodel.none,
-            use_relativistic_correction=False)
+        ps = _settings(sk, f, rel_error, abs_error_m, **fixed)
         t0 = sk.time.from_string(epochs_utc[i])
         k = int(n_eval[i])
-        times = [t0 + sk.duration(seconds=float(x)) for x in t_eval[i, :k]]
-        states = []
-        for s0, props in ((leader0[i], leader_props[i]), (follower0[i], follower_props[i])):
-            # satkit applies drag and SRP whenever the coefficient is nonzero,
-            # whatever else is set: a force off is a zero coefficient.
-            sp = sk.satproperties(
-                cdaoverm=props["cd"] * props["drag_area_m2"] / props["mass_kg"] if f["drag"] else 0.0,
-                craoverm=props["cr"] * props["srp_area_m2"] / props["mass_kg"] if f["srp"] else 0.0)
-            r = sk.propagate(np.asarray(s0) * 1e3, t0, duration_secs=float(t_eval[i, k - 1]), propsettings=ps,
-                             satproperties=sp)
-            states.append(np.asarray(r.interp(times)) / 1e3)
-        out[i, :k, 0:6] = states[0]
-        out[i, :k, 6:12] = states[1] - states[0]
+        s0, props = (leader0[i], leader_props[i]) if craft == 0 else (follower0[i], follower_props[i])
+        r = sk.propagate(np.asarray(s0) * 1e3, t0, duration_secs=float(t_eval[i, k - 1]), propsettings=ps,
+                         satproperties=_satprops(sk, f, props))
+        return np.asarray(r.interp([t0 + sk.duration(seconds=float(x)) for x in t_eval[i, :k]])) / 1e3
+
+    jobs = [(i, craft) for i in range(N) for craft in (0, 1)]
+    n_threads = min(len(jobs), threads or THREADS or usable_cpus())
+    if n_threads > 1:
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(n_threads) as ex:
+            states = list(ex.map(one, jobs))
+    else:
+        states = [one(j) for j in jobs]
+    for i in range(N):
+        k = int(n_eval[i])
+        lead, foll = states[2 * i], states[2 * i + 1]
+        out[i, :k, 0:6] = lead
+        out[i, :k, 6:12] = foll - lead
     return out[..., 0:6], out[..., 6:12], {}
 
 
-def _settings(sk, f, rel_error, abs_error_m):
+def _settings(sk, f, rel_error, abs_error_m, **extra):
     """satkit's propagator settings for a case's forces (tides and relativity off)."""
     return sk.propsettings(
-        abs_error=abs_error_m, rel_error=rel_error,
+        **extra, abs_error=abs_error_m, rel_error=rel_error,
         gravity_model=getattr(sk.gravmodel, f["gravity_model"].lower()),
         gravity_degree=int(f["gravity_degree"]), gravity_order=int(f["gravity_order"]),
         use_sun_gravity=bool(f["sun"]), use_moon_gravity=bool(f["moon"]),

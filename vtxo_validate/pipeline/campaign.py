@@ -258,6 +258,15 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
             "parts": [_part_path(out, i, k).name for i, k in enumerate(keys)], "first_rows": rows}
 
 
+def _init_worker(parent_pid):
+    """Pool-worker initializer: die with the parent, and one truth thread per
+    worker (the satkit truth otherwise runs a thread per CPU, and the workers
+    already fill the CPUs)."""
+    _die_with_parent(parent_pid)
+    from truth import satkit_backend
+    satkit_backend.THREADS = 1
+
+
 def _die_with_parent(parent_pid):
     """Pool-worker initializer: end this worker when the campaign's process
     ends, however it ends (SIGKILL included), so no worker outlives it holding
@@ -317,7 +326,7 @@ def make_executor(jobs, scheduler=None, n_batches=None):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
     ex = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_die_with_parent, initargs=(os.getpid(),))
+                             initializer=_init_worker, initargs=(os.getpid(),))
 
     def close():
         ex.shutdown(wait=not getattr(ex, "_killed", False), cancel_futures=True)

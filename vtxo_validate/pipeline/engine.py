@@ -16,6 +16,14 @@ from vtxo_validate.pipeline.comparator import error_curves, passes, summarize, t
 BATCH_SIZE = 100
 
 
+def environment_args(cases):
+    """The per-case arguments of a real-environment backend's ``propagate``
+    after the states and grids: epochs, forces and the two spacecraft's
+    properties, as lists of one entry per case."""
+    return ([c.epoch_utc for c in cases], [dict(c.forces) for c in cases], [dict(c.leader_props) for c in cases],
+            [dict(c.follower_props) for c in cases])
+
+
 def padded_grids(cases):
     """The cases' time grids as one (N, T) array, each padded with its last
     instant, and the number of real samples of each."""
@@ -89,9 +97,7 @@ def run_batch(cases):
         if backend in ("satkit", "gmat"):  # the real environment, case by case (its own epoch and forces)
             from truth import gmat_backend, satkit_backend
             lib = satkit_backend if backend == "satkit" else gmat_backend
-            lt, rt, _ = lib.propagate(
-                leader0, follower0, t, n, [c.epoch_utc for c in sub], [dict(c.forces) for c in sub],
-                [dict(c.leader_props) for c in sub], [dict(c.follower_props) for c in sub])
+            lt, rt, _ = lib.propagate(leader0, follower0, t, n, *environment_args(sub))
         else:
             lt, rt, _ = truth.propagate(leader0, follower0, t, mu, n_eval=n,
                                         control=(kp, kd, sep0) if controlled else None,
