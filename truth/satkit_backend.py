@@ -38,7 +38,7 @@ GM_GRAVITY_MODEL_km3_s2 = 398600.4415
 #: left rho 0.17 m off over four orbits with every force on. At 1e-15 rho
 #: moves by 0.19 mm when the tolerance is tightened threefold and agrees with
 #: satkit's fixed-step Gauss-Jackson 8 at 1.25 s to 4 mm (tests/test_satkit.py),
-#: at twice the cost (0.09 s a four-orbit pair).
+#: at twice the cost (0.12 s a four-orbit GTO pair on one thread).
 REL_ERROR = 1e-15
 ABS_ERROR_M = 1e-11
 #: DE440's span, the ephemeris file shipped (linux_p1550p2650.440).
