@@ -1,0 +1,98 @@
+"""Models under test: a registry of relative-motion models, the paper's and
+the literature's, and the user's own.
+
+A model is an object with a ``name``, a one-line ``description``, its
+``source``, and ``propagate(batch, **options)`` returning rho(t) (N, T, 3) km
+for a :class:`ModelBatch` (NaN past each case's samples). Optional
+attributes: ``options`` (a dict of option names and defaults, checked
+before a run), ``supports_control`` (False: a case with gains is refused)
+and ``needs_leader_truth`` (True: the batch carries the truth's own leader
+ephemeris).
+
+Built-ins are listed in :data:`BUILTINS`. Other models are found by name
+under the entry-point group ``vtxo_validate.models`` (an installed package
+declares ``[project.entry-points."vtxo_validate.models"] name =
+"module:attribute"``) or given directly as ``"module:attribute"``; the
+attribute is a model object, or a class that builds one with no arguments.
+"""
+
+import importlib
+import importlib.metadata
+
+from vtxo_validate.errors import InputError
+from vtxo_validate.models.batch import ModelBatch
+
+__all__ = ["BUILTINS", "DEFAULT", "ENTRY_POINT_GROUP", "ModelBatch", "available", "get", "check_options"]
+
+ENTRY_POINT_GROUP = "vtxo_validate.models"
+#: The paper's model, the default of every case.
+DEFAULT = "calhoun-shah"
+#: name: "module:attribute" of each built-in model.
+BUILTINS = {
+    "calhoun-shah": "vtxo_validate.models.calhoun_shah:CalhounShah",
+    "calhoun-shah-ode45": "vtxo_validate.models.ode45:CalhounShahOde45",
+    "hcw": "vtxo_validate.models.hcw:HCW",
+    "yamanaka-ankersen": "vtxo_validate.models.yamanaka_ankersen:YamanakaAnkersen",
+}
+_CACHE = {}
+
+
+def _entry_points():
+    try:
+        eps = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
+    except TypeError:  # Python < 3.10 has no group selection
+        eps = importlib.metadata.entry_points().get(ENTRY_POINT_GROUP, [])
+    return {ep.name: ep.value for ep in eps}
+
+
+def available():
+    """{name: "module:attribute"} of every model this installation can find:
+    the built-ins, then installed entry points (which cannot shadow them)."""
+    return {**_entry_points(), **BUILTINS}
+
+
+def _load(spec, name):
+    mod_name, _, attr = spec.partition(":")
+    try:
+        obj = importlib.import_module(mod_name)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as exc:
+        raise InputError(f"model {name!r}: cannot load {spec!r} ({exc}); install the package that provides it "
+                         "or give an importable module:attribute") from None
+    model = obj() if isinstance(obj, type) else obj
+    for attr_name in ("name", "propagate"):
+        if not hasattr(model, attr_name):
+            raise InputError(f"model {name!r} ({spec}): has no {attr_name!r}; a model needs a name and "
+                             "propagate(batch, **options)")
+    return model
+
+
+def get(name):
+    """The model called ``name`` (a registered name or "module:attribute")."""
+    if name in _CACHE:
+        return _CACHE[name]
+    known = available()
+    if name in known:
+        model = _load(known[name], name)
+    elif ":" in name:
+        model = _load(name, name)
+    else:
+        import difflib
+        near = difflib.get_close_matches(name, list(known), n=1)
+        raise InputError(f"unknown model {name!r}; known: {', '.join(sorted(known))}"
+                         + (f" (did you mean {near[0]!r}?)" if near else "")
+                         + ", or give module:attribute")
+    _CACHE[name] = model
+    return model
+
+
+def check_options(model, options):
+    """The model's options with its defaults filled in; an unknown option is
+    an InputError naming it and the known ones."""
+    known = dict(getattr(model, "options", {}) or {})
+    bad = sorted(set(options) - set(known))
+    if bad:
+        raise InputError(f"model {model.name!r}: unknown option(s) {', '.join(bad)}; "
+                         f"it takes {', '.join(sorted(known)) or 'none'}")
+    return {**known, **options}

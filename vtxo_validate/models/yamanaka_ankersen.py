@@ -1,0 +1,110 @@
+"""``yamanaka-ankersen``: the elliptic-orbit state transition matrix of
+Yamanaka and Ankersen (J. Guidance, Control, and Dynamics 25(1), 2002) in
+the leader's LVLH frame.
+
+YA's frame: x along-track, y against the orbit normal, z towards the Earth.
+With rho = 1 + e cos(theta), k^2 = sqrt(mu / p^3) (theta_dot = k^2 rho^2)
+and the Tschauner-Hempel transformation x~ = rho x, x~' = -e sin(theta) x +
+x_dot / (k^2 rho) (' is d/dtheta), the linearized relative motion about a
+Keplerian leader is
+
+    x~'' = 2 z~',   z~'' = 3 z~ / rho - 2 x~',   y~'' = -y~.
+
+The in-plane fundamental solutions (YA eq. 8, with J = k^2 (t - t0)) are
+the columns of
+
+    [1, -c (1 + 1/rho),  s (1 + 1/rho),  3 rho^2 J         ]   x~
+    [0,  s,              c,              2 - 3 e s J       ]   z~
+    [0,  2 s,            2 c - e,        3 (1 - 2 e s J)   ]   x~'
+    [0,  s',             c',             -3 e (s' J + s/rho^2)] z~'
+
+with s = rho sin(theta), c = rho cos(theta), s' = cos(theta) + e cos(2
+theta), c' = -(sin(theta) + e sin(2 theta)); the out-of-plane motion is a
+rotation in theta. The constants are solved from the matrix at theta0 (a
+4 x 4 solve per case, in place of YA's printed pseudo-inverse). The same
+first-order theory as the paper's eqs. 1-4 in another frame and another
+independent variable, so the two agree to round-off: the test of either.
+"""
+
+import numpy as np
+
+from vtxo_validate.models._frames import from_frame, hill_axes, leader_states, to_frame
+
+
+def ya_axes(state):
+    """YA's LVLH rows (x along-track, y = -normal, z = -radial) and omega."""
+    C, w = hill_axes(state)
+    return np.stack([C[..., 1, :], -C[..., 2, :], -C[..., 0, :]], axis=-2), w
+
+
+def orbit_constants(state0, mu):
+    """(e, p, k2, eccentricity direction) of the leader, for (N, 6) states."""
+    r, v = state0[:, :3], state0[:, 3:]
+    rn = np.linalg.norm(r, axis=1)
+    h = np.cross(r, v)
+    hn2 = np.sum(h * h, axis=1)
+    evec = ((np.sum(v * v, axis=1) - mu / rn)[:, None] * r - np.sum(r * v, axis=1)[:, None] * v) / mu[:, None]
+    e = np.linalg.norm(evec, axis=1)
+    p = hn2 / mu
+    # A circular orbit has no apse: measure the anomaly from the initial radius.
+    ref = np.where((e > 1e-12)[:, None], evec / np.where(e > 1e-12, e, 1.0)[:, None], r / rn[:, None])
+    return e, p, np.sqrt(mu / p ** 3), ref, h / np.sqrt(hn2)[:, None]
+
+
+def true_anomaly(state, ref, hhat):
+    """Angle from ``ref`` (N, 3) to the positions of state (N, ..., 6) about hhat."""
+    r = state[..., :3]
+    extra = (slice(None),) + (None,) * (r.ndim - 2)
+    cos = np.sum(r * ref[extra], axis=-1)
+    sin = np.sum(r * np.cross(hhat, ref)[extra], axis=-1)
+    return np.arctan2(sin, cos)
+
+
+def in_plane_matrix(e, th, J):
+    """The 4 x 4 fundamental matrix (..., 4, 4) at anomaly th and J."""
+    rho = 1.0 + e * np.cos(th)
+    s, c = rho * np.sin(th), rho * np.cos(th)
+    sp = np.cos(th) + e * np.cos(2.0 * th)
+    cp = -(np.sin(th) + e * np.sin(2.0 * th))
+    one, zero = np.ones_like(th), np.zeros_like(th)
+    rows = [
+        [one, -c * (1.0 + 1.0 / rho), s * (1.0 + 1.0 / rho), 3.0 * rho ** 2 * J],
+        [zero, s, c, 2.0 - 3.0 * e * s * J],
+        [zero, 2.0 * s, 2.0 * c - e, 3.0 * (1.0 - 2.0 * e * s * J)],
+        [zero, sp, cp, -3.0 * e * (sp * J + s / rho ** 2)],
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+class YamanakaAnkersen:
+    name = "yamanaka-ankersen"
+    description = "Yamanaka-Ankersen elliptic state transition matrix in the leader's LVLH frame"
+    source = "Yamanaka and Ankersen, JGCD 25(1), 2002"
+    supports_control = False
+    options = {}
+
+    def propagate(self, batch):
+        N = len(batch)
+        L = leader_states(batch)
+        e, p, k2, ref, hhat = orbit_constants(batch.leader0, batch.mu)
+        th0 = true_anomaly(batch.leader0[:, None, :], ref, hhat)[:, 0]
+        th = true_anomaly(L, ref, hhat)
+        # Unwrap the anomaly along the grid (it only increases).
+        dth = np.diff(np.concatenate([th0[:, None], th], axis=1), axis=1)
+        th = th0[:, None] + np.cumsum(np.mod(dth, 2.0 * np.pi), axis=1)
+        th = np.where(np.isfinite(batch.t), th, np.nan)
+        C0, w0 = ya_axes(batch.leader0)
+        x0, v0 = to_frame(C0, w0, batch.sep0, batch.relv0)
+        rho0 = 1.0 + e * np.cos(th0)
+        tilde = rho0[:, None] * x0                                               # x~, y~, z~
+        tilde_p = -e[:, None] * np.sin(th0)[:, None] * x0 + v0 / (k2 * rho0)[:, None]  # their theta-derivatives
+        state0 = np.stack([tilde[:, 0], tilde[:, 2], tilde_p[:, 0], tilde_p[:, 2]], axis=1)
+        K = np.linalg.solve(in_plane_matrix(e, th0, np.zeros(N)), state0[..., None])[..., 0]
+        J = k2[:, None] * batch.t
+        X = np.einsum("ntij,nj->nti", in_plane_matrix(e[:, None], th, J), K)
+        d = th - th0[:, None]
+        y = tilde[:, 1, None] * np.cos(d) + tilde_p[:, 1, None] * np.sin(d)
+        rho = 1.0 + e[:, None] * np.cos(th)
+        pos = np.stack([X[..., 0], y, X[..., 1]], axis=-1) / rho[..., None]
+        C, _ = ya_axes(L)
+        return batch.mask_padding(from_frame(C, pos))
