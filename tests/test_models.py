@@ -1,0 +1,194 @@
+"""The models under test, each against an independent oracle: a published
+worked example, the same theory in another form (the paper's eqs. 1-4 in
+the inertial frame, the Tschauner-Hempel equations integrated numerically),
+and the nonlinear truth in the theory's limit."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import truth
+from vtxo_validate import models
+from vtxo_validate.errors import InputError
+from vtxo_validate.model.kepler import elements_to_state
+from vtxo_validate.models import ModelBatch
+from vtxo_validate.models.ode45 import ode45
+from vtxo_validate.models.yamanaka_ankersen import orbit_constants, true_anomaly, ya_axes
+from vtxo_validate.models._frames import leader_states, to_frame
+
+MU = 398600.4418
+
+
+def batch(sma, ecc, inc=28.5, raan=40.0, aop=70.0, ta=20.0, sep=(0.06, -0.05, 0.055),
+          relv=(2e-6, -1e-6, 1.5e-6), orbits=4.0, step=60.0):
+    """One case: an eccentric, inclined leader, a skew offset and drift rate
+    (every component nonzero)."""
+    x0 = elements_to_state(sma, ecc, *np.radians([inc, raan, aop, ta]), MU)[None]
+    T = orbits * 2 * np.pi * np.sqrt(sma ** 3 / MU)
+    t = np.append(np.arange(0.0, T, step), T)[None]
+    return ModelBatch(leader0=x0, sep0=np.array([sep]), relv0=np.array([relv]), t=t, n=None, mu=np.array([MU]),
+                      kp=None, kd=None)
+
+
+def truth_rho(b):
+    f0 = b.leader0 + np.concatenate([b.sep0, b.relv0], axis=1)
+    _, rho, _ = truth.propagate(b.leader0, f0, b.t, b.mu, n_eval=b.n)
+    return rho[..., :3]
+
+
+def err_percent(rho, ref):
+    return np.nanmax(np.linalg.norm(rho - ref, axis=-1) / np.linalg.norm(ref, axis=-1)) * 100.0
+
+
+# --- the registry -----------------------------------------------------------
+
+def test_registry_lists_and_loads_the_builtins():
+    for name in models.BUILTINS:
+        m = models.get(name)
+        assert m.name == name and m.description and m.source
+
+
+def test_unknown_model_names_the_known_ones():
+    with pytest.raises(InputError, match=r"unknown model 'hwc'.*did you mean 'hcw'"):
+        models.get("hwc")
+    with pytest.raises(InputError, match="cannot load 'no_such_module:Model'"):
+        models.get("no_such_module:Model")
+
+
+def test_a_model_given_as_module_attribute_is_found():
+    m = models.get("vtxo_validate.models.hcw:HCW")
+    assert m.name == "hcw"
+
+
+def test_unknown_option_is_refused():
+    with pytest.raises(InputError, match="unknown option"):
+        models.check_options(models.get("calhoun-shah-ode45"), {"reltol": 1e-4})
+    assert models.check_options(models.get("calhoun-shah-ode45"), {"rel_tol": 1e-4})["abs_tol"] == 1e-6
+
+
+# --- hcw --------------------------------------------------------------------
+
+@pytest.mark.parametrize("sma,inc", [(7000.0, 51.6), (42164.0, 3.0)])
+def test_hcw_is_the_papers_model_on_a_circular_orbit(sma, inc):
+    """On a circular orbit the CW solution is the exact first-order solution,
+    as eqs. 1-4 are: the two agree to round-off. Measured 1e-10 m at 1 km
+    over four orbits; tolerance 1e-8 m (1e-11 of the separation)."""
+    b = batch(sma, 0.0, inc=inc, sep=(0.6, -0.5, 0.55), relv=(1e-5, -2e-5, 1.5e-5))
+    d = np.nanmax(np.linalg.norm(models.get("hcw").propagate(b) - models.get("calhoun-shah").propagate(b), axis=-1))
+    assert d < 1e-11
+
+
+def test_hcw_error_grows_with_eccentricity_and_vanishes_with_it():
+    """HCW assumes a circular leader: its departure from the exact first-order
+    solution is first order in e (doubling e doubles it, to 15 %), and at
+    e = 0 it is nil (above)."""
+    d = []
+    for e in (1e-3, 2e-3):
+        b = batch(7000.0, e)
+        d.append(np.nanmax(np.linalg.norm(models.get("hcw").propagate(b) - models.get("calhoun-shah").propagate(b),
+                                          axis=-1)))
+    assert d[1] / d[0] == pytest.approx(2.0, rel=0.15)
+
+
+def test_hcw_error_against_truth_is_second_order_in_separation_on_a_circular_orbit():
+    """The linearization's error is quadratic in the separation, so its
+    percent is linear: tenfold the separation, tenfold the percent (10 % slack
+    for the third-order term)."""
+    p = [err_percent(models.get("hcw").propagate(b), truth_rho(b))
+         for b in (batch(7000.0, 0.0, sep=(0.06, -0.05, 0.055)), batch(7000.0, 0.0, sep=(0.6, -0.5, 0.55)))]
+    assert p[1] / p[0] == pytest.approx(10.0, rel=0.1)
+
+
+# --- yamanaka-ankersen --------------------------------------------------------
+
+@pytest.mark.parametrize("sma,ecc", [(24471.0, 0.724), (26600.0, 0.72), (7000.0, 0.001), (42164.0, 0.0)])
+def test_yamanaka_ankersen_is_the_papers_model_in_another_frame(sma, ecc):
+    """YA and eqs. 1-4 are the same first-order theory (LVLH and true
+    anomaly against ECI and time): they must agree to round-off. Measured
+    5e-8 m at 1 km over four GTO orbits (5e-11 of the separation, growing to
+    2,400 km); tolerance 1e-9 of the largest separation."""
+    b = batch(sma, ecc, sep=(0.6, -0.5, 0.55), relv=(1e-5, -2e-5, 1.5e-5))
+    ya, cs = models.get("yamanaka-ankersen").propagate(b), models.get("calhoun-shah").propagate(b)
+    sep = np.nanmax(np.linalg.norm(cs, axis=-1))
+    assert np.nanmax(np.linalg.norm(ya - cs, axis=-1)) < 1e-9 * sep
+
+
+def test_yamanaka_ankersen_solves_the_tschauner_hempel_equations():
+    """The STM's columns against the Tschauner-Hempel equations integrated
+    numerically in true anomaly (DOP853 at rtol 1e-12) from the same
+    transformed initial state: 1e-9 of the state's size (the integrator's
+    floor is 1e-11)."""
+    b = batch(24471.0, 0.724, orbits=2.0, sep=(0.6, -0.5, 0.55), relv=(1e-5, -2e-5, 1.5e-5))
+    e, p, k2, ref, hhat = orbit_constants(b.leader0, b.mu)
+    L = leader_states(b)
+    th0 = true_anomaly(b.leader0[:, None, :], ref, hhat)[:, 0]
+    th = true_anomaly(L, ref, hhat)[0]
+    th = th0[0] + np.concatenate([[0.0], np.cumsum(np.mod(np.diff(np.concatenate([[th0[0]], th[1:]])), 2 * np.pi))])
+    C0, w0 = ya_axes(b.leader0)
+    x0, v0 = to_frame(C0, w0, b.sep0, b.relv0)
+    r0 = 1 + e[0] * np.cos(th0[0])
+    z0 = np.concatenate([r0 * x0[0], -e[0] * np.sin(th0[0]) * x0[0] + v0[0] / (k2[0] * r0)])
+
+    def th_eqs(theta, z):
+        rho = 1 + e[0] * np.cos(theta)
+        x, y, zz, xp, yp, zp = z
+        return [xp, yp, zp, 2 * zp, -y, 3 * zz / rho - 2 * xp]
+    sol = solve_ivp(th_eqs, (th[0], th[-1]), z0, method="DOP853", rtol=1e-12, atol=1e-15, t_eval=th)
+    rho = 1 + e[0] * np.cos(th)
+    lvlh_num = sol.y[:3].T / rho[:, None]
+    ya = models.get("yamanaka-ankersen").propagate(b)[0]
+    C, _ = ya_axes(L[0])
+    lvlh_ya = np.einsum("tij,tj->ti", C, ya)
+    assert np.max(np.linalg.norm(lvlh_ya - lvlh_num, axis=1)) < 1e-9 * np.max(np.linalg.norm(lvlh_num, axis=1))
+
+
+# --- calhoun-shah-ode45 -------------------------------------------------------
+
+def test_ode45_takes_matlabs_steps_on_a_published_example():
+    """MATLAB Answers 480688: ode45(@(t,x) -2*x+t, [0 10], 0) with Stats on
+    reports 14 successful steps, 2 failed attempts, 97 function evaluations.
+    The same step control must take the same steps; the solution, x(10) =
+    4.75 + e^-20 / 4, to RelTol."""
+    calls = []
+
+    def fun(t, y, idx):
+        calls.append(len(idx))
+        return -2.0 * y + t[:, None]
+    Y, steps, rejected = ode45(fun, np.zeros((1, 1)), np.array([[0.0, 10.0]]), np.array([2]))
+    assert (steps[0], rejected[0], sum(calls)) == (14, 2, 97)
+    assert Y[0, -1, 0] == pytest.approx(4.75 + np.exp(-20.0) / 4.0, rel=1e-3)
+
+
+def test_ode45_batch_equals_each_case_alone():
+    """Each case steps on its own: a case's steps and output do not depend on
+    its batch-mates."""
+    bs = [batch(24471.0, 0.724), batch(7000.0, 0.01, orbits=2.0)]
+    m = models.get("calhoun-shah-ode45")
+    alone = [m.propagate(b, rel_tol=1e-5) for b in bs]
+    T = max(b.t.shape[1] for b in bs)
+    pad = lambda a: np.pad(a, ((0, 0), (0, T - a.shape[1])), constant_values=np.nan)  # noqa: E731
+    both = ModelBatch(leader0=np.concatenate([b.leader0 for b in bs]), sep0=np.concatenate([b.sep0 for b in bs]),
+                      relv0=np.concatenate([b.relv0 for b in bs]), t=np.concatenate([pad(b.t) for b in bs]),
+                      n=np.array([b.t.shape[1] for b in bs]), mu=np.full(2, MU), kp=None, kd=None)
+    together = m.propagate(both, rel_tol=1e-5)
+    for k, a in enumerate(alone):
+        n = a.shape[1]
+        assert np.array_equal(together[k, :n], a[0], equal_nan=True)
+
+
+def test_ode45_converges_to_the_closed_form_of_the_same_equations():
+    """Tightening RelTol takes ode45's solution of eqs. 1-4 to their closed
+    form (vtxo_validate.model.linear): measured 0.2 m in 2,400 km at 1e-10 on
+    the paper's GTO; each decade of RelTol must shrink the gap, and at 1e-10
+    it is under 1e-6 of the separation."""
+    b = batch(24471.0, 0.724, sep=(0.6, -0.5, 0.55))
+    cs = models.get("calhoun-shah").propagate(b)
+    sep = np.nanmax(np.linalg.norm(cs, axis=-1))
+    gaps = [np.nanmax(np.linalg.norm(models.get("calhoun-shah-ode45").propagate(b, rel_tol=r) - cs, axis=-1))
+            for r in (1e-6, 1e-8, 1e-10)]
+    assert gaps[0] > gaps[1] > gaps[2] and gaps[2] < 1e-6 * sep
+
+
+def test_ode45_refuses_a_bad_tolerance():
+    with pytest.raises(InputError, match="rel_tol must be a positive number"):
+        models.get("calhoun-shah-ode45").propagate(batch(7000.0, 0.01), rel_tol=-1.0)
