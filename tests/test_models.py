@@ -12,9 +12,9 @@ from vtxo_validate import models
 from vtxo_validate.errors import InputError
 from vtxo_validate.model.kepler import elements_to_state
 from vtxo_validate.models import ModelBatch
+from vtxo_validate.models._frames import leader_states, to_frame
 from vtxo_validate.models.ode45 import ode45
 from vtxo_validate.models.yamanaka_ankersen import orbit_constants, true_anomaly, ya_axes
-from vtxo_validate.models._frames import leader_states, to_frame
 
 MU = 398600.4418
 
