@@ -145,8 +145,8 @@ class Run:
         if self._summary is None:
             import pandas as pd
 
-            from vtxo_validate.store import SUMMARY_COLUMNS
-            df = pd.DataFrame(self._rows, columns=SUMMARY_COLUMNS)
+            from vtxo_validate.store import SUMMARY_COLUMNS, multi_model, summary_columns
+            df = pd.DataFrame(self._rows, columns=summary_columns(multi_model(self._rows)))
             for c in SUMMARY_COLUMNS[3:-1]:
                 df[c] = df[c].astype(float)
             df["passed"] = df["passed"].map(lambda x: x is True or x == "True")
@@ -257,7 +257,7 @@ def check_work(cases, max_steps=MAX_STEPS_PER_CASE):
 
 
 def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_only=False,
-        figures=True, progress=False, max_steps=MAX_STEPS_PER_CASE, selected=(), cases_dir=None):
+        figures=True, progress=False, max_steps=MAX_STEPS_PER_CASE, selected=(), cases_dir=None, models=None):
     """Run cases through truth, the linear model and the comparator.
 
     Parameters
@@ -274,6 +274,10 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
     summary_only : write summary.csv and checks.csv only.
     figures : draw the per-family figures (with ``out``, not summary-only).
     max_steps : refuse a case whose estimated truth steps exceed this.
+    models : model names (or "module:attribute") to run on every case in
+        place of the case files' [model] names; each case then runs once per
+        model (ids ``<case>`` for the paper's model, ``<case>@<model>``
+        otherwise), the truth once per case.
 
     Returns a :class:`Run`.
     """
@@ -284,6 +288,11 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
     cases = list(cases)
     if not cases:
         raise InputError("no cases to run: give at least one (vv.load_cases() lists the registry)")
+    if models is not None:
+        from vtxo_validate.cases.registry import with_models
+        if isinstance(models, str) or not models:
+            raise InputError(f"models = {models!r}: give a non-empty list of model names")
+        cases = with_models(cases, list(models))
     if not isinstance(max_steps, (int, float)) or isinstance(max_steps, bool) or not max_steps > 0 \
             or not math.isfinite(max_steps):
         raise InputError(f"max_steps = {max_steps!r}: give a positive number")

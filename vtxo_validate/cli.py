@@ -72,11 +72,15 @@ def _parser():
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     pc = sub.add_parser("cases", help="list the case registry")
     pc.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
+    sub.add_parser("models", help="list the models under test this installation can find")
     pr = sub.add_parser("run", help="run cases and write results")
     pr.add_argument("case_ids", nargs="*", metavar="CASE_ID", help="cases to run (default: all)")
     pr.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
     pr.add_argument("--out", metavar="DIR", default="results", help="output directory (default: results)")
     pr.add_argument("--no-figures", action="store_true", help="skip the figures")
+    pr.add_argument("--model", action="append", metavar="NAME", dest="models",
+                    help="model under test for every case, in place of the case files' [model] names; repeatable "
+                         "(`vtxo-validate models` lists them; module:attribute loads your own)")
     pr.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
                     help="local worker processes (default: the number of CPUs, or 1 for a campaign too small to repay "
                          "a pool's 1 s start-up; at most the number of CPUs; 1 runs in this process)")
@@ -150,6 +154,23 @@ def _cmd_gate(args):
     return EXIT_FAILED if gate(args.run_dir, junit=args.junit, summary_md=args.summary_md) else EXIT_OK
 
 
+def _cmd_models(args):
+    from vtxo_validate import models
+    known = models.available()
+    w = max(len(n) for n in known)
+    for name, spec in sorted(known.items(), key=lambda kv: (kv[0] != models.DEFAULT, kv[0])):
+        try:
+            m = models.get(name)
+            what = f"{m.description} [{m.source}]"
+            if getattr(m, "options", None):
+                what += "; options: " + ", ".join(f"{k} = {v!r}" for k, v in m.options.items())
+        except InputError as exc:
+            what = f"cannot load: {exc}"
+        tag = " (default)" if name == models.DEFAULT else ("" if name in models.BUILTINS else f" ({spec})")
+        print(f"{name:<{w}}  {what}{tag}")
+    return 0
+
+
 def _cmd_cases(args):
     import numpy as np
 
@@ -187,7 +208,7 @@ def _cmd_run(args):
     progress = progress_default() if args.progress is None else args.progress
     r = vv.run(cases, out=args.out, jobs=args.jobs, scheduler=args.scheduler, batch_size=args.batch_size,
                summary_only=args.summary_only, figures=not args.no_figures, progress=progress,
-               max_steps=args.max_steps, selected=args.case_ids, cases_dir=args.cases)
+               max_steps=args.max_steps, selected=args.case_ids, cases_dir=args.cases, models=args.models)
     stats = r.stats
     n = stats["cases"]
     if n <= 60:  # a table for a registry; a large campaign gets only the counts
@@ -233,7 +254,7 @@ def main(argv=None):
     import signal
     args = _parser().parse_args(argv)
     from vtxo_validate.errors import InputError, RegistryError, UserError
-    commands = {"cases": _cmd_cases, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare,
+    commands = {"cases": _cmd_cases, "models": _cmd_models, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare,
                 "report": _cmd_report, "analyze": _cmd_analyze}
     old = None
     try:

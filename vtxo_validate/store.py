@@ -29,6 +29,10 @@ SUMMARY_COLUMNS = ["case_id", "family", "orbit", "separation0_km", "orbits", "du
 #: checks.csv: one row per threshold check of a case (read by ``gate``).
 CHECK_COLUMNS = ["case_id", "family", "check", "t_s", "value_percent", "threshold_percent",
                  "margin_percent", "passed"]
+#: The model column of summary.csv and checks.csv, written (after ``orbit``
+#: and ``family``) when a run's cases select any model besides the paper's:
+#: a run of the default model alone reads as it always has.
+MODEL_COLUMN = "model"
 TIMESERIES_COLUMNS = ["t_s", "leader_x_km", "leader_y_km", "leader_z_km",
                       "rho_truth_x_km", "rho_truth_y_km", "rho_truth_z_km",
                       "rho_linear_x_km", "rho_linear_y_km", "rho_linear_z_km",
@@ -143,10 +147,25 @@ def now_utc():
     return _dt.datetime.now(_dt.UTC).replace(microsecond=0)
 
 
+def multi_model(cases_or_rows):
+    """Whether any case (or summary row) selects a model besides the paper's."""
+    from vtxo_validate.models import DEFAULT
+    return any((getattr(c, "model", None) if not isinstance(c, dict) else c.get(MODEL_COLUMN)) not in (None, DEFAULT)
+               for c in cases_or_rows)
+
+
+def summary_columns(multi):
+    return SUMMARY_COLUMNS[:3] + [MODEL_COLUMN] + SUMMARY_COLUMNS[3:] if multi else list(SUMMARY_COLUMNS)
+
+
+def check_columns(multi):
+    return CHECK_COLUMNS[:2] + [MODEL_COLUMN] + CHECK_COLUMNS[2:] if multi else list(CHECK_COLUMNS)
+
+
 def summary_row(result):
     c, s = result["case"], result["summary"]
     return {
-        "case_id": c.case_id, "family": c.family, "orbit": c.orbit,
+        "case_id": c.case_id, "family": c.family, "orbit": c.orbit, MODEL_COLUMN: c.model,
         "separation0_km": float(np.linalg.norm(c.separation_km)),
         "orbits": c.orbits, "duration_s": c.duration_s,
         "final_separation_km": s["final_separation_km"],
@@ -161,7 +180,7 @@ def summary_row(result):
 def check_rows(result):
     """checks.csv rows of one case; margin = threshold - value (negative fails)."""
     c = result["case"]
-    return [{"case_id": c.case_id, "family": c.family, "check": name, "t_s": t,
+    return [{"case_id": c.case_id, "family": c.family, MODEL_COLUMN: c.model, "check": name, "t_s": t,
              "value_percent": v, "threshold_percent": thr, "margin_percent": thr - v,
              "passed": passes(v, thr)} for name, t, v, thr in result["checks"]]
 

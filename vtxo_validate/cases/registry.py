@@ -21,12 +21,12 @@ from vtxo_validate.constants import MU_EARTH_km3_s2, R_EARTH_EQ_km
 from vtxo_validate.model.kepler import elements_to_state, period_s, semi_major_axis
 
 _TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit", "sweep", "analysis",
-             "truth", "leader", "follower"}
+             "truth", "leader", "follower", "model"}
 _SECTION_KEYS = {
     "formation": {"separation_km", "relative_velocity_km_s"},
     "control": {"kp_s2", "kd_s"},
     "run": {"orbits", "sample_step_s", "mu_km3_s2"},
-    "gate": {"max_error_percent", "final_error_percent", "at", "baseline_tolerance_percent"},
+    "gate": {"max_error_percent", "final_error_percent", "at", "baseline_tolerance_percent", "model"},
     "analysis": {"focal_m", "window_h", "sample_step_s", "apogee", "search_h"},
     "truth": {"perturbations", "backend", "epoch_utc", "gravity_model", "gravity_degree", "gravity_order",
               "sun", "moon", "srp", "drag"},
@@ -96,7 +96,7 @@ aop_deg = 0.0
 ta_deg = 0.0"""
 
 
-from vtxo_validate.errors import RegistryError  # noqa: E402, F401  (re-exported)
+from vtxo_validate.errors import InputError, RegistryError  # noqa: E402, F401  (RegistryError re-exported)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,6 +133,16 @@ class Case:
     forces: tuple = ()                           # ((key, value), ...): the satkit backend's forces
     leader_props: tuple = ()                     # ((key, value), ...): [leader] (satkit)
     follower_props: tuple = ()                   # ((key, value), ...): [follower] (satkit)
+    model: str = "calhoun-shah"                  # the model under test of this case (a variant per model)
+    model_options: tuple = ()                    # ((key, value), ...): [model.<name>] of that model
+    base_id: str | None = None                   # the case id shared by its model variants (None: case_id)
+    model_settings: tuple = ()                   # ((name, options, gate), ...) of every [model.*] of the file
+    file_gate: tuple = ()                        # (max_error_percent, final_error_percent) before [gate.model.*]
+
+    @property
+    def base_case_id(self):
+        """The case id without the model: variants of one case share it (and their truth)."""
+        return self.base_id or self.case_id
 
     def time_grid(self):
         """Samples from t = 0 every sample_step_s, plus the final instant."""
@@ -156,6 +166,11 @@ class Case:
                            "error_at": [{"t_s": t, "max_error_percent": m} for t, m in d.pop("error_at")],
                            "baseline_tolerance_percent": d.pop("baseline_tolerance_percent")}
         d["sweep"] = {k: v for k, v in d["sweep"]}
+        d["model"] = {"name": d.pop("model"), "options": {k: v for k, v in d.pop("model_options")},
+                      "case": self.base_case_id}
+        d.pop("base_id")
+        d.pop("model_settings")
+        d.pop("file_gate")
         if d["analysis"] is None:
             d.pop("analysis")
         backend = d.pop("truth_backend")
@@ -646,9 +661,10 @@ def _doc_settings(chk, doc):
     if backend != "encke" and perturbations:
         chk.bad("truth.perturbations", f"is the encke backend's J2; the {backend} backend sets its field with "
                 "gravity_model/gravity_degree/gravity_order", "remove perturbations (e.g. gravity_degree = 2)")
+    model_settings = () if analysis is not None else tuple(_model_settings(chk, doc, any(kp) or any(kd)))
     return dict(family=family, desc=desc, analysis=analysis, perturbations=perturbations, sep=sep, relv=relv,
                 kp=kp, kd=kd, orbits=orbits, step=step, mu=mu, thr=thr, final_thr=final_thr, base_tol=base_tol,
-                at=at, backend=backend, epoch=epoch, forces=forces, props=props)
+                at=at, backend=backend, epoch=epoch, forces=forces, props=props, model_settings=model_settings)
 
 def _orbit_size(chk, ot, where):
     """(sma_km, ecc) of an orbit table, checked: either pair of keys, a bound
@@ -686,6 +702,114 @@ def _orbit_size(chk, ot, where):
                     "raise the perigee (radii are from the Earth's centre, not altitudes)")
             sma = None
     return sma, ecc
+
+
+_MODEL_GATE_KEYS = {"max_error_percent", "final_error_percent"}
+_VARIANT_RE = re.compile(r"[a-z0-9][a-z0-9._-]*")
+
+
+def _model_settings(chk, doc, controlled):
+    """((name, options, gate), ...) of the file's [model] names (default: the
+    paper's model), each model found and its options and [gate.model.<name>]
+    checked; and the names to run."""
+    from vtxo_validate import models
+    tab = doc.get("model", {})
+    if not isinstance(tab, dict):
+        chk.bad("model", "must be a table", 'write it as `[model]` with names = ["calhoun-shah", ...]')
+        tab = {}
+    names = tab.get("names", [models.DEFAULT])
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        chk.bad("model.names", f"expected a non-empty list of model names, got {names!r}",
+                'write e.g. names = ["calhoun-shah", "hcw"] (`vtxo-validate models` lists them)')
+        names = [models.DEFAULT]
+    if len(set(names)) != len(names):
+        chk.bad("model.names", "names a model twice", "list each model once")
+        names = list(dict.fromkeys(names))
+    for k, v in tab.items():
+        if k != "names" and (not isinstance(v, dict) or k not in names):
+            chk.bad(f"model.{k}", "is not a table of options of a model in model.names",
+                    f"add {k!r} to model.names, or remove [model.{k}]" if isinstance(v, dict) else
+                    "the [model] table takes names = [...] and one [model.<name>] table of options per model")
+    gates = (doc.get("gate", {}) or {}).get("model", {}) if isinstance(doc.get("gate", {}), dict) else {}
+    if not isinstance(gates, dict):
+        chk.bad("gate.model", "must be a table of [gate.model.<name>] tables", "write [gate.model.hcw] etc.")
+        gates = {}
+    for k in gates:
+        if k not in names:
+            chk.bad(f"gate.model.{k}", "is the gate of a model not in model.names", f"add {k!r} to model.names "
+                    "or remove the table")
+    out = []
+    for name in names:
+        try:
+            m = models.get(name)
+            opts = models.check_options(m, dict(tab.get(name, {}) or {}))
+        except InputError as exc:
+            chk.bad(f"model.{name}" if name in tab else "model.names", str(exc), "see `vtxo-validate models`")
+            continue
+        if not _VARIANT_RE.fullmatch(str(m.name)):
+            chk.bad("model.names", f"model {name!r} is called {m.name!r}, which cannot name a case",
+                    "give the model a name of lower-case letters, digits, '-', '_' or '.'")
+            continue
+        if controlled and not getattr(m, "supports_control", False):
+            chk.bad("model.names", f"model {m.name!r} has no PD control and this family has [control] gains",
+                    "remove [control], or select models that fly the loop (calhoun-shah, calhoun-shah-ode45)")
+            continue
+        g = gates.get(name, {}) or {}
+        if not isinstance(g, dict):
+            chk.bad(f"gate.model.{name}", "must be a table", "write it as [gate.model.<name>]")
+            g = {}
+        chk.unknown(g, _MODEL_GATE_KEYS, f"gate.model.{name}")
+        gate = {}
+        for key in _MODEL_GATE_KEYS & set(g):
+            v = chk.number(g, key, f"gate.model.{name}", positive=True)
+            if v is not None:
+                gate[key] = v
+        out.append((m.name, tuple(sorted(opts.items())), tuple(sorted(gate.items())), name))
+    return out
+
+
+def model_variant(case, name, options=(), gate=()):
+    """The case with ``name`` as its model under test: its id is the base
+    case id for the paper's model and ``<case id>@<model>`` for any other;
+    [gate.model.<name>] thresholds replace the file's."""
+    from vtxo_validate import models
+    base = case.base_case_id
+    mx, fin = case.file_gate or (case.max_error_percent, case.final_error_percent)
+    g = dict(gate)
+    return dataclasses.replace(
+        case, case_id=base if name == models.DEFAULT else f"{base}@{name}", base_id=base, model=name,
+        model_options=tuple(options), max_error_percent=g.get("max_error_percent", mx),
+        final_error_percent=g.get("final_error_percent", fin), file_gate=(mx, fin))
+
+
+def with_models(cases, names):
+    """The cases re-expanded for the models ``names`` (the CLI's --model, the
+    API's models=): one variant per case and model, with the options and
+    gates the case file gives that model (defaults otherwise)."""
+    from vtxo_validate import models
+    seen, out = set(), []
+    found = []
+    for n in names:
+        m = models.get(n)
+        if not _VARIANT_RE.fullmatch(str(m.name)):
+            raise InputError(f"--model {n}: the model is called {m.name!r}, which cannot name a case; give it a "
+                             "name of lower-case letters, digits, '-', '_' or '.'")
+        found.append((n, m))
+    for c in cases:
+        if c.base_case_id in seen:
+            continue
+        seen.add(c.base_case_id)
+        settings = {s[0]: s for s in c.model_settings}
+        settings.update({s[3]: s for s in c.model_settings})
+        for n, m in found:
+            if (any(c.kp_s2) or any(c.kd_s)) and not getattr(m, "supports_control", False):
+                raise InputError(f"--model {n}: {c.source_file}: case {c.base_case_id} has PD gains and model "
+                                 f"{m.name!r} has no control; drop the model or the case")
+            st = settings.get(n) or settings.get(m.name)
+            opts = st[1] if st else tuple(sorted(models.check_options(m, {}).items()))
+            out.append(model_variant(c, m.name, opts, st[2] if st else ()))
+    return out
+
 
 def _doc_cases(path, sha, doc, suffix="", given=()):
     """Check one (sweep-expanded) document and resolve its cases."""
@@ -783,7 +907,10 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             perturbations=perturbations, truth_backend=backend, epoch_utc=epoch,
             forces=tuple(sorted(dict(forces).items())),
             leader_props=tuple(sorted(props.get("leader", {}).items())),
-            follower_props=tuple(sorted(props.get("follower", {}).items()))))
+            follower_props=tuple(sorted(props.get("follower", {}).items())),
+            model_settings=st["model_settings"], file_gate=(case_thr, final_thr)))
+    if st["model_settings"] and analysis is None:
+        cases = [model_variant(c, name, opts, gate) for c in cases for name, opts, gate, _ in st["model_settings"]]
     return cases, chk.problems
 
 
@@ -829,7 +956,7 @@ def select(cases, ids):
     """The cases with the given ids, in registry order; unknown ids are an error."""
     if not ids:
         return list(cases)
-    known = {c.case_id for c in cases}
+    known = {c.case_id for c in cases} | {c.base_case_id for c in cases}
     missing = [i for i in ids if i not in known]
     if missing:
         hints = []
@@ -837,5 +964,5 @@ def select(cases, ids):
             near = difflib.get_close_matches(m, sorted(known), n=1)
             hints.append(f"no case {m!r}" + (f" (did you mean {near[0]!r}?)" if near else ""))
         raise RegistryError(["; ".join(hints) + "; `vtxo-validate cases` lists the ids"])
-    want = set(ids)
-    return [c for c in cases if c.case_id in want]
+    want = set(ids)  # a case id selects all its model variants
+    return [c for c in cases if c.case_id in want or c.base_case_id in want]

@@ -100,7 +100,6 @@ def ode45(fun, y0, t_out, n_out, rel_tol=1e-3, abs_tol=1e-6, max_step=None, comp
     active = tf > 0.0
     retry = np.zeros(N, dtype=bool)  # inside ode45's inner loop, after a rejection
     nofailed = np.ones(N, dtype=bool)
-    final = np.zeros(N, dtype=bool)
     steps = np.zeros(N, dtype=int)
     rejected = np.zeros(N, dtype=int)
     while np.any(active):

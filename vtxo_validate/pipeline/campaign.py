@@ -34,14 +34,15 @@ from pathlib import Path
 
 from vtxo_validate.pipeline.engine import BATCH_SIZE
 from vtxo_validate.store import (
-    CHECK_COLUMNS,
     PARTS_DIR,
-    SUMMARY_COLUMNS,
     RunError,
     atomic_write_text,
+    check_columns,
     check_rows,
     csv_writer,
+    multi_model,
     sha256_hex,
+    summary_columns,
     summary_row,
     write_case,
 )
@@ -235,8 +236,9 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     # Assemble summary.csv and checks.csv from the parts, in plan order,
     # reading each part once and streaming: memory does not grow with the cases.
     n_fail, files, rows = 0, {}, []
-    with csv_writer(out / "summary.csv", SUMMARY_COLUMNS) as w_sum, \
-            csv_writer(out / "checks.csv", CHECK_COLUMNS) as w_chk:
+    multi = multi_model(cases)
+    with csv_writer(out / "summary.csv", summary_columns(multi)) as w_sum, \
+            csv_writer(out / "checks.csv", check_columns(multi)) as w_chk:
         for i, k in enumerate(keys):
             try:
                 part = json.loads(_part_path(out, i, k).read_text())

@@ -73,14 +73,16 @@ def _groups(cases):
     return list(g.items())
 
 
-def run_batch(cases):
-    """Propagate a list of cases together; returns one result dict per case, in order."""
+def _truth_and_paper_model(cases, paper_model):
+    """Truth for each case (leader (N, T, 6) and rho (N, T, 3)) and the
+    paper's model's rho (N, T, 3) for the groups holding a case whose id is
+    in ``paper_model`` (NaN elsewhere)."""
     t_all, n_all = padded_grids(cases)
     T = t_all.shape[1]
     groups = _groups(cases)
     if len(groups) > 1:
         rho_t = np.full((len(cases), T, 3), np.nan)
-        leader_t = np.full((len(cases), T, 3), np.nan)
+        leader_t = np.full((len(cases), T, 6), np.nan)
         rho_l = np.full((len(cases), T, 3), np.nan)
     for (controlled, j2, backend), idx in groups:
         sub = [cases[i] for i in idx]
@@ -102,18 +104,73 @@ def run_batch(cases):
             lt, rt, _ = truth.propagate(leader0, follower0, t, mu, n_eval=n,
                                         control=(kp, kd, sep0) if controlled else None,
                                         j2=np.ones(len(sub), dtype=bool) if j2 else None)
-        # Free drift: R_ref is the initial separation and delta(0) = [0, relv].
-        delta0 = np.concatenate([np.zeros_like(sep0), relv], axis=1)
-        delta = propagate_linear(leader0, sep0, delta0, t, mu, n_eval=n,
-                                 kp=kp if controlled else None, kd=kd if controlled else None,
-                                 velocity=False)
+        if any(c.case_id in paper_model for c in sub):
+            # Free drift: R_ref is the initial separation and delta(0) = [0, relv].
+            delta0 = np.concatenate([np.zeros_like(sep0), relv], axis=1)
+            delta = propagate_linear(leader0, sep0, delta0, t, mu, n_eval=n,
+                                     kp=kp if controlled else None, kd=kd if controlled else None,
+                                     velocity=False)
+            lin = sep0[:, None, :] + delta[..., 0:3]
+        else:
+            lin = np.full(rt[..., 0:3].shape, np.nan)
         if len(groups) == 1:  # the common case: the group is the batch, nothing to scatter
-            leader_t, rho_t, rho_l = lt[..., 0:3], rt[..., 0:3], sep0[:, None, :] + delta[..., 0:3]
-            break
+            return t_all, n_all, lt, rt[..., 0:3], lin
         w = t.shape[1]
-        leader_t[idx, :w] = lt[..., 0:3]
+        leader_t[idx, :w] = lt
         rho_t[idx, :w] = rt[..., 0:3]
-        rho_l[idx, :w] = sep0[:, None, :] + delta[..., 0:3]
+        rho_l[idx, :w] = lin
+    return t_all, n_all, leader_t, rho_t, rho_l
+
+
+def _other_models(cases, variants, base_of, leader_full, rho_out):
+    """rho of the variants whose model is not the paper's, model by model
+    (each on the batch of its own cases), into ``rho_out`` (V, T, 3)."""
+    from vtxo_validate import models
+    from vtxo_validate.models.batch import from_cases
+    by_model = {}
+    for v, c in enumerate(variants):
+        if c.model != models.DEFAULT:
+            by_model.setdefault((c.model, c.model_options), []).append(v)
+    for (name, opts), vs in by_model.items():
+        m = models.get(name)
+        sub = [cases[base_of[v]] for v in vs]
+        b = from_cases(sub)
+        Tb = b.t.shape[1]
+        if getattr(m, "needs_leader_truth", False):
+            b.leader_truth = leader_full[[base_of[v] for v in vs], :Tb]
+        rho = m.propagate(b, **dict(opts))
+        rho_out[vs, :Tb] = rho
+
+
+def _truth_key(c):
+    """What the truth of a case depends on: variants of one case share it."""
+    return (c.leader_state0_km_kms, c.follower_state0_km_kms, c.duration_s, c.sample_step_s, c.mu_km3_s2,
+            c.kp_s2, c.kd_s, c.separation_km, c.perturbations, c.truth_backend, c.epoch_utc, c.forces,
+            c.leader_props, c.follower_props)
+
+
+def run_batch(cases):
+    """Propagate a list of cases together; returns one result dict per case,
+    in order. A case's model variants (``case@model``) share one truth
+    propagation: the truth runs once per base case, and each model once
+    over the variants that select it."""
+    from vtxo_validate import models
+    base_index, bases = {}, []
+    for c in cases:
+        k = _truth_key(c)
+        if k not in base_index:
+            base_index[k] = len(bases)
+            bases.append(c)
+    base_of = [base_index[_truth_key(c)] for c in cases]
+    paper = {bases[base_of[v]].case_id for v, c in enumerate(cases) if c.model == models.DEFAULT}
+    t_b, n_b, lead_b, rho_tb, rho_lb = _truth_and_paper_model(bases, paper)
+    if len(bases) == len(cases) and all(c.model == models.DEFAULT for c in cases):
+        t_all, n_all, leader_t, rho_t, rho_l = t_b, n_b, lead_b[..., 0:3], rho_tb, rho_lb
+    else:
+        t_all, n_all = t_b[base_of], n_b[base_of]
+        leader_t, rho_t = lead_b[base_of][..., 0:3], rho_tb[base_of]
+        rho_l = rho_lb[base_of].copy()
+        _other_models(bases, cases, base_of, lead_b, rho_l)
     sep, err, pct = error_curves(rho_t, rho_l)  # whole batch at once, elementwise
     out = []
     for i, c in enumerate(cases):
