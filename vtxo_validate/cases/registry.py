@@ -134,6 +134,7 @@ class Case:
     leader_props: tuple = ()                     # ((key, value), ...): [leader] (satkit)
     follower_props: tuple = ()                   # ((key, value), ...): [follower] (satkit)
     model: str = "calhoun-shah"                  # the model under test of this case (a variant per model)
+    model_spec: str | None = None                # how to load it, when not by its name ("module:attribute")
     model_options: tuple = ()                    # ((key, value), ...): [model.<name>] of that model
     base_id: str | None = None                   # the case id shared by its model variants (None: case_id)
     model_settings: tuple = ()                   # ((name, options, gate), ...) of every [model.*] of the file
@@ -168,6 +169,9 @@ class Case:
         d["sweep"] = {k: v for k, v in d["sweep"]}
         d["model"] = {"name": d.pop("model"), "options": {k: v for k, v in d.pop("model_options")},
                       "case": self.base_case_id}
+        spec = d.pop("model_spec")
+        if spec:
+            d["model"]["spec"] = spec
         d.pop("base_id")
         d.pop("model_settings")
         d.pop("file_gate")
@@ -768,7 +772,7 @@ def _model_settings(chk, doc, controlled):
     return out
 
 
-def model_variant(case, name, options=(), gate=()):
+def model_variant(case, name, options=(), gate=(), spec=None):
     """The case with ``name`` as its model under test: its id is the base
     case id for the paper's model and ``<case id>@<model>`` for any other;
     [gate.model.<name>] thresholds replace the file's."""
@@ -778,7 +782,7 @@ def model_variant(case, name, options=(), gate=()):
     g = dict(gate)
     return dataclasses.replace(
         case, case_id=base if name == models.DEFAULT else f"{base}@{name}", base_id=base, model=name,
-        model_options=tuple(options), max_error_percent=g.get("max_error_percent", mx),
+        model_spec=None if spec in (None, name) else spec, model_options=tuple(options), max_error_percent=g.get("max_error_percent", mx),
         final_error_percent=g.get("final_error_percent", fin), file_gate=(mx, fin))
 
 
@@ -807,7 +811,7 @@ def with_models(cases, names):
                                  f"{m.name!r} has no control; drop the model or the case")
             st = settings.get(n) or settings.get(m.name)
             opts = st[1] if st else tuple(sorted(models.check_options(m, {}).items()))
-            out.append(model_variant(c, m.name, opts, st[2] if st else ()))
+            out.append(model_variant(c, m.name, opts, st[2] if st else (), spec=n))
     return out
 
 
@@ -910,7 +914,8 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             follower_props=tuple(sorted(props.get("follower", {}).items())),
             model_settings=st["model_settings"], file_gate=(case_thr, final_thr)))
     if st["model_settings"] and analysis is None:
-        cases = [model_variant(c, name, opts, gate) for c in cases for name, opts, gate, _ in st["model_settings"]]
+        cases = [model_variant(c, name, opts, gate, spec) for c in cases
+                 for name, opts, gate, spec in st["model_settings"]]
     return cases, chk.problems
 
 

@@ -130,9 +130,9 @@ def _other_models(cases, variants, base_of, leader_full, rho_out):
     by_model = {}
     for v, c in enumerate(variants):
         if c.model != models.DEFAULT:
-            by_model.setdefault((c.model, c.model_options), []).append(v)
-    for (name, opts), vs in by_model.items():
-        m = models.get(name)
+            by_model.setdefault((c.model_spec or c.model, c.model_options), []).append(v)
+    for (spec, opts), vs in by_model.items():
+        m = models.get(spec)
         sub = [cases[base_of[v]] for v in vs]
         b = from_cases(sub)
         Tb = b.t.shape[1]
