@@ -782,7 +782,8 @@ def model_variant(case, name, options=(), gate=(), spec=None):
     g = dict(gate)
     return dataclasses.replace(
         case, case_id=base if name == models.DEFAULT else f"{base}@{name}", base_id=base, model=name,
-        model_spec=None if spec in (None, name) else spec, model_options=tuple(options), max_error_percent=g.get("max_error_percent", mx),
+        model_spec=None if spec in (None, name) else spec, model_options=tuple(options),
+        max_error_percent=g.get("max_error_percent", mx),
         final_error_percent=g.get("final_error_percent", fin), file_gate=(mx, fin))
 
 

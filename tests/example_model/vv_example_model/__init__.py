@@ -3,8 +3,6 @@
 formation" (rho stays at its initial value, drifting at its initial
 relative velocity), the crudest model a team might gate against."""
 
-import numpy as np
-
 
 class RigidFormation:
     name = "rigid"
