@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -412,3 +413,14 @@ def test_runaway_memory_and_analysis_gains_are_refused(tmp_path, capsys):
     with pytest.raises(SystemExit) as ei:
         main(["analyze", "focal", "--focal-m", ",".join(str(i + 1) for i in range(1001))])
     assert ei.value.code == 2 and "1,001 values, more than the 1,000" in capsys.readouterr().err
+
+
+def test_every_package_of_the_source_is_in_the_wheel_list():
+    """A subpackage missing from pyproject's packages works in the checkout
+    and fails from the wheel (as vtxo_validate.models once did)."""
+    import tomllib
+    root = Path(__file__).resolve().parent.parent
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(root).parts) for top in ("vtxo_validate", "truth")
+             for p in (root / top).rglob("__init__.py")}
+    assert found <= listed, sorted(found - listed)

@@ -32,6 +32,8 @@ BUILTINS = {
     "calhoun-shah": "vtxo_validate.models.calhoun_shah:CalhounShah",
     "calhoun-shah-ode45": "vtxo_validate.models.ode45:CalhounShahOde45",
     "hcw": "vtxo_validate.models.hcw:HCW",
+    "second-order": "vtxo_validate.models.second_order:SecondOrder",
+    "second-order-truncated": "vtxo_validate.models.second_order:SecondOrderTruncated",
     "yamanaka-ankersen": "vtxo_validate.models.yamanaka_ankersen:YamanakaAnkersen",
 }
 _CACHE = {}

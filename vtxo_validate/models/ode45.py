@@ -62,7 +62,8 @@ def _rhs(y, mu, R, kp, kd):
     return np.concatenate([y[:, 3:6], -k * r, y[:, 9:12], gw + u], axis=1)
 
 
-def ode45(fun, y0, t_out, n_out, rel_tol=1e-3, abs_tol=1e-6, max_step=None, components=None):
+def ode45(fun, y0, t_out, n_out, rel_tol=1e-3, abs_tol=1e-6, max_step=None, components=None,
+          on_failure="raise"):
     """MATLAB's ode45 on a batch of N problems, each on its own steps.
 
     ``fun(t, y, idx)`` gives dy/dt (M, d) at times t (M,) and states y (M, d)
@@ -70,8 +71,10 @@ def ode45(fun, y0, t_out, n_out, rel_tol=1e-3, abs_tol=1e-6, max_step=None, comp
     output times from 0 (a case uses its first ``n_out`` of them; with two,
     0 and tfinal, ode45's initial step and MaxStep follow from tfinal alone,
     as with a two-element tspan). ``components``: the state columns to
-    output (default all). Returns (Y (N, T, k) at t_out, steps (N,),
-    rejected (N,)).
+    output (default all). Where ode45 gives up (the step falls below 16
+    eps(t), as when the solution blows up), ``on_failure="raise"`` raises
+    FloatingPointError and ``"nan"`` ends that case there, its later output
+    NaN. Returns (Y (N, T, k) at t_out, steps (N,), rejected (N,)).
     """
     y = np.array(y0, dtype=float)
     N, d = y.shape
@@ -127,8 +130,11 @@ def ode45(fun, y0, t_out, n_out, rel_tol=1e-3, abs_tol=1e-6, max_step=None, comp
         ok = err <= rtol
         bad = a[~ok]
         if len(bad):
-            if np.any(ab[~ok] <= hmin[~ok]):
-                raise FloatingPointError("ode45: the tolerance could not be met (step below 16 eps(t))")
+            stuck = ab[~ok] <= hmin[~ok]
+            if np.any(stuck):
+                if on_failure == "raise":
+                    raise FloatingPointError("ode45: the tolerance could not be met (step below 16 eps(t))")
+                active[bad[stuck]] = False
             e_bad, ab_bad, hmin_bad = err[~ok], ab[~ok], hmin[~ok]
             absh[bad] = np.where(nofailed[bad],
                                  np.maximum(hmin_bad, ab_bad * np.maximum(0.1, 0.8 * (rtol / e_bad) ** POW)),

@@ -1,0 +1,112 @@
+"""``second-order`` and ``second-order-truncated``: the relative motion about
+a Keplerian leader to second order in the separation, the next term after
+the paper's eqs. 1-2.
+
+With w = R_ref + delta the follower-minus-leader position, the two-body
+gravity difference expanded to second order in w is
+
+    w'' = Gamma w + a2(w),   a2(w) = -(3 mu / (2 r^4)) [(5 (r^.w)^2 - |w|^2) r^
+                                                        - 2 (r^.w) w],
+
+(r^ the leader's unit radius; Gamma of eq. 2). Two second-order models of it:
+
+- ``second-order``: the flow expanded to second order (the second-order
+  state transition tensor's term, as in Park and Scheeres, JGCD 29(6),
+  2006): w = w1 + w2 with w1 = Phi(t) w(0) the first-order solution and w2
+  the response of the first-order dynamics to a2(w1): by variation of
+  constants, [w2; w2'](t) = Phi(t) int_0^t Phi(s)^-1 [0; a2(w1(s))] ds, with
+  Phi the exact two-body state transition matrix (closed form, its inverse
+  by symplecticity) and the integral by three-point Gauss-Legendre on each
+  output interval;
+- ``second-order-truncated``: the truncated equation itself integrated
+  (Dormand-Prince 5(4), the leader alongside, RelTol 1e-12).
+
+They differ from the third order on (docs/models.md measures both).
+"""
+
+import numpy as np
+
+from vtxo_validate.model.kepler import kepler_states, kepler_tangent
+
+#: Three-point Gauss-Legendre nodes on [-1, 1] and weights (exact to degree 5).
+_GL_X = np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
+_GL_W = np.array([5.0, 8.0, 5.0]) / 9.0
+#: Cases a chunk of the flow model holds (its STMs are 6 tangents a node).
+_CHUNK = 16
+
+
+def quadratic_accel(r, w, mu):
+    """a2(w) (..., 3) at leader positions r (..., 3); mu broadcasts."""
+    rn = np.linalg.norm(r, axis=-1, keepdims=True)
+    rh = r / rn
+    rw = np.sum(rh * w, axis=-1, keepdims=True)
+    ww = np.sum(w * w, axis=-1, keepdims=True)
+    k = -1.5 * np.asarray(mu)[..., None] / rn ** 4 if np.ndim(mu) else -1.5 * mu / rn ** 4
+    return k * ((5.0 * rw * rw - ww) * rh - 2.0 * rw * w)
+
+
+def _flow(leader0, x0, t, n, mu):
+    """Second-order flow on (N, T) grids; x0 (N, 6) = [w(0), w'(0)]."""
+    N, T = t.shape
+    # Output intervals as panels; three Gauss nodes each.
+    h = np.diff(t, axis=1)                                           # (N, T-1); 0 on padding
+    tau = (t[:, :-1, None] + 0.5 * h[..., None] * (1.0 + _GL_X)).reshape(N, -1)
+    lead, x1 = kepler_tangent(leader0, x0, tau, mu)                  # leader and w1 at the nodes
+    mu_b = np.asarray(mu)[:, None]
+    a = quadratic_accel(lead[..., :3], x1[..., :3], mu_b)            # (N, 3(T-1), 3)
+    # Phi(tau) columns: six tangents.
+    cols = np.stack([kepler_tangent(leader0, np.broadcast_to(np.eye(6)[j], (N, 6)), tau, mu)[1]
+                     for j in range(6)], axis=-1)                    # (N, K, 6 rows, 6 cols)
+    v = np.einsum("nkij,nki->nkj", cols[:, :, :3, :], a)             # Phi_pos^T a (N, K, 6)
+    g = np.concatenate([-v[..., 3:], v[..., :3]], axis=-1)           # Phi^-1 [0; a] = -J Phi^T J [0; a]
+    panel = np.einsum("npj,npjc->npc", 0.5 * h[..., None] * _GL_W, g.reshape(N, T - 1, 3, 6))
+    I = np.concatenate([np.zeros((N, 1, 6)), np.cumsum(panel, axis=1)], axis=1)   # (N, T, 6)
+    colt = np.stack([kepler_tangent(leader0, np.broadcast_to(np.eye(6)[j], (N, 6)), t, mu, positions_only=True)[1]
+                     for j in range(6)], axis=-1)                    # (N, T, 3, 6)
+    w2 = np.einsum("ntij,ntj->nti", colt, I)
+    _, w1 = kepler_tangent(leader0, x0, t, mu, positions_only=True)
+    return w1 + w2
+
+
+class SecondOrder:
+    name = "second-order"
+    description = "second-order flow about a Keplerian leader (first order + the second-order STT term)"
+    source = "the paper's eqs. 1-2 to second order; Park and Scheeres, JGCD 29(6), 2006"
+    supports_control = False
+    options = {}
+
+    def propagate(self, batch):
+        x0 = np.concatenate([batch.sep0, batch.relv0], axis=1)
+        out = np.empty(batch.t.shape + (3,))
+        for i in range(0, len(batch), _CHUNK):
+            s = slice(i, i + _CHUNK)
+            out[s] = _flow(batch.leader0[s], x0[s], batch.t[s], batch.n[s], batch.mu[s])
+        return batch.mask_padding(out)
+
+
+class SecondOrderTruncated:
+    name = "second-order-truncated"
+    description = "the gravity difference truncated after its quadratic term, integrated (Dormand-Prince 5(4))"
+    source = "the paper's eqs. 1-2 to second order, integrated"
+    supports_control = False
+    options = {"rel_tol": 1e-12}
+
+    def propagate(self, batch, rel_tol=1e-12):
+        from vtxo_validate.models.ode45 import ode45
+        mu = batch.mu
+
+        def fun(t, y, idx):
+            r = y[:, 0:3]
+            rn = np.linalg.norm(r, axis=1, keepdims=True)
+            k = mu[idx][:, None] / rn ** 3
+            rh = r / rn
+            w = y[:, 6:9]
+            gw = -k * (w - 3.0 * rh * np.sum(rh * w, axis=1, keepdims=True))
+            return np.concatenate([y[:, 3:6], -k * r, y[:, 9:12], gw + quadratic_accel(r, w, mu[idx])], axis=1)
+        y0 = np.concatenate([batch.leader0, batch.sep0, batch.relv0], axis=1)
+        # The truncated equation can blow up in finite time (a quadratic ODE;
+        # at 1 km over GTO perigees it does): such a case ends there, NaN.
+        with np.errstate(over="ignore", invalid="ignore"):
+            rho, _, _ = ode45(fun, y0, batch.t, batch.n, rel_tol=rel_tol, abs_tol=rel_tol * 1e-3,
+                              components=slice(6, 9), on_failure="nan")
+        return batch.mask_padding(rho)
