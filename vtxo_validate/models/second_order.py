@@ -26,7 +26,7 @@ They differ from the third order on (docs/models.md measures both).
 
 import numpy as np
 
-from vtxo_validate.model.kepler import kepler_states, kepler_tangent
+from vtxo_validate.model.kepler import kepler_tangent
 
 #: Three-point Gauss-Legendre nodes on [-1, 1] and weights (exact to degree 5).
 _GL_X = np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
