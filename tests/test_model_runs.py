@@ -178,3 +178,12 @@ def test_the_pytest_plugin_collects_every_model_variant(tmp_path):
                        capture_output=True, text=True, cwd=tmp_path)
     assert "pair.toml::pair-heo@yamanaka-ankersen PASSED" in r.stdout, r.stdout + r.stderr
     assert "pair.toml::pair-leo@calhoun-shah-ode45" in r.stdout
+
+
+def test_a_reader_that_stops_early_gets_no_traceback():
+    """`vtxo-validate models | grep -q NAME` closes the pipe on the first
+    match; the command then exits quietly."""
+    r = subprocess.run(f"{sys.executable} -m vtxo_validate models | head -c 10 > /dev/null; "
+                       f"{sys.executable} -m vtxo_validate cases | grep -q drift", shell=True,
+                       capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(EXAMPLE.parent.parent)})
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr

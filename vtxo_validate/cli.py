@@ -235,6 +235,9 @@ def entry():
     import os
     try:
         code = main()
+    except BrokenPipeError:  # the reader stopped reading (`| head`, `| grep -q`): nothing left to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        os._exit(0)
     except SystemExit as exc:  # argparse: --help, --version, usage errors
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_USAGE)
         if exc.code is not None and not isinstance(exc.code, int):

@@ -292,15 +292,24 @@ def kepler_tangent(state0, dstate0, t, mu, positions_only=False):
     complex-step derivative and with finite differences of truth's Kepler.
 
     ``positions_only=True`` returns ``(None, position part (N, ..., 3))`` and
-    skips the velocity terms: the free-drift model needs no more.
+    skips the velocity terms: the free-drift model needs no more. With
+    ``dstate0`` of shape (N, M, 6) and t (N, K), Kepler's equation is solved
+    once for all M directions: the derivatives come out (N, K, M, 6) (or
+    (N, K, M, 3)), e.g. the matrix's columns with M = 6 and the identity.
     """
     state0 = np.asarray(state0, dtype=float)
     dstate0 = np.asarray(dstate0, dtype=float)
     t = np.asarray(t, dtype=float)
+    many = dstate0.ndim == 3  # (N, M, 6): M directions at once, t (N, K) -> (N, K, M, 6)
+    if many:
+        t = t[..., None]
     o = _orbit(state0, t, mu, "kepler_tangent")
     r0v, v0v, r0, smu, sig0, alpha, mu, P, k, tr = o
-    dr0v = dstate0[:, 0:3].reshape(r0v.shape[:1] + (1,) * (t.ndim - 1) + (3,))
-    dv0v = dstate0[:, 3:6].reshape(dr0v.shape)
+    if many:
+        dr0v, dv0v = dstate0[:, None, :, 0:3], dstate0[:, None, :, 3:6]
+    else:
+        dr0v = dstate0[:, 0:3].reshape(r0v.shape[:1] + (1,) * (t.ndim - 1) + (3,))
+        dv0v = dstate0[:, 3:6].reshape(dr0v.shape)
     dot = lambda a, b: np.sum(a * b, axis=-1)
     d_r0 = dot(r0v, dr0v) / r0
     d_sig0 = (dot(dr0v, v0v) + dot(r0v, dv0v)) / smu
@@ -332,6 +341,11 @@ def kepler_tangent(state0, dstate0, t, mu, positions_only=False):
     d_fd = (d_A * chi + A * d_chi) * (psi * c3 - 1.0) + A * chi * (d_psi * c3 + psi * d_c3)
     d_gd = -d_chi2c2 / r + chi2 * c2 * d_r / (r * r)
     # d(f r0 + g v0) = df r0 + f dr0 + dg v0 + g dv0, and the same for the velocity.
+    if many:
+        e = lambda x: x[..., None]  # noqa: E731
+        dpos = e(d_f) * r0v + e(d_g) * v0v + e(f) * dr0v + e(g) * dv0v
+        dvel = e(d_fd) * r0v + e(d_gd) * v0v + e(fd) * dr0v + e(gd) * dv0v
+        return _combine_fg(f, g, fd, gd, r0v, v0v)[..., 0, :], np.concatenate([dpos, dvel], axis=-1)
     return (_combine_fg(f, g, fd, gd, r0v, v0v),
             _combine_fg(d_f, d_g, d_fd, d_gd, r0v, v0v) + _combine_fg(f, g, fd, gd, dr0v, dv0v))
 

@@ -54,15 +54,14 @@ def _flow(leader0, x0, t, n, mu):
     lead, x1 = kepler_tangent(leader0, x0, tau, mu)                  # leader and w1 at the nodes
     mu_b = np.asarray(mu)[:, None]
     a = quadratic_accel(lead[..., :3], x1[..., :3], mu_b)            # (N, 3(T-1), 3)
-    # Phi(tau) columns: six tangents.
-    cols = np.stack([kepler_tangent(leader0, np.broadcast_to(np.eye(6)[j], (N, 6)), tau, mu)[1]
-                     for j in range(6)], axis=-1)                    # (N, K, 6 rows, 6 cols)
+    eye = np.broadcast_to(np.eye(6), (N, 6, 6))
+    # Phi(tau): the six columns from one Kepler solve, (N, K, 6 rows, 6 cols).
+    cols = np.swapaxes(kepler_tangent(leader0, eye, tau, mu)[1], -1, -2)
     v = np.einsum("nkij,nki->nkj", cols[:, :, :3, :], a)             # Phi_pos^T a (N, K, 6)
     g = np.concatenate([-v[..., 3:], v[..., :3]], axis=-1)           # Phi^-1 [0; a] = -J Phi^T J [0; a]
     panel = np.einsum("npj,npjc->npc", 0.5 * h[..., None] * _GL_W, g.reshape(N, T - 1, 3, 6))
     acc = np.concatenate([np.zeros((N, 1, 6)), np.cumsum(panel, axis=1)], axis=1)  # the integral at t (N, T, 6)
-    colt = np.stack([kepler_tangent(leader0, np.broadcast_to(np.eye(6)[j], (N, 6)), t, mu, positions_only=True)[1]
-                     for j in range(6)], axis=-1)                    # (N, T, 3, 6)
+    colt = np.swapaxes(kepler_tangent(leader0, eye, t, mu, positions_only=True)[1], -1, -2)  # (N, T, 3, 6)
     w2 = np.einsum("ntij,ntj->nti", colt, acc)
     _, w1 = kepler_tangent(leader0, x0, t, mu, positions_only=True)
     return w1 + w2
