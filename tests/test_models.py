@@ -192,3 +192,42 @@ def test_ode45_converges_to_the_closed_form_of_the_same_equations():
 def test_ode45_refuses_a_bad_tolerance():
     with pytest.raises(InputError, match="rel_tol must be a positive number"):
         models.get("calhoun-shah-ode45").propagate(batch(7000.0, 0.01), rel_tol=-1.0)
+
+
+def test_the_kepler_tangent_of_many_directions_is_each_direction_alone():
+    """One Kepler solve for several directions (the STM's columns) gives the
+    single-direction tangents to round-off (1e-12 of the largest entry)."""
+    from vtxo_validate.model.kepler import kepler_tangent
+    b = batch(24471.0, 0.724)
+    dirs = np.broadcast_to(np.eye(6), (1, 6, 6))
+    _, many = kepler_tangent(b.leader0, dirs, b.t, b.mu)
+    for j in range(6):
+        _, one = kepler_tangent(b.leader0, np.eye(6)[j][None], b.t, b.mu)
+        assert np.max(np.abs(many[:, :, j] - one)) <= 1e-12 * np.max(np.abs(one))
+
+
+def test_second_order_error_is_third_order_in_separation():
+    """The second-order flow leaves the third-order term: tenfold the
+    separation, a thousandfold the error (measured 1,016 and 1,000 on the
+    paper's GTO); tolerance 25 % for the fourth-order term at 1 km."""
+    errs = []
+    for s in (0.01, 0.1):
+        b = batch(24471.0, 0.724, sep=(s * 0.6, -s * 0.5, s * 0.62), relv=(0.0, 0.0, 0.0), orbits=2.0)
+        errs.append(np.nanmax(np.linalg.norm(models.get("second-order").propagate(b) - truth_rho(b), axis=-1)))
+    assert errs[1] / errs[0] == pytest.approx(1000.0, rel=0.25)
+
+
+def test_second_order_quadratic_term_is_the_gravity_differences():
+    """a2 against the exact two-body difference minus its linear part: the
+    residual is third order, so it falls tenfold with the offset."""
+    from vtxo_validate.models.second_order import quadratic_accel
+    r = np.array([6000.0, 3000.0, 2000.0])
+    f = lambda x: -MU * x / np.linalg.norm(x) ** 3  # noqa: E731
+    rh = r / np.linalg.norm(r)
+    G = -MU / np.linalg.norm(r) ** 3 * (np.eye(3) - 3 * np.outer(rh, rh))
+    res = []
+    for s in (1.0, 0.1):
+        w = s * np.array([0.3, -0.5, 0.7])
+        exact = f(r + w) - f(r) - G @ w
+        res.append(np.linalg.norm(exact - quadratic_accel(r, w, MU)) / np.linalg.norm(exact))
+    assert res[0] < 1e-3 and res[1] / res[0] == pytest.approx(0.1, rel=0.1)
