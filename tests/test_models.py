@@ -231,3 +231,41 @@ def test_second_order_quadratic_term_is_the_gravity_differences():
         exact = f(r + w) - f(r) - G @ w
         res.append(np.linalg.norm(exact - quadratic_accel(r, w, MU)) / np.linalg.norm(exact))
     assert res[0] < 1e-3 and res[1] / res[0] == pytest.approx(0.1, rel=0.1)
+
+
+# --- calhoun-shah-perturbed ------------------------------------------------------
+
+def _with_leader_truth(b, j2):
+    f0 = b.leader0 + np.concatenate([b.sep0, b.relv0], axis=1)
+    lt, rho, _ = truth.propagate(b.leader0, f0, b.t, b.mu, n_eval=b.n, j2=np.array([j2]) if j2 else None)
+    b.leader_truth = lt
+    return rho[..., :3]
+
+
+def test_perturbed_model_on_a_kepler_truth_is_the_papers_model():
+    """Linearized about the truth's leader, which on a point-mass truth is
+    the Keplerian leader: the paper's model again, to the integrator's
+    floor (classical RK4 at 7.5 s steps through a 0.72-eccentric perigee:
+    measured 5e-7 of the largest separation; tolerance 2e-6)."""
+    b = batch(24471.0, 0.724, sep=(0.6, -0.5, 0.55))
+    _with_leader_truth(b, False)
+    pert = models.get("calhoun-shah-perturbed").propagate(b)
+    cs = models.get("calhoun-shah").propagate(b)
+    assert np.nanmax(np.linalg.norm(pert - cs, axis=-1)) < 2e-6 * np.nanmax(np.linalg.norm(cs, axis=-1))
+
+
+def test_perturbed_model_with_the_j2_gradient_holds_on_a_j2_truth_to_first_order():
+    """On the encke truth with J2, eqs. 1-2 about the truth's own leader with
+    the J2 gradient leave only the linearization: the error's percent is
+    linear in the separation (measured 0.0104, 0.104, 1.04 % at 1, 10, 100 m
+    on the paper's GTO), as with a Kepler truth. Without the J2 gradient the
+    error is first order too, and large (124 % at any separation): the
+    variational equation about a J2 orbit with the point-mass gradient alone
+    has no drift mode (docs/models.md)."""
+    p = []
+    for s in (0.01, 0.1):
+        b = batch(24471.0, 0.724, inc=0.0, raan=0.0, aop=0.0, ta=0.0, sep=(s, 0.0, 0.0), relv=(0.0, 0.0, 0.0))
+        ref = _with_leader_truth(b, True)
+        p.append([err_percent(models.get("calhoun-shah-perturbed").propagate(b, j2=j2), ref) for j2 in (True, False)])
+    assert p[1][0] / p[0][0] == pytest.approx(10.0, rel=0.05)
+    assert p[0][1] > 50 and p[1][1] == pytest.approx(p[0][1], rel=0.01)

@@ -13,3 +13,10 @@ MU_EARTH_km3_s2 = 398600.4418
 #: Earth's equatorial radius, IERS Conventions (2010), Table 1.1
 #: (a_E = 6378136.6 m). A perigee below it is refused.
 R_EARTH_EQ_km = 6378.1366
+
+#: Earth's J2 and its reference radius, EGM2008 (Pavlis et al., JGR 117,
+#: 2012: normalized C20 = -4.84165143790815e-4, so J2 = -sqrt(5) C20), for
+#: the J2 gradient of the calhoun-shah-perturbed model. The encke truth keeps
+#: its own copy; tests/test_independence.py compares them.
+J2_EARTH = 1.0826261738522e-3
+R_EARTH_J2_km = 6378.1363

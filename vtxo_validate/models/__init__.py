@@ -31,6 +31,7 @@ DEFAULT = "calhoun-shah"
 BUILTINS = {
     "calhoun-shah": "vtxo_validate.models.calhoun_shah:CalhounShah",
     "calhoun-shah-ode45": "vtxo_validate.models.ode45:CalhounShahOde45",
+    "calhoun-shah-perturbed": "vtxo_validate.models.perturbed:CalhounShahPerturbed",
     "hcw": "vtxo_validate.models.hcw:HCW",
     "second-order": "vtxo_validate.models.second_order:SecondOrder",
     "second-order-truncated": "vtxo_validate.models.second_order:SecondOrderTruncated",
