@@ -259,13 +259,15 @@ def test_perturbed_model_with_the_j2_gradient_holds_on_a_j2_truth_to_first_order
     the J2 gradient leave only the linearization: the error's percent is
     linear in the separation (measured 0.0104, 0.104, 1.04 % at 1, 10, 100 m
     on the paper's GTO), as with a Kepler truth. Without the J2 gradient the
-    error is first order too, and large (124 % at any separation): the
-    variational equation about a J2 orbit with the point-mass gradient alone
-    has no drift mode (docs/models.md)."""
+    error is first order too, and large (the same at any separation: 49 %
+    over these two orbits, 124 % over four): the variational equation about a
+    J2 orbit with the point-mass gradient alone has no drift mode
+    (docs/models.md)."""
     p = []
     for s in (0.01, 0.1):
-        b = batch(24471.0, 0.724, inc=0.0, raan=0.0, aop=0.0, ta=0.0, sep=(s, 0.0, 0.0), relv=(0.0, 0.0, 0.0))
+        b = batch(24471.0, 0.724, inc=0.0, raan=0.0, aop=0.0, ta=0.0, sep=(s, 0.0, 0.0), relv=(0.0, 0.0, 0.0),
+                  orbits=2.0)
         ref = _with_leader_truth(b, True)
         p.append([err_percent(models.get("calhoun-shah-perturbed").propagate(b, j2=j2), ref) for j2 in (True, False)])
     assert p[1][0] / p[0][0] == pytest.approx(10.0, rel=0.05)
-    assert p[0][1] > 50 and p[1][1] == pytest.approx(p[0][1], rel=0.01)
+    assert p[0][1] > 25 and p[1][1] == pytest.approx(p[0][1], rel=0.01)

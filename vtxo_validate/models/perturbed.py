@@ -100,7 +100,10 @@ def leader_between_samples(L, t, n, mu):
     is exact. (N, T-1, 2S+1, 3)."""
     from vtxo_validate.model.kepler import kepler_states
     N, T = t.shape
-    h = np.diff(t, axis=1)                                   # (N, T-1)
+    live = np.arange(T - 1)[None, :] + 1 < np.asarray(n)[:, None]     # intervals with samples at both ends
+    h = np.where(live, np.diff(t, axis=1), 0.0)                       # (N, T-1)
+    sampled = np.arange(T)[None, :] < np.asarray(n)[:, None]
+    L = np.where(sampled[..., None], L, L[:, :1])                     # padding: the first state, never used
     s = np.arange(2 * SUBSTEPS + 1) / (2 * SUBSTEPS)          # fractions of the interval
     s1 = np.concatenate([s, [1.0]])                           # and the interval's end
     x0 = L[:, :-1].reshape(-1, 6)

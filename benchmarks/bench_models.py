@@ -1,0 +1,49 @@
+"""Each model under test's cost per case, side by side in one run, on N
+generated four-orbit cases (bench_engine's: eccentric, inclined, skew
+offsets), with the truth's cost and the paper's model as the baselines.
+
+Usage: python3 benchmarks/bench_models.py [--n 200] [--repeat 2]
+"""
+
+import argparse
+
+import numpy as np
+from _timing import best_of
+from bench_engine import generated_cases
+
+import truth
+from vtxo_validate import models
+from vtxo_validate.models.batch import from_cases
+
+#: Models too slow for a 200-case run here; timed on the first 10 cases.
+SLOW = {"second-order-truncated": 10}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--repeat", type=int, default=2)
+    a = ap.parse_args()
+    cases = generated_cases(a.n, 1)
+    b = from_cases(cases)
+    (lt, _, _), t_truth = best_of(lambda: truth.propagate(b.leader0, np.array([c.follower_state0_km_kms
+                                                                               for c in cases]), b.t, b.mu,
+                                                          n_eval=b.n), a.repeat)
+    b.leader_truth = lt
+    print(f"{a.n} generated four-orbit cases; ms per case (best of {a.repeat})")
+    print(f"  {'truth (encke, taylor)':<26} {t_truth / a.n * 1e3:8.2f}   (baseline)")
+    base = None
+    for name in models.BUILTINS:
+        m = models.get(name)
+        k = min(a.n, SLOW.get(name, a.n))
+        bb = b if k == a.n else from_cases(cases[:k])
+        if getattr(m, "needs_leader_truth", False) and bb is not b:
+            bb.leader_truth = lt[:k, :bb.t.shape[1]]
+        _, t = best_of(lambda: m.propagate(bb), 1 if k < a.n else a.repeat)
+        ms = t / k * 1e3
+        base = ms if name == models.DEFAULT else base
+        print(f"  {name:<26} {ms:8.2f}   ({ms / base:6.1f}x calhoun-shah{'' if k == a.n else f', {k} cases'})")
+
+
+if __name__ == "__main__":
+    main()
