@@ -39,7 +39,7 @@ def main():
         bb = b if k == a.n else from_cases(cases[:k])
         if getattr(m, "needs_leader_truth", False) and bb is not b:
             bb.leader_truth = lt[:k, :bb.t.shape[1]]
-        _, t = best_of(lambda: m.propagate(bb), 1 if k < a.n else a.repeat)
+        _, t = best_of(lambda m=m, bb=bb: m.propagate(bb), 1 if k < a.n else a.repeat)
         ms = t / k * 1e3
         base = ms if name == models.DEFAULT else base
         print(f"  {name:<26} {ms:8.2f}   ({ms / base:6.1f}x calhoun-shah{'' if k == a.n else f', {k} cases'})")
