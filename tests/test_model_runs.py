@@ -3,7 +3,7 @@ the API; one truth per case; per-model gates; the results layout, gate,
 compare, baselines, report and pytest plugin with model variants; a user's
 model from a package or a module:attribute."""
 
-import importlib.util
+import importlib.metadata
 import os
 import subprocess
 import sys
@@ -161,7 +161,9 @@ def test_a_users_model_as_module_attribute(tmp_path, monkeypatch):
 def test_a_users_model_installed_as_a_package_is_found_by_its_entry_point(tmp_path, capsys):
     """CI installs tests/example_model and sets VTXO_REQUIRE_EXAMPLE_MODEL, so
     there a missing package fails instead of skipping."""
-    if importlib.util.find_spec("vv_example_model") is None:
+    try:
+        importlib.metadata.distribution("vv-example-model")
+    except importlib.metadata.PackageNotFoundError:
         if os.environ.get("VTXO_REQUIRE_EXAMPLE_MODEL"):
             pytest.fail("VTXO_REQUIRE_EXAMPLE_MODEL is set but tests/example_model is not installed")
         pytest.skip("the example model package is not installed (pip install tests/example_model)")
