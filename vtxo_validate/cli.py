@@ -114,9 +114,72 @@ def _parser():
     pp = sub.add_parser("report", help="write a self-contained HTML report of a finished run")
     pp.add_argument("run_dir", metavar="RUN_DIR")
     pp.add_argument("--out", metavar="FILE", help="output file (default: RUN_DIR/report.html)")
+    pb = sub.add_parser("breakdown", help="the largest separation at which each model stays within a threshold")
+    pb.add_argument("case_ids", nargs="*", metavar="CASE_ID",
+                    help="cases (default: every case of the registry on the encke truth)")
+    pb.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
+    pb.add_argument("--threshold-percent", type=float, required=True, metavar="P",
+                    help="the max error over the run allowed, % of the separation")
+    pb.add_argument("--orbits", type=float, default=4.0, metavar="N", help="orbits of each run (default 4)")
+    pb.add_argument("--direction", action="append", metavar="D",
+                    help="case (default), a named axis (apse, inplane, normal, ...), x,y,z or sphere:K; repeatable")
+    pb.add_argument("--model", action="append", metavar="NAME", dest="models",
+                    help="model (default: calhoun-shah); repeatable")
+    pb.add_argument("--out", metavar="DIR", default="breakdown", help="output directory (default: breakdown)")
     from vtxo_validate.deltav.args import add_parser as add_analyze
     add_analyze(sub, _Parser)
     return p
+
+
+def _cmd_breakdown(args):
+    import math
+    import time
+
+    import numpy as np
+
+    import vtxo_validate as vv
+    from vtxo_validate import models as zoo
+    from vtxo_validate.store import check_output_dir, write_csv
+    from vtxo_validate.verdicts.breakdown import COLUMNS, breakdown
+    out = check_output_dir(args.out, "--out")
+    cases = vv.load_cases(args.cases, ids=args.case_ids)
+    if not args.case_ids:
+        cases = [c for c in cases if c.truth_backend == "encke"]
+    bases = list({c.base_case_id: c for c in cases}.values())
+    if not bases:
+        raise InputError("breakdown: no cases selected; name case ids or give --cases")
+    specs = args.models or [zoo.DEFAULT]
+    names = [zoo.get(n).name for n in specs]
+    for n in specs:
+        if any((any(c.kp_s2) or any(c.kd_s)) for c in bases) and not getattr(zoo.get(n), "supports_control", False):
+            raise InputError(f"--model {n}: has no PD control and a selected case has gains")
+    tic = time.perf_counter()
+    rows, scans = breakdown(bases, specs, args.direction or ["case"], args.threshold_percent, args.orbits)
+    write_csv(out / "breakdown.csv", COLUMNS, rows)
+    from vtxo_validate.plots import _save, plt
+    fig, axes = plt.subplots(1, len(names), figsize=(5.5 * len(names), 4.5), squeeze=False)
+    for ax, m in zip(axes[0], names):
+        for (cid, mm, lab), (s, e) in scans.items():
+            if mm == m and not lab.startswith("sphere:"):
+                ax.loglog(s, np.where(np.isfinite(e) & (e > 0), e, np.nan), lw=1.0, label=f"{cid} ({lab})")
+        ax.axhline(args.threshold_percent, color="k", lw=0.8, ls="--")
+        ax.set_xlabel("separation (km)")
+        ax.set_ylabel(f"max error over {args.orbits:g} orbits (%)")
+        ax.set_title(m, fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+        if len(scans) <= 30:
+            ax.legend(fontsize=6)
+    fig.tight_layout()
+    _save(fig, out / "breakdown.png")
+    w = max(len(r["case_id"]) for r in rows)
+    print(f"breakdown: largest separation with max error <= {args.threshold_percent:g} % over {args.orbits:g} orbits")
+    for r in rows:
+        s = r["separation_km"]
+        fig_s = f"{s * 1000:10.2f} m" if math.isfinite(s) else f"{'-':>12}"
+        print(f"  {r['case_id']:<{w}}  {r['model']:<22} {r['direction']:<10} {fig_s}  {r['note']}")
+    print(f"breakdown: {len(rows)} rows in {time.perf_counter() - tic:.1f} s; wrote {out / 'breakdown.csv'}, "
+          f"{out / 'breakdown.png'}")
+    return EXIT_OK
 
 
 def _cmd_analyze(args):
@@ -258,7 +321,7 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     from vtxo_validate.errors import InputError, RegistryError, UserError
     commands = {"cases": _cmd_cases, "models": _cmd_models, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare,
-                "report": _cmd_report, "analyze": _cmd_analyze}
+                "report": _cmd_report, "analyze": _cmd_analyze, "breakdown": _cmd_breakdown}
     old = None
     try:
         old = signal.signal(signal.SIGTERM, _on_sigterm)
