@@ -114,6 +114,10 @@ def _parser():
     pp = sub.add_parser("report", help="write a self-contained HTML report of a finished run")
     pp.add_argument("run_dir", metavar="RUN_DIR")
     pp.add_argument("--out", metavar="FILE", help="output file (default: RUN_DIR/report.html)")
+    pu = sub.add_parser("budget", help="split each case's model error into linearization, reference orbit and "
+                        "differential forces")
+    pu.add_argument("run_dir", metavar="RUN_DIR")
+    pu.add_argument("--out", metavar="DIR", default="budget", help="output directory (default: budget)")
     pb = sub.add_parser("breakdown", help="the largest separation at which each model stays within a threshold")
     pb.add_argument("case_ids", nargs="*", metavar="CASE_ID",
                     help="cases (default: every case of the registry on the encke truth)")
@@ -129,6 +133,24 @@ def _parser():
     from vtxo_validate.deltav.args import add_parser as add_analyze
     add_analyze(sub, _Parser)
     return p
+
+
+def _cmd_budget(args):
+    from vtxo_validate.verdicts.budget import write_budget
+    path, rows = write_budget(args.run_dir, args.out)
+    by = {}
+    for r in rows:
+        by.setdefault((r["case_id"], r["model"]), {})[r["part"]] = r
+    w = max(len(k[0]) for k in by)
+    print("budget: max of each part, % of the separation (total = linearization + reference orbit + "
+          "differential forces, vector sum)")
+    print(f"  {'case_id':<{w}}  {'total':>9}  {'lineariz.':>9}  {'ref. orbit':>10}  {'diff. forces':>12}  sum check")
+    for (cid, _), p in by.items():
+        print(f"  {cid:<{w}}  {p['total']['max_percent']:9.4f}  {p['linearization']['max_percent']:9.4f}  "
+              f"{p['reference_orbit']['max_percent']:10.4f}  {p['differential_forces']['max_percent']:12.4f}  "
+              f"{p['sum_check']['max_percent']:.1e}")
+    print(f"budget: wrote {path} and one figure per case in {path.parent}")
+    return EXIT_OK
 
 
 def _cmd_breakdown(args):
@@ -321,7 +343,8 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     from vtxo_validate.errors import InputError, RegistryError, UserError
     commands = {"cases": _cmd_cases, "models": _cmd_models, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare,
-                "report": _cmd_report, "analyze": _cmd_analyze, "breakdown": _cmd_breakdown}
+                "report": _cmd_report, "analyze": _cmd_analyze, "breakdown": _cmd_breakdown,
+                "budget": _cmd_budget}
     old = None
     try:
         old = signal.signal(signal.SIGTERM, _on_sigterm)
