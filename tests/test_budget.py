@@ -53,3 +53,14 @@ def test_a_budget_of_a_run_whose_case_files_changed_is_refused(tmp_path, capsys)
     capsys.readouterr()
     assert main(["budget", str(tmp_path / "r"), "--out", str(tmp_path / "b")]) == 2
     assert "has changed (or gone) since the run" in capsys.readouterr().err
+
+
+def test_budget_and_breakdown_from_python(tmp_path):
+    import vtxo_validate as vv
+    cases = vv.load_cases(ids=["drift-100m-gto"])
+    vv.run(cases, out=tmp_path / "r", figures=False)
+    b = vv.budget(tmp_path / "r")
+    assert set(b["part"]) == {"total", "linearization", "reference_orbit", "differential_forces", "sum_check"}
+    d = vv.breakdown(cases, 1.0, models=["calhoun-shah", "yamanaka-ankersen"])
+    s = d.set_index("model")["separation_km"]
+    assert s["calhoun-shah"] == pytest.approx(s["yamanaka-ankersen"], rel=1e-3)  # the same theory

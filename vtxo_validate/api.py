@@ -409,3 +409,32 @@ def _run_in_memory(cases, jobs, scheduler, batch_size, started):
                "computed_batches": len(batches), "reused_batches": 0, "compute_s": float("nan"),
                "first_rows": rows[:61]}
     return r
+
+
+def budget(run_dir, out=None):
+    """The error budget of a finished run (see :mod:`vtxo_validate.verdicts.budget`):
+    a pandas DataFrame with budget.csv's columns (case_id, model, part,
+    max_percent, final_percent); with ``out``, budget.csv and the figures
+    are written there too."""
+    import pandas as pd
+
+    from vtxo_validate.verdicts.budget import COLUMNS, write_budget
+    from vtxo_validate.verdicts.budget import budget as _budget
+    rows = write_budget(run_dir, out)[1] if out is not None else _budget(run_dir)[1]
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def breakdown(cases, threshold_percent, *, models=None, directions=("case",), orbits=4.0):
+    """The breakdown separations (see :mod:`vtxo_validate.verdicts.breakdown`)
+    of ``cases`` for ``models`` (default the paper's): a pandas DataFrame
+    with breakdown.csv's columns."""
+    import pandas as pd
+
+    from vtxo_validate import models as zoo
+    from vtxo_validate.verdicts.breakdown import COLUMNS
+    from vtxo_validate.verdicts.breakdown import breakdown as _breakdown
+    bases = list({c.base_case_id: c for c in cases}.values())
+    if not bases:
+        raise InputError("breakdown: no cases; give at least one")
+    rows, _ = _breakdown(bases, list(models or [zoo.DEFAULT]), list(directions), threshold_percent, orbits)
+    return pd.DataFrame(rows, columns=COLUMNS)
