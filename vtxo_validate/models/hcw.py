@@ -12,7 +12,7 @@ order in the separation on a circular orbit; its error grows with e.
 import numpy as np
 
 from vtxo_validate.model.kepler import semi_major_axis
-from vtxo_validate.models._frames import from_frame, hill_axes, leader_states, to_frame
+from vtxo_validate.models._frames import Orbit, hill_axes, to_frame
 
 
 def cw_solution(x0, v0, n, t):
@@ -36,10 +36,11 @@ class HCW:
     options = {}
 
     def propagate(self, batch):
-        L = leader_states(batch)
         C0, w0 = hill_axes(batch.leader0)
         x0, v0 = to_frame(C0, w0, batch.sep0, batch.relv0)
         a = semi_major_axis(batch.leader0[:, :3], batch.leader0[:, 3:], batch.mu)
         n = np.sqrt(batch.mu / a ** 3)
-        C, _ = hill_axes(L)
-        return batch.mask_padding(from_frame(C, cw_solution(x0, v0, n, batch.t)))
+        X = cw_solution(x0, v0, n, batch.t)
+        o = Orbit(batch)  # the Hill frame at each sample: radial, along-track, normal
+        out = X[..., 0:1] * o.radial() + X[..., 1:2] * o.along() + X[..., 2:3] * o.h[:, None]
+        return batch.mask_padding(out)

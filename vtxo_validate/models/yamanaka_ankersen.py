@@ -28,7 +28,7 @@ independent variable, so the two agree to round-off: the test of either.
 
 import numpy as np
 
-from vtxo_validate.models._frames import from_frame, hill_axes, leader_states, to_frame
+from vtxo_validate.models._frames import Orbit, hill_axes, to_frame
 
 
 def ya_axes(state):
@@ -85,14 +85,9 @@ class YamanakaAnkersen:
 
     def propagate(self, batch):
         N = len(batch)
-        L = leader_states(batch)
-        e, p, k2, ref, hhat = orbit_constants(batch.leader0, batch.mu)
-        th0 = true_anomaly(batch.leader0[:, None, :], ref, hhat)[:, 0]
-        th = true_anomaly(L, ref, hhat)
-        # Unwrap the anomaly along the grid (it only increases).
-        dth = np.diff(np.concatenate([th0[:, None], th], axis=1), axis=1)
-        th = th0[:, None] + np.cumsum(np.mod(dth, 2.0 * np.pi), axis=1)
-        th = np.where(np.isfinite(batch.t), th, np.nan)
+        o = Orbit(batch)
+        e, k2, th0 = o.e, o.k2, o.theta0
+        th = np.where(np.isfinite(batch.t), o.theta, np.nan)
         C0, w0 = ya_axes(batch.leader0)
         x0, v0 = to_frame(C0, w0, batch.sep0, batch.relv0)
         rho0 = 1.0 + e * np.cos(th0)
@@ -101,10 +96,18 @@ class YamanakaAnkersen:
         state0 = np.stack([tilde[:, 0], tilde[:, 2], tilde_p[:, 0], tilde_p[:, 2]], axis=1)
         K = np.linalg.solve(in_plane_matrix(e, th0, np.zeros(N)), state0[..., None])[..., 0]
         J = k2[:, None] * batch.t
-        X = np.einsum("ntij,nj->nti", in_plane_matrix(e[:, None], th, J), K)
+        # Only the positions (the matrix's first two rows), term by term.
+        ee = e[:, None]
+        rho = 1.0 + ee * np.cos(th)
+        sn, cs = np.sin(th), np.cos(th)
+        s_, c_ = rho * sn, rho * cs
+        g = 1.0 + 1.0 / rho
+        K0, K1, K2, K3 = (K[:, j, None] for j in range(4))
+        xt = K0 - K1 * c_ * g + K2 * s_ * g + K3 * 3.0 * rho * rho * J
+        zt = K1 * s_ + K2 * c_ + K3 * (2.0 - 3.0 * ee * s_ * J)
         d = th - th0[:, None]
         y = tilde[:, 1, None] * np.cos(d) + tilde_p[:, 1, None] * np.sin(d)
-        rho = 1.0 + e[:, None] * np.cos(th)
-        pos = np.stack([X[..., 0], y, X[..., 1]], axis=-1) / rho[..., None]
-        C, _ = ya_axes(L)
-        return batch.mask_padding(from_frame(C, pos))
+        # YA's axes: x along-track, y = -normal, z = -radial.
+        out = ((xt / rho)[..., None] * o.along() - (y / rho)[..., None] * o.h[:, None]
+               - (zt / rho)[..., None] * o.radial())
+        return batch.mask_padding(out)
