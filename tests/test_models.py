@@ -271,3 +271,16 @@ def test_perturbed_model_with_the_j2_gradient_holds_on_a_j2_truth_to_first_order
         p.append([err_percent(models.get("calhoun-shah-perturbed").propagate(b, j2=j2), ref) for j2 in (True, False)])
     assert p[1][0] / p[0][0] == pytest.approx(10.0, rel=0.05)
     assert p[0][1] > 25 and p[1][1] == pytest.approx(p[0][1], rel=0.01)
+
+
+def test_second_orders_panel_quadrature_is_the_output_interval_quadrature():
+    """The fast flow (48 panels an orbit in eccentric anomaly, quintic
+    Hermite output) against Gauss nodes on every 60 s output interval: the
+    same integral, 9e-8 of the separation apart at 1 km on eccentric orbits
+    (measured); tolerance 1e-6, four orders below the model's own 1e-2."""
+    from vtxo_validate.models import second_order as so
+    b = batch(24471.0, 0.724, sep=(0.6, -0.5, 0.62), relv=(1e-5, -2e-5, 1.5e-5))
+    x0 = np.concatenate([b.sep0, b.relv0], axis=1)
+    ref = so._flow(b.leader0, x0, b.t, b.n, b.mu)
+    fast = so._flow_panels(b.leader0, x0, b.t, b.n, b.mu)
+    assert np.max(np.linalg.norm(fast - ref, axis=-1)) < 1e-6 * np.max(np.linalg.norm(ref, axis=-1))

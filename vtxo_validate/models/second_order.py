@@ -32,7 +32,7 @@ from vtxo_validate.model.kepler import kepler_tangent
 _GL_X = np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
 _GL_W = np.array([5.0, 8.0, 5.0]) / 9.0
 #: Cases a chunk of the flow model holds (its STMs are 6 tangents a node).
-_CHUNK = 16
+_CHUNK = 64
 
 
 def quadratic_accel(r, w, mu):
@@ -67,6 +67,77 @@ def _flow(leader0, x0, t, n, mu):
     return w1 + w2
 
 
+#: Quadrature panels per orbit for the fast flow, uniform in eccentric anomaly
+#: (dense in time at perigee, where the integrand changes fastest).
+PANELS_PER_ORBIT = 48
+
+
+def _flow_panels(leader0, x0, t, n, mu, panels_per_orbit=PANELS_PER_ORBIT):
+    """The same second-order flow as :func:`_flow`, with the integral on
+    panels uniform in eccentric anomaly (three Gauss nodes each) instead of
+    on the output intervals, and w2 brought to the output times by quintic
+    Hermite interpolation in time of w2, its rate and its acceleration
+    (Gamma w2 + a2(w1), exact) at the panel ends:
+    about 1,000 STM evaluations for four orbits instead of 10,000."""
+    from vtxo_validate.model.kepler import anomaly_constants
+    N, T = t.shape
+    ac = anomaly_constants(leader0, mu)
+    e = np.hypot(ac.esinE0, ac.ecosE0)
+    E0 = np.arctan2(ac.esinE0, ac.ecosE0)
+    t_end = t[np.arange(N), n - 1]
+    M_end = ac.n * t_end
+    # Eccentric anomaly reached at t_end: Kepler's equation, by the model's own solver.
+    from vtxo_validate.model.kepler import kepler_increment
+    dE_end = kepler_increment(M_end, ac.esinE0, ac.ecosE0)
+    J = np.maximum(1, np.ceil(dE_end / (2 * np.pi / panels_per_orbit))).astype(int)
+    Jm = int(J.max())
+    frac = np.minimum(np.arange(Jm + 1)[None, :] / J[:, None], 1.0)      # (N, Jm+1): padding repeats the end
+    Eb = E0[:, None] + frac * dE_end[:, None]
+    time_of = lambda E: ((E - e[:, None] * np.sin(E)) - (E0 - ac.esinE0)[:, None]) / ac.n[:, None]  # noqa: E731
+    tb = time_of(Eb)
+    tb[:, 0] = 0.0
+    tb = np.minimum(tb, t_end[:, None])
+    dEp = np.diff(Eb, axis=1)                                               # (N, Jm)
+    En = (Eb[:, :-1, None] + 0.5 * dEp[..., None] * (1.0 + _GL_X)).reshape(N, -1)
+    tn = time_of(En)
+    wts = (0.5 * dEp[..., None] * _GL_W).reshape(N, -1) * (1.0 - e[:, None] * np.cos(En)) / ac.n[:, None]
+    eye = np.broadcast_to(np.eye(6), (N, 6, 6))
+    mu_b = np.asarray(mu)[:, None]
+    lead, x1 = kepler_tangent(leader0, x0, tn, mu)
+    a = quadratic_accel(lead[..., :3], x1[..., :3], mu_b)
+    cols = np.swapaxes(kepler_tangent(leader0, eye, tn, mu)[1], -1, -2)    # (N, K, 6, 6)
+    v = np.einsum("nkij,nki->nkj", cols[:, :, :3, :], a)
+    g = np.concatenate([-v[..., 3:], v[..., :3]], axis=-1) * wts[..., None]
+    panel = g.reshape(N, Jm, 3, 6).sum(axis=2)
+    acc = np.concatenate([np.zeros((N, 1, 6)), np.cumsum(panel, axis=1)], axis=1)   # the integral at tb
+    colb = np.swapaxes(kepler_tangent(leader0, eye, tb, mu)[1], -1, -2)     # (N, Jm+1, 6, 6)
+    x2b = np.einsum("nbij,nbj->nbi", colb, acc)                              # [w2, w2'] at the panel ends
+    # ... and w2'' = Gamma w2 + a2(w1) there, for a quintic Hermite in time.
+    lb, x1b = kepler_tangent(leader0, x0, tb, mu)
+    rb = lb[..., :3]
+    rbn = np.linalg.norm(rb, axis=-1, keepdims=True)
+    rh = rb / rbn
+    w2b = x2b[..., :3]
+    acc2 = (-mu_b[..., None] / rbn ** 3 * (w2b - 3.0 * rh * np.sum(rh * w2b, axis=-1, keepdims=True))
+            + quadratic_accel(rb, x1b[..., :3], mu_b))
+    # Quintic Hermite in time onto the output grid.
+    k = np.clip(np.array([np.searchsorted(tb[i], t[i], side="right") - 1 for i in range(N)]), 0, Jm - 1)
+    rows = np.arange(N)[:, None]
+    t0, t1 = tb[rows, k], tb[rows, k + 1]
+    h = np.where(t1 > t0, t1 - t0, 1.0)
+    s = np.clip((t - t0) / h, 0.0, 1.0)[..., None]
+    p0, v0, p1, v1 = x2b[rows, k, :3], x2b[rows, k, 3:], x2b[rows, k + 1, :3], x2b[rows, k + 1, 3:]
+    a0, a1 = acc2[rows, k], acc2[rows, k + 1]
+    hh = h[..., None]
+    s2, s3 = s * s, s * s * s
+    s4, s5 = s3 * s, s3 * s2
+    w2 = ((1 - 10 * s3 + 15 * s4 - 6 * s5) * p0 + (s - 6 * s3 + 8 * s4 - 3 * s5) * hh * v0
+          + (0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5) * hh * hh * a0 + (10 * s3 - 15 * s4 + 6 * s5) * p1
+          + (-4 * s3 + 7 * s4 - 3 * s5) * hh * v1 + (0.5 * s3 - s4 + 0.5 * s5) * hh * hh * a1)
+    _, w1 = kepler_tangent(leader0, x0, t, mu, positions_only=True)
+    return w1 + w2
+
+
 class SecondOrder:
     name = "second-order"
     description = "second-order flow about a Keplerian leader (first order + the second-order STT term)"
@@ -79,7 +150,7 @@ class SecondOrder:
         out = np.empty(batch.t.shape + (3,))
         for i in range(0, len(batch), _CHUNK):
             s = slice(i, i + _CHUNK)
-            out[s] = _flow(batch.leader0[s], x0[s], batch.t[s], batch.n[s], batch.mu[s])
+            out[s] = _flow_panels(batch.leader0[s], x0[s], batch.t[s], batch.n[s], batch.mu[s])
         return batch.mask_padding(out)
 
 
