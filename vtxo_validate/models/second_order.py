@@ -101,19 +101,22 @@ def _flow_panels(leader0, x0, t, n, mu, panels_per_orbit=PANELS_PER_ORBIT):
     En = (Eb[:, :-1, None] + 0.5 * dEp[..., None] * (1.0 + _GL_X)).reshape(N, -1)
     tn = time_of(En)
     wts = (0.5 * dEp[..., None] * _GL_W).reshape(N, -1) * (1.0 - e[:, None] * np.cos(En)) / ac.n[:, None]
-    eye = np.broadcast_to(np.eye(6), (N, 6, 6))
+    # w1's initial state and the six unit directions: one Kepler solve gives
+    # w1 and the STM's columns at once.
+    dirs = np.concatenate([x0[:, None, :], np.broadcast_to(np.eye(6), (N, 6, 6))], axis=1)   # (N, 7, 6)
     mu_b = np.asarray(mu)[:, None]
-    lead, x1 = kepler_tangent(leader0, x0, tn, mu)
+    lead, d = kepler_tangent(leader0, dirs, tn, mu)
+    x1 = d[:, :, 0]
     a = quadratic_accel(lead[..., :3], x1[..., :3], mu_b)
-    cols = np.swapaxes(kepler_tangent(leader0, eye, tn, mu)[1], -1, -2)    # (N, K, 6, 6)
+    cols = np.swapaxes(d[:, :, 1:], -1, -2)                                 # (N, K, 6, 6)
     v = np.einsum("nkij,nki->nkj", cols[:, :, :3, :], a)
     g = np.concatenate([-v[..., 3:], v[..., :3]], axis=-1) * wts[..., None]
     panel = g.reshape(N, Jm, 3, 6).sum(axis=2)
     acc = np.concatenate([np.zeros((N, 1, 6)), np.cumsum(panel, axis=1)], axis=1)   # the integral at tb
-    colb = np.swapaxes(kepler_tangent(leader0, eye, tb, mu)[1], -1, -2)     # (N, Jm+1, 6, 6)
+    lb, db = kepler_tangent(leader0, dirs, tb, mu)
+    x1b, colb = db[:, :, 0], np.swapaxes(db[:, :, 1:], -1, -2)             # (N, Jm+1, 6, 6)
     x2b = np.einsum("nbij,nbj->nbi", colb, acc)                              # [w2, w2'] at the panel ends
     # ... and w2'' = Gamma w2 + a2(w1) there, for a quintic Hermite in time.
-    lb, x1b = kepler_tangent(leader0, x0, tb, mu)
     rb = lb[..., :3]
     rbn = np.linalg.norm(rb, axis=-1, keepdims=True)
     rh = rb / rbn
