@@ -189,3 +189,14 @@ def test_a_reader_that_stops_early_gets_no_traceback():
                        f"{sys.executable} -m vtxo_validate cases | grep -q drift", shell=True,
                        capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(EXAMPLE.parent.parent)})
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+
+
+def test_the_builtins_are_declared_as_entry_points_too():
+    """pyproject registers each built-in under vtxo_validate.models, as a
+    user's package would, with the same target as the fallback table."""
+    import tomllib
+
+    from vtxo_validate import models
+    root = Path(__file__).resolve().parent.parent
+    eps = tomllib.loads((root / "pyproject.toml").read_text())["project"]["entry-points"]["vtxo_validate.models"]
+    assert eps == models.BUILTINS
