@@ -200,3 +200,25 @@ def test_the_builtins_are_declared_as_entry_points_too():
     root = Path(__file__).resolve().parent.parent
     eps = tomllib.loads((root / "pyproject.toml").read_text())["project"]["entry-points"]["vtxo_validate.models"]
     assert eps == models.BUILTINS
+
+
+class _Broken:
+    name = "broken"
+    description = "returns the wrong shape"
+    source = "tests"
+
+    def propagate(self, batch):
+        return batch.sep0  # (N, 3): no time axis
+
+
+class _Unbuildable:
+    def __init__(self):
+        raise RuntimeError("needs a licence file")
+
+
+def test_a_users_model_that_misbehaves_is_an_input_error(tmp_path, capsys):
+    d = write_cases(tmp_path / "c", pair=PAIR)
+    assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o"), "--model", f"{__name__}:_Broken"]) == 2
+    assert "propagate returned an array of shape (2, 3), not (2, 421, 3)" in capsys.readouterr().err
+    assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o2"), "--model", f"{__name__}:_Unbuildable"]) == 2
+    assert "could not be built (RuntimeError: needs a licence file)" in capsys.readouterr().err

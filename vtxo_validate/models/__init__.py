@@ -63,7 +63,10 @@ def _load(spec, name):
     except (ImportError, AttributeError) as exc:
         raise InputError(f"model {name!r}: cannot load {spec!r} ({exc}); install the package that provides it "
                          "or give an importable module:attribute") from None
-    model = obj() if isinstance(obj, type) else obj
+    try:
+        model = obj() if isinstance(obj, type) else obj
+    except Exception as exc:  # a user's class that cannot be built: their error, reported as input
+        raise InputError(f"model {name!r}: {spec} could not be built ({type(exc).__name__}: {exc})") from None
     for attr_name in ("name", "propagate"):
         if not hasattr(model, attr_name):
             raise InputError(f"model {name!r} ({spec}): has no {attr_name!r}; a model needs a name and "

@@ -138,7 +138,11 @@ def _other_models(cases, variants, base_of, leader_full, rho_out):
         Tb = b.t.shape[1]
         if getattr(m, "needs_leader_truth", False):
             b.leader_truth = leader_full[[base_of[v] for v in vs], :Tb]
-        rho = m.propagate(b, **dict(opts))
+        rho = np.asarray(m.propagate(b, **dict(opts)), dtype=float)
+        if rho.shape != (len(vs), Tb, 3):
+            from vtxo_validate.errors import InputError
+            raise InputError(f"model {m.name!r} ({spec}): propagate returned an array of shape {rho.shape}, "
+                             f"not ({len(vs)}, {Tb}, 3) (rho in km for each case and sample of the batch)")
         rho_out[vs, :Tb] = rho
 
 
