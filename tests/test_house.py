@@ -138,13 +138,17 @@ def test_scheduler_without_dask(tmp_path, capsys, monkeypatch):
     (lambda s: s.replace("[run]", "[control]\nkp_s2 = 1e6\nkd_s = 1.0\n[run]"),
      "steps of at most 2/|pole|"),
 ])
-def test_runaway_work_is_refused_before_it_runs(tmp_path, capsys, edit, message):
+def test_runaway_work_is_refused_before_it_runs(tmp_path, capsys, monkeypatch, edit, message):
     d = write_cases(tmp_path / "c", pair=edit(PAIR))
-    t0 = time.perf_counter()
+    from vtxo_validate.pipeline import engine
+
+    def never(cases):
+        raise AssertionError("the engine ran a case that should have been refused up front")
+    monkeypatch.setattr(engine, "run_batch", never)  # refused before any numerics
     code, _, err = _cli(capsys, "run", "--cases", d, "--out", tmp_path / "o", "--jobs", "1")
     assert code == 2 and message in err and "raise the limit with --max-steps" in err, err
     assert "pair.toml: case pair-meo" in err
-    assert time.perf_counter() - t0 < 60  # refused up front (a loose bound: it used to take minutes)
+    assert not (tmp_path / "o" / "summary.csv").exists()
 
 
 def test_runaway_sky_grid_is_refused(tmp_path, capsys):
