@@ -222,3 +222,25 @@ def test_a_users_model_that_misbehaves_is_an_input_error(tmp_path, capsys):
     assert "propagate returned an array of shape (2, 3), not (2, 421, 3)" in capsys.readouterr().err
     assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o2"), "--model", f"{__name__}:_Unbuildable"]) == 2
     assert "could not be built (RuntimeError: needs a licence file)" in capsys.readouterr().err
+
+
+def test_option_kinds_duplicates_and_non_names_are_input_errors(tmp_path, capsys):
+    """An option of the wrong kind, one model named twice (by two spellings),
+    a model that is not a name: exit 2 before any work, not a traceback."""
+    text = PAIR.replace('names = ["calhoun-shah", "hcw", "yamanaka-ankersen", "calhoun-shah-ode45"]\n'
+                        '[model.calhoun-shah-ode45]\nrel_tol = 1e-6',
+                        'names = ["calhoun-shah-ode45", "hcw", "vtxo_validate.models.hcw:HCW"]\n'
+                        '[model.calhoun-shah-ode45]\nrel_tol = "tight"')
+    d = write_cases(tmp_path / "c", pair=text)
+    capsys.readouterr()
+    assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "option rel_tol must be a number, got 'tight'" in err
+    assert "'vtxo_validate.models.hcw:HCW' is model 'hcw' again" in err
+    d2 = write_cases(tmp_path / "c2", pair=PAIR)
+    assert main(["run", "--cases", str(d2), "--out", str(tmp_path / "o2"), "--model", "hcw", "--model",
+                 "vtxo_validate.models.hcw:HCW"]) == 2
+    assert "model 'hcw' is selected twice" in capsys.readouterr().err
+    with pytest.raises(vv.InputError, match="give a model's name"):
+        vv.run(vv.load_cases(d2), models=[1])
+    assert not (tmp_path / "o2").exists()

@@ -10,11 +10,11 @@ from scipy.integrate import solve_ivp
 import truth
 from vtxo_validate import models
 from vtxo_validate.errors import InputError
-from vtxo_validate.model.kepler import elements_to_state
+from vtxo_validate.model.kepler import elements_to_state, kepler_states
 from vtxo_validate.models import ModelBatch
-from vtxo_validate.models._frames import leader_states, to_frame
+from vtxo_validate.models._frames import to_frame
 from vtxo_validate.models.ode45 import ode45
-from vtxo_validate.models.yamanaka_ankersen import orbit_constants, true_anomaly, ya_axes
+from vtxo_validate.models.yamanaka_ankersen import ya_axes
 
 MU = 398600.4418
 
@@ -80,8 +80,9 @@ def test_hcw_is_the_papers_model_on_a_circular_orbit(sma, inc):
 
 def test_hcw_error_grows_with_eccentricity_and_vanishes_with_it():
     """HCW assumes a circular leader: its departure from the exact first-order
-    solution is first order in e (doubling e doubles it, to 15 %), and at
-    e = 0 it is nil (above)."""
+    solution is first order in e (doubling e doubles it, to 15 %: the e^2
+    term and the separation's own growth with e), and at e = 0 it is nil
+    (above)."""
     d = []
     for e in (1e-3, 2e-3):
         b = batch(7000.0, e)
@@ -119,11 +120,17 @@ def test_yamanaka_ankersen_solves_the_tschauner_hempel_equations():
     transformed initial state: 1e-9 of the state's size (the integrator's
     floor is 1e-11)."""
     b = batch(24471.0, 0.724, orbits=2.0, sep=(0.6, -0.5, 0.55), relv=(1e-5, -2e-5, 1.5e-5))
-    e, p, k2, ref, hhat = orbit_constants(b.leader0, b.mu)
-    L = leader_states(b)
-    th0 = true_anomaly(b.leader0[:, None, :], ref, hhat)[:, 0]
-    th = true_anomaly(L, ref, hhat)[0]
-    th = th0[0] + np.concatenate([[0.0], np.cumsum(np.mod(np.diff(np.concatenate([[th0[0]], th[1:]])), 2 * np.pi))])
+    # The leader's true anomaly from its Kepler states, worked out here (not
+    # by the model's helpers): e, p and the apse from r0, v0.
+    r, v, mu = b.leader0[0, :3], b.leader0[0, 3:], b.mu[0]
+    h = np.cross(r, v)
+    evec = ((v @ v - mu / np.linalg.norm(r)) * r - (r @ v) * v) / mu
+    e, k2 = np.array([np.linalg.norm(evec)]), np.array([np.sqrt(mu / ((h @ h) / mu) ** 3)])
+    P = evec / e[0]
+    Q = np.cross(h / np.linalg.norm(h), P)
+    L = kepler_states(b.leader0, b.t, b.mu)
+    th = np.unwrap(np.arctan2(L[0, :, :3] @ Q, L[0, :, :3] @ P))
+    th0 = th[:1]
     C0, w0 = ya_axes(b.leader0)
     x0, v0 = to_frame(C0, w0, b.sep0, b.relv0)
     r0 = 1 + e[0] * np.cos(th0[0])

@@ -750,6 +750,9 @@ def _model_settings(chk, doc, controlled):
         except InputError as exc:
             chk.bad(f"model.{name}" if name in tab else "model.names", str(exc), "see `vtxo-validate models`")
             continue
+        if any(m.name == o[0] for o in out):
+            chk.bad("model.names", f"{name!r} is model {m.name!r} again", "list each model once")
+            continue
         if not _VARIANT_RE.fullmatch(str(m.name)):
             chk.bad("model.names", f"model {name!r} is called {m.name!r}, which cannot name a case",
                     "give the model a name of lower-case letters, digits, '-', '_' or '.'")
@@ -799,6 +802,8 @@ def with_models(cases, names):
         if not _VARIANT_RE.fullmatch(str(m.name)):
             raise InputError(f"--model {n}: the model is called {m.name!r}, which cannot name a case; give it a "
                              "name of lower-case letters, digits, '-', '_' or '.'")
+        if any(m.name == x.name for _, x in found):
+            raise InputError(f"--model {n}: model {m.name!r} is selected twice; name each model once")
         found.append((n, m))
     for c in cases:
         if c.base_case_id in seen:

@@ -24,17 +24,24 @@ MAX_DIRECTIONS = 100_000
 MAX_TRUTH_STEPS = 2e7
 
 
-def _setup(args):
+def _family_case(args):
+    """The analysis family's case (its first orbit, or --orbit)."""
     from vtxo_validate.cases.registry import load_registry
-    cases = [c for c in load_registry(args.cases, analysis=True) if c.family == args.family]
+    every = load_registry(args.cases, analysis=True)
+    cases = [c for c in every if c.family == args.family]
     if not cases:
-        fams = sorted({c.family for c in load_registry(args.cases, analysis=True)})
+        fams = sorted({c.family for c in every})
         raise RunError(f"no analysis family {args.family!r} (an analysis family is a case file with an "
                        f"[analysis] table); found: {', '.join(fams) or 'none'}")
     if args.orbit:
         cases = [c for c in cases if c.orbit == args.orbit]
         if not cases:
             raise RunError(f"family {args.family!r} has no orbit {args.orbit!r}")
+    return cases[0]
+
+
+def _setup(args, case=None):
+    cases = [case if case is not None else _family_case(args)]
     for k in ("focal_m", "window_h", "kp", "kd"):
         v = getattr(args, k, None)
         if v is not None and (not np.isfinite(v) or v <= 0):
@@ -304,11 +311,7 @@ def cmd_lifetime(args):
 
 def _env_case(args):
     """The family's case, which must be a satkit one (the truth that flies the loop)."""
-    from vtxo_validate.cases.registry import load_registry
-    cases = [c for c in load_registry(args.cases, analysis=True) if c.family == args.family]
-    if args.orbit:
-        cases = [c for c in cases if c.orbit == args.orbit]
-    c = cases[0]
+    c = _family_case(args)
     if c.truth_backend != "satkit":
         raise InputError(f"{c.source_file}: [truth] backend is {c.truth_backend!r}; `analyze environment` closes the "
                          'loop on the satkit truth: set [truth] backend = "satkit" with its forces (see '
@@ -323,17 +326,17 @@ def cmd_environment(args):
     import time
 
     from vtxo_validate.cases.registry import check_epoch
-    s = _setup(args)
     c = _env_case(args)
+    s = _setup(args, c)
     epoch = c.epoch_utc
     if args.epoch is not None:
         epoch, problem, fix = check_epoch(args.epoch, "satkit")
         if problem:
             raise InputError(f"--epoch: {problem}; {fix}")
-    if not (np.isfinite(args.control_step_s) and 0.01 <= args.control_step_s <= 2.0 / fastest_pd_pole(s.kp, s.kd)):
-        raise InputError(f"--control-step-s {args.control_step_s:g}: give 0.01 s to "
-                         f"{2.0 / fastest_pd_pole(s.kp, s.kd):.3g} s (2 / the fastest PD pole; longer holds "
-                         "destabilise the loop)")
+    hold_max = 2.0 / fastest_pd_pole(s.kp, s.kd)
+    if not (np.isfinite(args.control_step_s) and 0.01 <= args.control_step_s <= hold_max):
+        raise InputError(f"--control-step-s {args.control_step_s:g}: give 0.01 s to {hold_max:.3g} s "
+                         "(2 / the fastest PD pole; longer holds destabilise the loop)")
     label, ax = an.resolve_axis(s, args.axis or "normal")
     R = an.r_ref_km(ax, s.focal_m)[None]
     H = s.window_h * 3600.0

@@ -76,6 +76,8 @@ def _load(spec, name):
 
 def get(name):
     """The model called ``name`` (a registered name or "module:attribute")."""
+    if not isinstance(name, str):
+        raise InputError(f"model {name!r}: give a model's name (a string) or module:attribute")
     if name in _CACHE:
         return _CACHE[name]
     known = available()
@@ -94,11 +96,20 @@ def get(name):
 
 
 def check_options(model, options):
-    """The model's options with its defaults filled in; an unknown option is
-    an InputError naming it and the known ones."""
+    """The model's options with its defaults filled in. An unknown option, or
+    a value of another kind than its default's (true/false for a boolean
+    default, a number for a numeric one), is an InputError naming it."""
+    import numbers
     known = dict(getattr(model, "options", {}) or {})
     bad = sorted(set(options) - set(known))
     if bad:
         raise InputError(f"model {model.name!r}: unknown option(s) {', '.join(bad)}; "
                          f"it takes {', '.join(sorted(known)) or 'none'}")
+    for k, v in options.items():
+        d = known[k]
+        if isinstance(d, bool) and not isinstance(v, bool):
+            raise InputError(f"model {model.name!r}: option {k} must be true or false, got {v!r}")
+        if (d is None or isinstance(d, numbers.Real)) and not isinstance(d, bool) \
+                and not (isinstance(v, numbers.Real) and not isinstance(v, bool)):
+            raise InputError(f"model {model.name!r}: option {k} must be a number, got {v!r}")
     return {**known, **options}

@@ -3,13 +3,6 @@ LVLH-frame models (HCW, Yamanaka-Ankersen)."""
 
 import numpy as np
 
-from vtxo_validate.model.kepler import kepler_states
-
-
-def leader_states(batch):
-    """(N, T, 6) Keplerian leader on the grid, t = 0 included as given."""
-    return kepler_states(batch.leader0, batch.t, batch.mu)
-
 
 def hill_axes(state):
     """Rows x (radial out), y (along-track), z (orbit normal) of the Hill
@@ -29,11 +22,6 @@ def to_frame(C, omega, rho, rho_dot):
     velocity C (rho_dot - omega x rho)."""
     return (np.einsum("...ij,...j->...i", C, rho),
             np.einsum("...ij,...j->...i", C, rho_dot - np.cross(omega, rho)))
-
-
-def from_frame(C, rho_f):
-    """Relative position from the rotating frame C back to ECI."""
-    return np.einsum("...ji,...j->...i", C, rho_f)
 
 
 class Orbit:

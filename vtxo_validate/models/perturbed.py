@@ -18,6 +18,7 @@ forces (the error budget's parts).
 import numpy as np
 
 from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
+from vtxo_validate.model.linear import gravity_gradient
 
 #: Runge-Kutta steps per output interval (60 s at the registry's grid: 7.5 s
 #: steps, a 1e-12 local error at the GTO perigee's 1.6e-3 rad/s).
@@ -44,14 +45,6 @@ def j2_gradient(r, mu):
     return np.stack(cols, axis=-1)
 
 
-def point_mass_gradient(r, mu):
-    """Gamma_GG of eq. 2 (..., 3, 3) at positions r (..., 3); mu (...)."""
-    rn2 = np.sum(r * r, axis=-1)
-    rh = r / np.sqrt(rn2)[..., None]
-    k = (-np.asarray(mu) / rn2 ** 1.5)[..., None, None]
-    return k * (np.eye(3) - 3.0 * rh[..., :, None] * rh[..., None, :])
-
-
 class CalhounShahPerturbed:
     name = "calhoun-shah-perturbed"
     description = "eqs. 1-2 linearized about the truth's own perturbed leader, point-mass (+ J2) gradient"
@@ -68,7 +61,7 @@ class CalhounShahPerturbed:
         pos = leader_between_samples(batch.leader_truth, batch.t, batch.n, batch.mu)   # (N, T-1, 2S+1, 3)
 
         def f(r, y):
-            G = point_mass_gradient(r, batch.mu)
+            G = gravity_gradient(r, batch.mu)
             if j2:
                 G = G + j2_gradient(r, batch.mu)
             return np.concatenate([y[:, 3:], np.einsum("nij,nj->ni", G, y[:, :3])], axis=1)

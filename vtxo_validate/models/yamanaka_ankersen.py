@@ -37,29 +37,6 @@ def ya_axes(state):
     return np.stack([C[..., 1, :], -C[..., 2, :], -C[..., 0, :]], axis=-2), w
 
 
-def orbit_constants(state0, mu):
-    """(e, p, k2, eccentricity direction) of the leader, for (N, 6) states."""
-    r, v = state0[:, :3], state0[:, 3:]
-    rn = np.linalg.norm(r, axis=1)
-    h = np.cross(r, v)
-    hn2 = np.sum(h * h, axis=1)
-    evec = ((np.sum(v * v, axis=1) - mu / rn)[:, None] * r - np.sum(r * v, axis=1)[:, None] * v) / mu[:, None]
-    e = np.linalg.norm(evec, axis=1)
-    p = hn2 / mu
-    # A circular orbit has no apse: measure the anomaly from the initial radius.
-    ref = np.where((e > 1e-12)[:, None], evec / np.where(e > 1e-12, e, 1.0)[:, None], r / rn[:, None])
-    return e, p, np.sqrt(mu / p ** 3), ref, h / np.sqrt(hn2)[:, None]
-
-
-def true_anomaly(state, ref, hhat):
-    """Angle from ``ref`` (N, 3) to the positions of state (N, ..., 6) about hhat."""
-    r = state[..., :3]
-    extra = (slice(None),) + (None,) * (r.ndim - 2)
-    cos = np.sum(r * ref[extra], axis=-1)
-    sin = np.sum(r * np.cross(hhat, ref)[extra], axis=-1)
-    return np.arctan2(sin, cos)
-
-
 def in_plane_matrix(e, th, J):
     """The 4 x 4 fundamental matrix (..., 4, 4) at anomaly th and J."""
     rho = 1.0 + e * np.cos(th)

@@ -93,9 +93,11 @@ def max_errors(items, orbits):
 def breakdown(cases, models, direction_specs, threshold, orbits):
     """Rows of breakdown.csv and the scans {(case_id, model, label): (s, err)};
     ``models`` are names or "module:attribute" specs."""
-    if not (isinstance(threshold, (int, float)) and math.isfinite(threshold) and threshold > 0):
+    def real(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+    if not (real(threshold) and threshold > 0):
         raise InputError(f"--threshold-percent {threshold!r}: give a positive number")
-    if not (math.isfinite(orbits) and 0 < orbits <= 100):
+    if not (real(orbits) and 0 < orbits <= 100):
         raise InputError(f"--orbits {orbits!r}: give a number of orbits in (0, 100]")
     lo_e, hi_e = (math.log10(x) for x in SCAN_KM)
     scan = np.logspace(lo_e, hi_e, int(round((hi_e - lo_e) * SCAN_PER_DECADE)) + 1)
@@ -132,19 +134,21 @@ def breakdown(cases, models, direction_specs, threshold, orbits):
         rows.append({"case_id": c.base_case_id, "model": _name(m), "direction": lab, "threshold_percent": threshold,
                      "orbits": orbits, "separation_km": lo[i], "monotone": monotone, "bracket_low_km": lo[i],
                      "bracket_high_km": hi[i], "note": note})
-    # A sphere sample reports its minimum.
-    out = []
+    # A sphere sample reports its minimum over the directions (a finite
+    # separation below any NaN one: none found is not a smaller limit).
+    out, best = [], {}
     for r in rows:
-        if r["direction"].startswith("sphere:"):
-            key = (r["case_id"], r["model"], r["direction"].split("#")[0])
-            best = next((x for x in out if (x["case_id"], x["model"], x["direction"].split(" ")[0]) == key), None)
-            if best is None or (np.isfinite(r["separation_km"]) and not r["separation_km"] >= best["separation_km"]):
-                if best is not None:
-                    out.remove(best)
-                j = int(r["direction"].split("#")[1])
-                k = int(key[2].split(":")[1])
-                v = sphere(k)[j]
-                out.append(dict(r, direction=f"{key[2]} (min at {v[0]:.3f},{v[1]:.3f},{v[2]:.3f})"))
-        else:
+        if not r["direction"].startswith("sphere:"):
             out.append(r)
+            continue
+        spec, j = r["direction"].split("#")
+        key = (r["case_id"], r["model"], spec)
+        if key not in best:
+            best[key] = len(out)
+            out.append(None)
+        cur = out[best[key]]
+        s = r["separation_km"]
+        if cur is None or (np.isfinite(s) and not s >= cur["separation_km"]):
+            v = sphere(int(spec.split(":")[1]))[int(j)]
+            out[best[key]] = dict(r, direction=f"{spec} (min at {v[0]:.3f},{v[1]:.3f},{v[2]:.3f})")
     return out, scans
