@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 
 import truth
-from vtxo_validate.model.kepler import kepler_states, kepler_tangent, kepler_tangent_complex_step
+from vtxo_validate.model.kepler import (anomaly_constants, kepler_states, kepler_tangent,
+                                        kepler_stm_at_anomaly, kepler_tangent_at_anomaly,
+                                        kepler_tangent_complex_step)
 
 from .conftest import MU, ORBITS, grid, leader_state
 
@@ -77,6 +79,61 @@ def test_tangent_matches_complex_step(name):
     for sl in (slice(0, 3), slice(3, 6)):
         assert np.abs(d1[..., sl] - d2[..., sl]).max() < 1e-13 * np.abs(d1[..., sl]).max()
     assert np.array_equal(d1[0, 0], d[0])  # Phi(0, 0) = I exactly
+
+
+@pytest.mark.parametrize("name", ORBITS)
+def test_tangent_at_anomaly_equals_tangent_at_its_time(name):
+    """Given the anomaly instead of the time: the time it returns is Kepler's
+    equation in the eccentric anomaly, M = dE + e sin E0 (1 - cos dE) -
+    e cos E0 sin dE (a formula apart from its universal-variable one), to
+    1e-9 s of up to 3.4e5 s (measured 6e-11: ulps of the times); and at
+    that time the tangent equals the one of :func:`kepler_tangent`, which
+    solves Kepler's equation, to 2e-13 of its scale (measured 2.4e-14: the
+    solved anomaly's round-off, grown over four orbits). Multiples of 2 pi
+    and zero are in."""
+    s = leader_state(*ORBITS[name])[None]
+    dE = np.concatenate([[0.0, 1e-9, 2 * np.pi, 4 * np.pi], np.linspace(0.0, 8 * np.pi, 97)[1:] - 0.05])[None]
+    d = np.array([[0.3, -0.5, 0.7, 1e-5, -2e-5, 3e-5]])
+    t, x, dx = kepler_tangent_at_anomaly(s, d, dE, MU)
+    ac = anomaly_constants(s, MU)
+    t_ea = (dE + ac.esinE0[:, None] * (1.0 - np.cos(dE)) - ac.ecosE0[:, None] * np.sin(dE)) / ac.n[:, None]
+    assert np.abs(t - t_ea).max() < 1e-9
+    x2, dx2 = kepler_tangent(s, d, t, MU)
+    assert np.abs(x - x2).max() < TOL_POS_KM
+    for sl in (slice(0, 3), slice(3, 6)):
+        assert np.abs(dx[..., sl] - dx2[..., sl]).max() < 2e-13 * np.abs(dx2[..., sl]).max()
+    # Several directions at once (the matrix's columns) give the same.
+    dirs = np.concatenate([d[:, None], np.broadcast_to(np.eye(6), (1, 6, 6))], axis=1)
+    tm, xm, dm = kepler_tangent_at_anomaly(s, dirs, dE, MU)
+    assert np.array_equal(tm, t)
+    assert np.abs(dm[:, :, 0] - dx).max() <= 1e-14 * np.abs(dx).max()
+    assert np.abs(np.einsum("nkjc,nj->nkc", dm[:, :, 1:], d) - dx).max() < 1e-12 * np.abs(dx).max()
+
+
+@pytest.mark.parametrize("name", ORBITS)
+def test_factored_stm_is_the_matrix_of_six_tangents(name):
+    """The factored matrix (f, g, f_dot, g_dot and their partials in the
+    three invariants) against the six tangents of the unit directions, as
+    Phi d and as Phi_pos^T a with every component nonzero: 1e-13 of the
+    scale (measured 1.2e-14: round-off), and the positions-only form gives
+    the same position rows bit for bit."""
+    s = leader_state(*ORBITS[name])[None]
+    dE = np.concatenate([[0.0, 1e-9, 2 * np.pi], np.linspace(0.0, 8 * np.pi, 97)[1:] - 0.05])[None]
+    F = kepler_stm_at_anomaly(s, dE, MU)
+    t, x, cols = kepler_tangent_at_anomaly(s, np.eye(6)[None], dE, MU)
+    assert np.array_equal(F.t, t) and np.array_equal(F.x, x)
+    Phi = np.swapaxes(cols, -1, -2)                                   # (1, K, 6, 6)
+    d = np.array([[0.3, -0.5, 0.7, 1e-5, -2e-5, 3e-5]])
+    ref = np.einsum("nkij,nj->nki", Phi, d)
+    for sl in (slice(0, 3), slice(3, 6)):
+        assert np.abs(F.apply(d)[..., sl] - ref[..., sl]).max() < 1e-13 * np.abs(ref[..., sl]).max()
+    a = np.stack([np.sin(dE[0]), np.cos(3 * dE[0]) + 0.1, np.full(dE.shape[1], -0.4)], axis=-1)[None]
+    reft = np.einsum("nkij,nki->nkj", Phi[:, :, :3], a)
+    assert np.abs(F.transpose_positions(a) - reft).max() < 1e-13 * np.abs(reft).max()
+    P = kepler_stm_at_anomaly(s, dE, MU, positions_only=True)
+    assert np.array_equal(P.apply(d), F.apply(d)[..., :3])
+    assert np.array_equal(P.transpose_positions(a), F.transpose_positions(a))
+    assert np.array_equal(F.at(slice(3, 9)).apply(d), F.apply(d)[:, 3:9])
 
 
 def test_tangent_is_symplectic_and_second_order():

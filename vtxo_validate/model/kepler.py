@@ -301,25 +301,82 @@ def kepler_tangent(state0, dstate0, t, mu, positions_only=False):
     dstate0 = np.asarray(dstate0, dtype=float)
     t = np.asarray(t, dtype=float)
     many = dstate0.ndim == 3  # (N, M, 6): M directions at once, t (N, K) -> (N, K, M, 6)
+    o = _orbit(state0, t[..., None] if many else t, mu, "kepler_tangent")
+    return _tangent(o, _solve_chi(o), dstate0, many, positions_only)
+
+
+def kepler_tangent_at_anomaly(state0, dstate0, dE, mu, positions_only=False):
+    """:func:`kepler_tangent` at given eccentric-anomaly increments instead
+    of given times: Kepler's equation is not solved but evaluated.
+
+    dE (N, K) >= 0 is the anomaly reached from the initial state, in rad.
+    With chi = sqrt(a) (dE - 2 pi k), k the whole orbits in dE, the time is
+    t = k P + (sig0 chi^2 c2 + (1 - r0 alpha) chi^3 c3 + r0 chi) / sqrt(mu),
+    Kepler's equation in universal variables, so chi is its root at t to
+    round-off and the tangent is the one at fixed t. Returns ``(t (N, K),
+    x, d)`` with x and d as :func:`kepler_tangent` returns them.
+    """
+    state0 = np.asarray(state0, dtype=float)
+    dstate0 = np.asarray(dstate0, dtype=float)
+    dE = np.asarray(dE, dtype=float)
+    many = dstate0.ndim == 3
+    o = _orbit(state0, np.zeros_like(dE[..., None] if many else dE), mu, "kepler_tangent_at_anomaly")
+    k = np.floor(dE / (2.0 * np.pi))
     if many:
-        t = t[..., None]
-    o = _orbit(state0, t, mu, "kepler_tangent")
-    r0v, v0v, r0, smu, sig0, alpha, mu, P, k, tr = o
+        k = k[..., None]
+        dE = dE[..., None]
+    chi = (dE - 2.0 * np.pi * k) / np.sqrt(o.alpha)
+    psi = o.alpha * chi * chi
+    c2, c3 = _stumpff(psi)
+    tr = (o.sig0 * chi * chi * c2 + (1.0 - o.r0 * o.alpha) * chi ** 3 * c3 + o.r0 * chi) / o.smu
+    o = o._replace(k=k, tr=tr)
+    t = tr + k * o.P
+    x, d = _tangent(o, chi, dstate0, many, positions_only)
+    return (t[..., 0] if many else t), x, d
+
+
+def _tangent(o, chi, dstate0, many, positions_only):
+    """The body of :func:`kepler_tangent` at the converged anomaly chi of ``o``."""
+    r0v, v0v, r0, smu = o.r0v, o.v0v, o.r0, o.smu
     if many:
         dr0v, dv0v = dstate0[:, None, :, 0:3], dstate0[:, None, :, 3:6]
     else:
-        dr0v = dstate0[:, 0:3].reshape(r0v.shape[:1] + (1,) * (t.ndim - 1) + (3,))
+        dr0v = dstate0[:, 0:3].reshape(r0v.shape[:1] + (1,) * (chi.ndim - 1) + (3,))
         dv0v = dstate0[:, 3:6].reshape(dr0v.shape)
     dot = lambda a, b: np.sum(a * b, axis=-1)
     d_r0 = dot(r0v, dr0v) / r0
     d_sig0 = (dot(dr0v, v0v) + dot(r0v, dv0v)) / smu
-    d_alpha = -2.0 * d_r0 / (r0 * r0) - 2.0 * dot(v0v, dv0v) / mu
-    d_tr = 1.5 * k * P * d_alpha / alpha  # -k dP, with dP = -1.5 P d_alpha / alpha
+    d_alpha = -2.0 * d_r0 / (r0 * r0) - 2.0 * dot(v0v, dv0v) / o.mu
+    (f, g, fd, gd), (d_f, d_g, d_fd, d_gd) = _partials(o, chi, d_r0, d_sig0, d_alpha, positions_only)
+    if positions_only:
+        return None, (d_f[..., None] * r0v + d_g[..., None] * v0v) + (f[..., None] * dr0v + g[..., None] * dv0v)
+    # d(f r0 + g v0) = df r0 + f dr0 + dg v0 + g dv0, and the same for the velocity.
+    if many:
+        e = lambda x: x[..., None]  # noqa: E731
+        dpos = e(d_f) * r0v + e(d_g) * v0v + e(f) * dr0v + e(g) * dv0v
+        dvel = e(d_fd) * r0v + e(d_gd) * v0v + e(fd) * dr0v + e(gd) * dv0v
+        return _combine_fg(f, g, fd, gd, r0v, v0v)[..., 0, :], np.concatenate([dpos, dvel], axis=-1)
+    return (_combine_fg(f, g, fd, gd, r0v, v0v),
+            _combine_fg(d_f, d_g, d_fd, d_gd, r0v, v0v) + _combine_fg(f, g, fd, gd, dr0v, dv0v))
 
-    chi = _solve_chi(o)
+
+def _partials(o, chi, d_r0, d_sig0, d_alpha, positions_only=False, extra=False):
+    """f, g, f_dot, g_dot at chi and their changes for changes d_r0, d_sig0,
+    d_alpha of the three invariants of the initial state (|r0|, r0.v0 /
+    sqrt(mu), 1/a) at fixed time: through chi by the implicit-function
+    theorem, d chi = -(dF at fixed chi) / r, and through psi = alpha chi^2
+    and the Stumpff functions. With ``extra`` the changes carry one more
+    trailing axis than chi (several at once); ``positions_only`` skips
+    d f_dot and d g_dot (returned as None)."""
+    r0, smu, sig0, alpha, P, k = o.r0, o.smu, o.sig0, o.alpha, o.P, o.k
     chi2 = chi * chi
     psi, c2, c3, r, f, g, fd, gd = _fg(o, chi)
     c2p, c3p = _stumpff_prime(psi, c2, c3)
+    base = (f, g, fd, gd)
+    if extra:
+        chi, chi2, psi, c2, c3, r, c2p, c3p, r0, smu, sig0, alpha, P, k = (
+            x[..., None] for x in (chi, chi2, psi, c2, c3, r, c2p, c3p, r0, smu, sig0, alpha, P, k))
+    d_tr = 1.5 * k * P * d_alpha / alpha  # -k dP, with dP = -1.5 P d_alpha / alpha
     # Kepler's equation F = sig0 chi^2 c2 + (1 - r0 alpha) chi^3 c3 + r0 chi - sqrt(mu) tr = 0.
     dpsi_a = d_alpha * chi2  # psi's change at fixed chi
     dF = (d_sig0 * chi2 * c2 + sig0 * chi2 * c2p * dpsi_a
@@ -329,25 +386,98 @@ def kepler_tangent(state0, dstate0, t, mu, positions_only=False):
     d_psi = dpsi_a + 2.0 * alpha * chi * d_chi
     d_c2, d_c3 = c2p * d_psi, c3p * d_psi
     d_chi2c2 = 2.0 * chi * d_chi * c2 + chi2 * d_c2
-    d_r = (d_chi2c2 + d_sig0 * chi * (1.0 - psi * c3) + sig0 * d_chi * (1.0 - psi * c3)
-           - sig0 * chi * (d_psi * c3 + psi * d_c3) + d_r0 * (1.0 - psi * c2)
-           - r0 * (d_psi * c2 + psi * d_c2))
     d_f = -d_chi2c2 / r0 + chi2 * c2 * d_r0 / (r0 * r0)
     d_g = d_tr - (3.0 * chi2 * d_chi * c3 + chi2 * chi * d_c3) / smu
     if positions_only:
-        return None, (d_f[..., None] * r0v + d_g[..., None] * v0v) + (f[..., None] * dr0v + g[..., None] * dv0v)
+        return base, (d_f, d_g, None, None)
+    d_r = (d_chi2c2 + d_sig0 * chi * (1.0 - psi * c3) + sig0 * d_chi * (1.0 - psi * c3)
+           - sig0 * chi * (d_psi * c3 + psi * d_c3) + d_r0 * (1.0 - psi * c2)
+           - r0 * (d_psi * c2 + psi * d_c2))
     A = smu / (r * r0)
     d_A = -A * (d_r / r + d_r0 / r0)
     d_fd = (d_A * chi + A * d_chi) * (psi * c3 - 1.0) + A * chi * (d_psi * c3 + psi * d_c3)
     d_gd = -d_chi2c2 / r + chi2 * c2 * d_r / (r * r)
-    # d(f r0 + g v0) = df r0 + f dr0 + dg v0 + g dv0, and the same for the velocity.
-    if many:
-        e = lambda x: x[..., None]  # noqa: E731
-        dpos = e(d_f) * r0v + e(d_g) * v0v + e(f) * dr0v + e(g) * dv0v
-        dvel = e(d_fd) * r0v + e(d_gd) * v0v + e(fd) * dr0v + e(gd) * dv0v
-        return _combine_fg(f, g, fd, gd, r0v, v0v)[..., 0, :], np.concatenate([dpos, dvel], axis=-1)
-    return (_combine_fg(f, g, fd, gd, r0v, v0v),
-            _combine_fg(d_f, d_g, d_fd, d_gd, r0v, v0v) + _combine_fg(f, g, fd, gd, dr0v, dv0v))
+    return base, (d_f, d_g, d_fd, d_gd)
+
+
+class FactoredSTM(NamedTuple):
+    """The two-body state transition matrix in factored form, at K anomalies
+    of N orbits. With x(t) = f r0 + g v0 and f, g, f_dot, g_dot depending on
+    the initial state only through its three invariants q = (|r0|,
+    r0.v0 / sqrt(mu), 1/a), with gradients G (3 x 6),
+
+        Phi[0:3] = [f I, g I] + r0 (df/dq G) + v0 (dg/dq G),
+        Phi[3:6] = [f_dot I, g_dot I] + r0 (df_dot/dq G) + v0 (dg_dot/dq G).
+
+    Applying it, or its position rows' transpose, costs a few products of
+    3-vectors instead of a 6 x 6 matrix, and forming it costs three
+    derivatives of f, g, f_dot, g_dot instead of six tangents."""
+
+    t: np.ndarray       # (N, K) s
+    x: np.ndarray       # (N, K, 6) the Keplerian states
+    fg: np.ndarray      # (N, K, 4) f, g, f_dot, g_dot
+    dfg: np.ndarray     # (N, K, 4, 3) their partials in q
+    r0v: np.ndarray     # (N, 1, 3)
+    v0v: np.ndarray     # (N, 1, 3)
+    G: np.ndarray       # (N, 1, 3, 6)
+
+    def apply(self, d):
+        """Phi d for d (N, 6) or (N, K, 6): (N, K, 6), or (N, K, 3) from a
+        positions-only factorization."""
+        d = d[:, None, :] if d.ndim == 2 else d
+        q = np.einsum("nkqj,nkj->nkq", np.broadcast_to(self.G, d.shape[:2] + (3, 6)), d)   # dq (N, K, 3)
+        c = np.einsum("nkaq,nkq->nka", self.dfg, q)                                        # df, dg(, dfd, dgd)
+        e = lambda i: self.fg[..., i, None]  # noqa: E731
+        ce = lambda i: c[..., i, None]  # noqa: E731
+        pos = e(0) * d[..., 0:3] + e(1) * d[..., 3:6] + ce(0) * self.r0v + ce(1) * self.v0v
+        if self.fg.shape[-1] == 2:
+            return pos
+        vel = e(2) * d[..., 0:3] + e(3) * d[..., 3:6] + ce(2) * self.r0v + ce(3) * self.v0v
+        return np.concatenate([pos, vel], axis=-1)
+
+    def at(self, k):
+        """The factorization at the anomalies k (a slice of the K axis)."""
+        return self._replace(t=self.t[:, k], x=self.x[:, k], fg=self.fg[:, k], dfg=self.dfg[:, k])
+
+    def transpose_positions(self, a):
+        """Phi[0:3]^T a for a (N, K, 3): (N, K, 6)."""
+        ra = np.sum(self.r0v * a, axis=-1, keepdims=True)
+        va = np.sum(self.v0v * a, axis=-1, keepdims=True)
+        c = self.dfg[..., 0, :] * ra + self.dfg[..., 1, :] * va                           # (N, K, 3)
+        return (np.concatenate([self.fg[..., 0, None] * a, self.fg[..., 1, None] * a], axis=-1)
+                + np.einsum("nkq,nkqj->nkj", c, np.broadcast_to(self.G, c.shape[:2] + (3, 6))))
+
+
+def kepler_stm_at_anomaly(state0, dE, mu, positions_only=False):
+    """The two-body state transition matrix at eccentric-anomaly increments
+    dE (N, K) >= 0, as a :class:`FactoredSTM`; the times as
+    :func:`kepler_tangent_at_anomaly`. ``positions_only`` factors the
+    position rows alone (``fg`` (N, K, 2), ``x`` the positions), about half
+    the work. Tests compare it with the columns of :func:`kepler_tangent`."""
+    state0 = np.asarray(state0, dtype=float)
+    dE = np.asarray(dE, dtype=float)
+    o = _orbit(state0, np.zeros_like(dE), mu, "kepler_stm_at_anomaly")
+    k = np.floor(dE / (2.0 * np.pi))
+    chi = (dE - 2.0 * np.pi * k) / np.sqrt(o.alpha)
+    psi = o.alpha * chi * chi
+    c2, c3 = _stumpff(psi)
+    tr = (o.sig0 * chi * chi * c2 + (1.0 - o.r0 * o.alpha) * chi ** 3 * c3 + o.r0 * chi) / o.smu
+    o = o._replace(k=k, tr=tr)
+    eye = np.eye(3)
+    base, parts = _partials(o, chi, eye[0], eye[1], eye[2], positions_only, extra=True)
+    f, g, fd, gd = base
+    if positions_only:
+        base, parts = base[:2], parts[:2]
+        x = f[..., None] * o.r0v + g[..., None] * o.v0v
+    else:
+        x = _combine_fg(f, g, fd, gd, o.r0v, o.v0v)
+    r0v, v0v, r0 = o.r0v, o.v0v, o.r0[..., None]
+    # Gradients of q = (|r0|, r0.v0 / sqrt(mu), 1/a = 2/|r0| - |v0|^2/mu) in [r0, v0].
+    z = np.zeros_like(r0v)
+    G = np.stack([np.concatenate([r0v / r0, z], axis=-1),
+                  np.concatenate([v0v, r0v], axis=-1) / o.smu[..., None],
+                  np.concatenate([-2.0 * r0v / r0 ** 3, -2.0 * v0v / o.mu[..., None]], axis=-1)], axis=-2)
+    return FactoredSTM(tr + k * o.P, x, np.stack(base, axis=-1), np.stack(parts, axis=-2), r0v, v0v, G)
 
 
 def kepler_tangent_complex_step(state0, dstate0, t, mu, h=1e-100):

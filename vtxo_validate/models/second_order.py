@@ -26,7 +26,7 @@ They differ from the third order on (docs/models.md measures both).
 
 import numpy as np
 
-from vtxo_validate.model.kepler import kepler_tangent
+from vtxo_validate.model.kepler import anomaly_constants, kepler_increment, kepler_stm_at_anomaly, kepler_tangent
 
 #: Three-point Gauss-Legendre nodes on [-1, 1] and weights (exact to degree 5).
 _GL_X = np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
@@ -77,68 +77,73 @@ def _flow_panels(leader0, x0, t, n, mu, panels_per_orbit=PANELS_PER_ORBIT):
     panels uniform in eccentric anomaly (three Gauss nodes each) instead of
     on the output intervals, and w2 brought to the output times by quintic
     Hermite interpolation in time of w2, its rate and its acceleration
-    (Gamma w2 + a2(w1), exact) at the panel ends:
-    about 1,000 STM evaluations for four orbits instead of 10,000."""
-    from vtxo_validate.model.kepler import anomaly_constants
+    (Gamma w2 + a2(w1), exact) at the panel ends.
+
+    The nodes and ends are given by their anomaly, so Kepler's equation is
+    evaluated there, not solved, and the matrix comes factored
+    (:func:`kepler_stm_at_anomaly`): about 800 matrix evaluations for four
+    orbits instead of 10,000 tangents, each a few products of 3-vectors.
+    """
     N, T = t.shape
     ac = anomaly_constants(leader0, mu)
-    e = np.hypot(ac.esinE0, ac.ecosE0)
-    E0 = np.arctan2(ac.esinE0, ac.ecosE0)
-    t_end = t[np.arange(N), n - 1]
-    M_end = ac.n * t_end
-    # Eccentric anomaly reached at t_end: Kepler's equation, by the model's own solver.
-    from vtxo_validate.model.kepler import kepler_increment
-    dE_end = kepler_increment(M_end, ac.esinE0, ac.ecosE0)
+    rows = np.arange(N)
+    t_end = t[rows, n - 1]
+    # The anomaly reached at t_end: Kepler's equation, by the model's own solver.
+    dE_end = kepler_increment(ac.n * t_end, ac.esinE0, ac.ecosE0)
     J = np.maximum(1, np.ceil(dE_end / (2 * np.pi / panels_per_orbit))).astype(int)
     Jm = int(J.max())
     frac = np.minimum(np.arange(Jm + 1)[None, :] / J[:, None], 1.0)      # (N, Jm+1): padding repeats the end
-    Eb = E0[:, None] + frac * dE_end[:, None]
-    time_of = lambda E: ((E - e[:, None] * np.sin(E)) - (E0 - ac.esinE0)[:, None]) / ac.n[:, None]  # noqa: E731
-    tb = time_of(Eb)
-    tb[:, 0] = 0.0
-    tb = np.minimum(tb, t_end[:, None])
-    dEp = np.diff(Eb, axis=1)                                               # (N, Jm)
-    En = (Eb[:, :-1, None] + 0.5 * dEp[..., None] * (1.0 + _GL_X)).reshape(N, -1)
-    tn = time_of(En)
-    wts = (0.5 * dEp[..., None] * _GL_W).reshape(N, -1) * (1.0 - e[:, None] * np.cos(En)) / ac.n[:, None]
-    # w1's initial state and the six unit directions: one Kepler solve gives
-    # w1 and the STM's columns at once.
-    dirs = np.concatenate([x0[:, None, :], np.broadcast_to(np.eye(6), (N, 6, 6))], axis=1)   # (N, 7, 6)
+    dEb = frac * dE_end[:, None]                                          # panel ends
+    dEp = np.diff(dEb, axis=1)                                            # (N, Jm)
+    dEn = (dEb[:, :-1, None] + 0.5 * dEp[..., None] * (1.0 + _GL_X)).reshape(N, -1)   # Gauss nodes
     mu_b = np.asarray(mu)[:, None]
-    lead, d = kepler_tangent(leader0, dirs, tn, mu)
-    x1 = d[:, :, 0]
-    a = quadratic_accel(lead[..., :3], x1[..., :3], mu_b)
-    cols = np.swapaxes(d[:, :, 1:], -1, -2)                                 # (N, K, 6, 6)
-    v = np.einsum("nkij,nki->nkj", cols[:, :, :3, :], a)
-    g = np.concatenate([-v[..., 3:], v[..., :3]], axis=-1) * wts[..., None]
-    panel = g.reshape(N, Jm, 3, 6).sum(axis=2)
-    acc = np.concatenate([np.zeros((N, 1, 6)), np.cumsum(panel, axis=1)], axis=1)   # the integral at tb
-    lb, db = kepler_tangent(leader0, dirs, tb, mu)
-    x1b, colb = db[:, :, 0], np.swapaxes(db[:, :, 1:], -1, -2)             # (N, Jm+1, 6, 6)
-    x2b = np.einsum("nbij,nbj->nbi", colb, acc)                              # [w2, w2'] at the panel ends
-    # ... and w2'' = Gamma w2 + a2(w1) there, for a quintic Hermite in time.
-    rb = lb[..., :3]
+    # At the nodes: the position rows of Phi, w1 and a2(w1); the integrand
+    # Phi^-1 [0; a2] = -J Phi^T J [0; a2] = [-Phi_pos^T a2 (velocity part); Phi_pos^T a2 (position part)].
+    Fn = kepler_stm_at_anomaly(leader0, dEn, mu, positions_only=True)
+    rn = np.linalg.norm(Fn.x, axis=-1)
+    a = quadratic_accel(Fn.x, Fn.apply(x0), mu_b)
+    wts = (0.5 * dEp[..., None] * _GL_W).reshape(N, -1) * rn / (ac.a * ac.n)[:, None]   # dt = r/(a n) dE
+    v = Fn.transpose_positions(a * wts[..., None])
+    g = np.concatenate([-v[..., 3:], v[..., :3]], axis=-1)
+    acc = np.concatenate([np.zeros((N, 1, 6)), np.cumsum(g.reshape(N, Jm, 3, 6).sum(axis=2), axis=1)], axis=1)
+    # At the panel ends: [w2, w2'] = Phi times the integral, and
+    # w2'' = Gamma w2 + a2(w1), for a quintic Hermite in time.
+    Fb = kepler_stm_at_anomaly(leader0, dEb, mu)
+    x2b = Fb.apply(acc)
+    w1b = Fb.apply(x0)[..., :3]
+    rb = Fb.x[..., :3]
     rbn = np.linalg.norm(rb, axis=-1, keepdims=True)
     rh = rb / rbn
     w2b = x2b[..., :3]
-    acc2 = (-mu_b[..., None] / rbn ** 3 * (w2b - 3.0 * rh * np.sum(rh * w2b, axis=-1, keepdims=True))
-            + quadratic_accel(rb, x1b[..., :3], mu_b))
-    # Quintic Hermite in time onto the output grid.
-    k = np.clip(np.array([np.searchsorted(tb[i], t[i], side="right") - 1 for i in range(N)]), 0, Jm - 1)
-    rows = np.arange(N)[:, None]
-    t0, t1 = tb[rows, k], tb[rows, k + 1]
-    h = np.where(t1 > t0, t1 - t0, 1.0)
-    s = np.clip((t - t0) / h, 0.0, 1.0)[..., None]
-    p0, v0, p1, v1 = x2b[rows, k, :3], x2b[rows, k, 3:], x2b[rows, k + 1, :3], x2b[rows, k + 1, 3:]
-    a0, a1 = acc2[rows, k], acc2[rows, k + 1]
-    hh = h[..., None]
-    s2, s3 = s * s, s * s * s
-    s4, s5 = s3 * s, s3 * s2
-    w2 = ((1 - 10 * s3 + 15 * s4 - 6 * s5) * p0 + (s - 6 * s3 + 8 * s4 - 3 * s5) * hh * v0
-          + (0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5) * hh * hh * a0 + (10 * s3 - 15 * s4 + 6 * s5) * p1
-          + (-4 * s3 + 7 * s4 - 3 * s5) * hh * v1 + (0.5 * s3 - s4 + 0.5 * s5) * hh * hh * a1)
-    _, w1 = kepler_tangent(leader0, x0, t, mu, positions_only=True)
-    return w1 + w2
+    a2b = (-mu_b[..., None] / rbn ** 3 * (w2b - 3.0 * rh * np.sum(rh * w2b, axis=-1, keepdims=True))
+           + quadratic_accel(rb, w1b, mu_b))
+    tb = np.minimum(Fb.t, t_end[:, None])
+    tb[:, 0] = 0.0
+    # The quintic's coefficients in s = (t - t0) / h, per panel, gathered
+    # onto the output times (rows contiguous) for Horner's rule.
+    h = np.diff(tb, axis=1)[..., None]                                    # (N, Jm, 1)
+    P0, V0, A0 = x2b[:, :-1, :3], h * x2b[:, :-1, 3:], h * h * a2b[:, :-1]
+    P1, V1, A1 = x2b[:, 1:, :3], h * x2b[:, 1:, 3:], h * h * a2b[:, 1:]
+    poly = np.concatenate([
+        -6.0 * P0 - 3.0 * V0 - 0.5 * A0 + 6.0 * P1 - 3.0 * V1 + 0.5 * A1,
+        15.0 * P0 + 8.0 * V0 + 1.5 * A0 - 15.0 * P1 + 7.0 * V1 - A1,
+        -10.0 * P0 - 6.0 * V0 - 1.5 * A0 + 10.0 * P1 - 4.0 * V1 + 0.5 * A1,
+        0.5 * A0, V0, P0], axis=-1)                                       # c5 ... c0, (N, Jm, 18)
+    coef = np.concatenate([tb[:, :-1, None], 1.0 / np.where(h > 0.0, h, 1.0), poly], axis=-1)
+    coef = np.ascontiguousarray(coef.reshape(N * Jm, 20).T)              # (20, N Jm): t0, 1/h, c5 ... c0
+    k = np.empty((N, T), dtype=np.intp)
+    for i in range(N):
+        k[i] = np.searchsorted(tb[i], t[i], side="right") - 1
+    k = (np.clip(k, 0, Jm - 1) + (rows * Jm)[:, None]).ravel()
+    c = np.take(coef, k, axis=1)                                          # (20, N T)
+    s = np.clip((t.ravel() - c[0]) * c[1], 0.0, 1.0)
+    w2 = c[2:5].copy()
+    for j in range(5, 20, 3):
+        w2 *= s
+        w2 += c[j:j + 3]
+    _, w = kepler_tangent(leader0, x0, t, mu, positions_only=True)      # w1, exact on the output times
+    w += w2.T.reshape(N, T, 3)
+    return w
 
 
 class SecondOrder:
