@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import truth
-from vtxo_validate.model.kepler import (anomaly_constants, kepler_states, kepler_tangent,
+from vtxo_validate.model.kepler import (anomaly_constants, kepler_increment, kepler_states, kepler_tangent,
                                         kepler_stm_at_anomaly, kepler_tangent_at_anomaly,
                                         kepler_tangent_complex_step)
 
@@ -81,6 +81,23 @@ def test_tangent_matches_complex_step(name):
     assert np.array_equal(d1[0, 0], d[0])  # Phi(0, 0) = I exactly
 
 
+@pytest.mark.parametrize("ecc", [0.0, 0.724, 0.9, 0.95, 0.99])
+def test_kepler_increment_converges_at_high_eccentricity_over_many_orbits(ecc):
+    """Kepler's equation in the increment over ten orbits, from every start
+    anomaly: its residual at the round-off of its evaluation (8 eps of the
+    terms), and whole revolutions adding exactly 2 pi. Before, near perigee
+    of e >= 0.9 orbits past the first revolution, the 1e-15 step test could
+    never pass and the hcw and yamanaka-ankersen models raised."""
+    E0 = np.linspace(0.0, 2 * np.pi, 13)[:, None]
+    esinE0, ecosE0 = ecc * np.sin(E0), ecc * np.cos(E0)
+    M = np.linspace(0.0, 20 * np.pi, 2001)[None, :]
+    dE = kepler_increment(M, esinE0, ecosE0)
+    f = dE + esinE0 * (1.0 - np.cos(dE)) - ecosE0 * np.sin(dE) - M
+    assert np.all(np.abs(f) <= 8 * np.finfo(float).eps * (1.0 + np.abs(dE) + np.abs(M)))
+    one = kepler_increment(M[:, :201], esinE0, ecosE0)
+    assert np.abs(dE[:, 1000:1201] - (one + 10 * np.pi)).max() < 1e-12
+
+
 @pytest.mark.parametrize("name", ORBITS)
 def test_tangent_at_anomaly_equals_tangent_at_its_time(name):
     """Given the anomaly instead of the time: the time it returns is Kepler's
@@ -108,6 +125,23 @@ def test_tangent_at_anomaly_equals_tangent_at_its_time(name):
     assert np.array_equal(tm, t)
     assert np.abs(dm[:, :, 0] - dx).max() <= 1e-14 * np.abs(dx).max()
     assert np.abs(np.einsum("nkjc,nj->nkc", dm[:, :, 1:], d) - dx).max() < 1e-12 * np.abs(dx).max()
+
+
+@pytest.mark.parametrize("name", ORBITS)
+def test_an_anomaly_guess_changes_the_tangent_by_round_off_only(name):
+    """Newton's iteration from a guessed anomaly (here the root off by
+    +-1e-6 rad, the second-order model's quintic being within 1.2e-6 at
+    e = 0.9) converges to the same tolerance as from the starter: the
+    tangents agree to 2e-13 of their scale (measured 1.7e-14)."""
+    s = leader_state(*ORBITS[name])[None]
+    t = grid(s[0])[None]
+    d = np.array([[0.3, -0.5, 0.7, 1e-5, -2e-5, 3e-5]])
+    ac = anomaly_constants(s, MU)
+    dE = kepler_increment(ac.n[:, None] * t, ac.esinE0[:, None], ac.ecosE0[:, None])
+    off = 1e-6 * np.where(np.arange(t.shape[1]) % 2, 1.0, -1.0)
+    _, ref = kepler_tangent(s, d, t, MU, positions_only=True)
+    _, got = kepler_tangent(s, d, t, MU, positions_only=True, anomaly_guess=dE + off)
+    assert np.abs(got - ref).max() < 2e-13 * np.abs(ref).max()
 
 
 @pytest.mark.parametrize("name", ORBITS)

@@ -102,7 +102,8 @@ def test_hcw_error_against_truth_is_second_order_in_separation_on_a_circular_orb
 
 # --- yamanaka-ankersen --------------------------------------------------------
 
-@pytest.mark.parametrize("sma,ecc", [(24471.0, 0.724), (26600.0, 0.72), (7000.0, 0.001), (42164.0, 0.0)])
+@pytest.mark.parametrize("sma,ecc", [(24471.0, 0.724), (26600.0, 0.72), (7000.0, 0.001), (42164.0, 0.0),
+                                     (40000.0, 0.95)])
 def test_yamanaka_ankersen_is_the_papers_model_in_another_frame(sma, ecc):
     """YA and eqs. 1-4 are the same first-order theory (LVLH and true
     anomaly against ECI and time): they must agree to round-off. Measured
@@ -291,3 +292,21 @@ def test_second_orders_panel_quadrature_is_the_output_interval_quadrature():
     ref = so._flow(b.leader0, x0, b.t, b.n, b.mu)
     fast = so._flow_panels(b.leader0, x0, b.t, b.n, b.mu)
     assert np.max(np.linalg.norm(fast - ref, axis=-1)) < 1e-6 * np.max(np.linalg.norm(ref, axis=-1))
+
+
+@pytest.mark.parametrize("sma,ecc", [(65780.0, 0.9), (131560.0, 0.95)])
+def test_second_orders_panels_follow_the_eccentricity(sma, ecc):
+    """Perigee 6,578 km at e = 0.9 and 0.95: the integrand's poles close in
+    on the real axis, and the panels grow in number as 1 / acosh(1/e)
+    (87 and 127 an orbit). Against 32 times as many panels: 1.6e-7 and
+    1.8e-6 of the separation apart (measured; 48 panels an orbit, as at
+    e = 0.724, left 9.8e-5 and 0.31); tolerance 1e-5, over two orders below
+    the model's own error there (8.8e-4 and 2.7e-2 against the truth)."""
+    from vtxo_validate.models import second_order as so
+    b = batch(sma, ecc, sep=(0.06, -0.05, 0.055), orbits=2.0)
+    x0 = np.concatenate([b.sep0, b.relv0], axis=1)
+    ref = so._flow_panels(b.leader0, x0, b.t, b.n, b.mu, base=32 * so.PANELS_PER_ORBIT)
+    fast = models.get("second-order").propagate(b)
+    sep = np.max(np.linalg.norm(ref, axis=-1))
+    assert np.max(np.linalg.norm(fast - ref, axis=-1)) < 1e-5 * sep
+    assert np.max(np.linalg.norm(fast - truth_rho(b), axis=-1)) < 0.05 * sep

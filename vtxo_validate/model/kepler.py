@@ -90,26 +90,52 @@ def anomaly_constants(state0, mu, who="anomaly_constants"):
 _MAX_KEPLER = 60
 
 
-def kepler_increment(M, esinE0, ecosE0, iterations=None):
+def kepler_increment(M, esinE0, ecosE0, iterations=None, start=None):
     """The eccentric-anomaly increment dE reached after a mean-anomaly
     increment M, from Kepler's equation written in the increment,
 
     .. math:: \\Delta E + e\\sin E_0\\,(1 - \\cos\\Delta E) - e\\cos E_0 \\sin\\Delta E = M,
 
     by Newton's method from Danby's start E = M_abs + 0.85 e sgn(sin M_abs)
-    (Vallado, sec. 2.2). With ``iterations`` it takes exactly that many steps
-    (a starter); otherwise each element stops once its own step is below
-    1e-15 of itself, so it never depends on the other elements.
+    (Vallado, sec. 2.2), on M less its whole revolutions (each adds 2 pi to
+    dE exactly). With ``iterations`` it takes exactly that many steps (a
+    starter); otherwise each element stops once its own step is below 1e-15
+    of itself or its residual is at the round-off of its evaluation,
+    8 eps (1 + |dE| + |M|) (near perigee of e >~ 0.9 orbits the step cannot
+    get below 1e-15: it is the residual over 1 - e cos E), so it never
+    depends on the other elements. ``start``, an increment near the root
+    (shaped as M), replaces Danby's.
     """
+    M = np.asarray(M, dtype=float)
+    k = np.floor(M / (2.0 * np.pi))
+    M = M - 2.0 * np.pi * k
     E0 = np.arctan2(esinE0, ecosE0)
     e = np.hypot(esinE0, ecosE0)
-    M_abs = E0 - esinE0 + M
-    dE = M_abs + 0.85 * e * np.sign(np.sin(M_abs)) - E0
+    if start is None:
+        M_abs = E0 - esinE0 + M
+        x = M_abs + 0.85 * e * np.sign(np.sin(M_abs)) - E0
+    else:
+        x = np.asarray(start, dtype=float) - 2.0 * np.pi * k
 
-    def step(x):
+    def residual(x):
         s, c = np.sin(x), np.cos(x)
-        return (x + esinE0 * (1.0 - c) - ecosE0 * s - M) / (1.0 + esinE0 * s - ecosE0 * c)
-    return _newton(dE, step, 1e-15, iterations, _MAX_KEPLER, "kepler_increment")
+        return x + esinE0 * (1.0 - c) - ecosE0 * s - M, 1.0 + esinE0 * s - ecosE0 * c
+    if iterations is not None:
+        for _ in range(iterations):
+            f, fp = residual(x)
+            x = x - f / fp
+        return x + 2.0 * np.pi * k
+    eps = np.finfo(float).eps
+    done = np.zeros(np.shape(x), dtype=bool)
+    for _ in range(_MAX_KEPLER):
+        f, fp = residual(x)
+        d = f / fp
+        at_floor = np.abs(f) <= 8.0 * eps * (1.0 + np.abs(x) + np.abs(M))
+        x = np.where(done, x, x - d)
+        done |= at_floor | (np.abs(d) < 1e-15 * (1.0 + np.abs(x)))
+        if np.all(done):
+            return x + 2.0 * np.pi * k
+    raise RuntimeError(f"kepler_increment: Newton did not converge in {_MAX_KEPLER} steps")
 
 
 def _newton(x, step, tol, iterations, max_iterations, who):
@@ -121,13 +147,17 @@ def _newton(x, step, tol, iterations, max_iterations, who):
         for _ in range(iterations):
             x = x - step(x)
         return x
-    done = np.zeros(np.shape(x), dtype=bool)
-    for _ in range(max_iterations):
+    d = step(x)
+    x = x - d  # the first step: nothing is done yet
+    done = np.abs(d) < tol * (1.0 + np.abs(x))
+    for _ in range(max_iterations - 1):
+        if np.all(done):
+            return x
         d = step(x)
         x = np.where(done, x, x - d)
         done |= np.abs(d) < tol * (1.0 + np.abs(x))
-        if np.all(done):
-            return x
+    if np.all(done):
+        return x
     raise RuntimeError(f"{who}: Newton did not converge in {max_iterations} steps")
 
 
@@ -278,7 +308,7 @@ def _stumpff_prime(psi, c2, c3):
     return d2, d3
 
 
-def kepler_tangent(state0, dstate0, t, mu, positions_only=False):
+def kepler_tangent(state0, dstate0, t, mu, positions_only=False, anomaly_guess=None):
     """Keplerian states and their exact directional derivative.
 
     Returns ``(x(t), Phi(t, 0) dstate0)``, both (N, ..., 6): the two-body
@@ -296,13 +326,29 @@ def kepler_tangent(state0, dstate0, t, mu, positions_only=False):
     ``dstate0`` of shape (N, M, 6) and t (N, K), Kepler's equation is solved
     once for all M directions: the derivatives come out (N, K, M, 6) (or
     (N, K, M, 3)), e.g. the matrix's columns with M = 6 and the identity.
+
+    ``anomaly_guess`` (shaped as t), an eccentric-anomaly increment from the
+    initial state within ~1e-6 rad of the one at t, replaces the starter and
+    the universal-variable iteration: Kepler's equation in the eccentric
+    anomaly is solved from it by :func:`kepler_increment` (two or three
+    steps), which changes the answer by round-off only (tested).
     """
     state0 = np.asarray(state0, dtype=float)
     dstate0 = np.asarray(dstate0, dtype=float)
     t = np.asarray(t, dtype=float)
     many = dstate0.ndim == 3  # (N, M, 6): M directions at once, t (N, K) -> (N, K, M, 6)
     o = _orbit(state0, t[..., None] if many else t, mu, "kepler_tangent")
-    return _tangent(o, _solve_chi(o), dstate0, many, positions_only)
+    if anomaly_guess is None:
+        chi = _solve_chi(o)
+    else:
+        # Kepler's equation in the eccentric anomaly, from the guess, on the
+        # time less its whole periods; chi = sqrt(a) dE is then its root.
+        dE = np.asarray(anomaly_guess, dtype=float)
+        dE = (dE[..., None] if many else dE) - 2.0 * np.pi * o.k
+        sa = np.sqrt(o.alpha)
+        dE = kepler_increment(o.smu * o.alpha * sa * o.tr, o.sig0 * sa, 1.0 - o.r0 * o.alpha, start=dE)
+        chi = dE / sa
+    return _tangent(o, chi, dstate0, many, positions_only)
 
 
 def kepler_tangent_at_anomaly(state0, dstate0, dE, mu, positions_only=False):

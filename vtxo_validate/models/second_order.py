@@ -31,8 +31,9 @@ from vtxo_validate.model.kepler import anomaly_constants, kepler_increment, kepl
 #: Three-point Gauss-Legendre nodes on [-1, 1] and weights (exact to degree 5).
 _GL_X = np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
 _GL_W = np.array([5.0, 8.0, 5.0]) / 9.0
-#: Cases a chunk of the flow model holds (its STMs are 6 tangents a node).
-_CHUNK = 64
+#: Output samples a chunk of the flow model holds (about 16 four-orbit
+#: cases; 2-32 cases measured within 25 % of each other, best at 16).
+_CHUNK_SAMPLES = 45_000
 
 
 def quadratic_accel(r, w, mu):
@@ -68,11 +69,27 @@ def _flow(leader0, x0, t, n, mu):
 
 
 #: Quadrature panels per orbit for the fast flow, uniform in eccentric anomaly
-#: (dense in time at perigee, where the integrand changes fastest).
+#: (dense in time at perigee, where the integrand changes fastest), up to
+#: e = 0.724. The integrand goes as 1 / (1 - e cos E)^3, with poles at
+#: E = +-i acosh(1/e): Gauss' error on a panel is set by the panel's width
+#: against that distance, so higher eccentricities take panels in
+#: proportion to 1 / acosh(1/e) (87 an orbit at e = 0.9, 127 at 0.95).
+#: Measured against 3,072 panels an orbit, at 60 m over two orbits: 1.3e-8
+#: of the separation at e = 0.724; 48 panels left 1e-4 at e = 0.9 and 0.31
+#: at e = 0.95.
 PANELS_PER_ORBIT = 48
+_E_PANELS = 0.724
 
 
-def _flow_panels(leader0, x0, t, n, mu, panels_per_orbit=PANELS_PER_ORBIT):
+def panels_per_orbit(e, base=PANELS_PER_ORBIT):
+    """Panels an orbit for eccentricities e (N,): ``base`` up to e = 0.724,
+    then base acosh(1/0.724) / acosh(1/e)."""
+    e = np.clip(np.asarray(e, dtype=float), 0.0, 1.0 - 1e-12)
+    scale = np.arccosh(1.0 / _E_PANELS) / np.arccosh(1.0 / np.maximum(e, _E_PANELS))
+    return np.ceil(base * np.maximum(scale, 1.0) - 1e-6).astype(int)
+
+
+def _flow_panels(leader0, x0, t, n, mu, base=PANELS_PER_ORBIT):
     """The same second-order flow as :func:`_flow`, with the integral on
     panels uniform in eccentric anomaly (three Gauss nodes each) instead of
     on the output intervals, and w2 brought to the output times by quintic
@@ -90,7 +107,8 @@ def _flow_panels(leader0, x0, t, n, mu, panels_per_orbit=PANELS_PER_ORBIT):
     t_end = t[rows, n - 1]
     # The anomaly reached at t_end: Kepler's equation, by the model's own solver.
     dE_end = kepler_increment(ac.n * t_end, ac.esinE0, ac.ecosE0)
-    J = np.maximum(1, np.ceil(dE_end / (2 * np.pi / panels_per_orbit))).astype(int)
+    ppo = panels_per_orbit(np.hypot(ac.esinE0, ac.ecosE0), base)
+    J = np.maximum(1, np.ceil(dE_end * ppo / (2 * np.pi))).astype(int)
     Jm = int(J.max())
     frac = np.minimum(np.arange(Jm + 1)[None, :] / J[:, None], 1.0)      # (N, Jm+1): padding repeats the end
     dEb = frac * dE_end[:, None]                                          # panel ends
@@ -124,25 +142,35 @@ def _flow_panels(leader0, x0, t, n, mu, panels_per_orbit=PANELS_PER_ORBIT):
     h = np.diff(tb, axis=1)[..., None]                                    # (N, Jm, 1)
     P0, V0, A0 = x2b[:, :-1, :3], h * x2b[:, :-1, 3:], h * h * a2b[:, :-1]
     P1, V1, A1 = x2b[:, 1:, :3], h * x2b[:, 1:, 3:], h * h * a2b[:, 1:]
+    # ... and the same quintic of the anomaly, dE' = a n / r and dE'' = -a n r' / r^2,
+    # as the output times' Kepler starter.
+    Ed = (ac.a * ac.n)[:, None, None] / rbn
+    Edd = -Ed * np.sum(rb * Fb.x[..., 3:], axis=-1, keepdims=True) / rbn ** 2
+    Eb = dEb[..., None]
+    P0, V0, A0 = np.concatenate([P0, Eb[:, :-1]], -1), np.concatenate([V0, h * Ed[:, :-1]], -1), \
+        np.concatenate([A0, h * h * Edd[:, :-1]], -1)
+    P1, V1, A1 = np.concatenate([P1, Eb[:, 1:]], -1), np.concatenate([V1, h * Ed[:, 1:]], -1), \
+        np.concatenate([A1, h * h * Edd[:, 1:]], -1)
     poly = np.concatenate([
         -6.0 * P0 - 3.0 * V0 - 0.5 * A0 + 6.0 * P1 - 3.0 * V1 + 0.5 * A1,
         15.0 * P0 + 8.0 * V0 + 1.5 * A0 - 15.0 * P1 + 7.0 * V1 - A1,
         -10.0 * P0 - 6.0 * V0 - 1.5 * A0 + 10.0 * P1 - 4.0 * V1 + 0.5 * A1,
-        0.5 * A0, V0, P0], axis=-1)                                       # c5 ... c0, (N, Jm, 18)
+        0.5 * A0, V0, P0], axis=-1)                                       # c5 ... c0 of [w2, dE], (N, Jm, 24)
     coef = np.concatenate([tb[:, :-1, None], 1.0 / np.where(h > 0.0, h, 1.0), poly], axis=-1)
-    coef = np.ascontiguousarray(coef.reshape(N * Jm, 20).T)              # (20, N Jm): t0, 1/h, c5 ... c0
+    coef = np.ascontiguousarray(coef.reshape(N * Jm, 26).T)              # (26, N Jm): t0, 1/h, c5 ... c0
     k = np.empty((N, T), dtype=np.intp)
     for i in range(N):
         k[i] = np.searchsorted(tb[i], t[i], side="right") - 1
     k = (np.clip(k, 0, Jm - 1) + (rows * Jm)[:, None]).ravel()
-    c = np.take(coef, k, axis=1)                                          # (20, N T)
+    c = np.take(coef, k, axis=1)                                          # (26, N T)
     s = np.clip((t.ravel() - c[0]) * c[1], 0.0, 1.0)
-    w2 = c[2:5].copy()
-    for j in range(5, 20, 3):
+    w2 = c[2:6].copy()
+    for j in range(6, 26, 4):
         w2 *= s
-        w2 += c[j:j + 3]
-    _, w = kepler_tangent(leader0, x0, t, mu, positions_only=True)      # w1, exact on the output times
-    w += w2.T.reshape(N, T, 3)
+        w2 += c[j:j + 4]
+    # w1, exact on the output times: Kepler's equation solved from the anomaly's quintic.
+    _, w = kepler_tangent(leader0, x0, t, mu, positions_only=True, anomaly_guess=w2[3].reshape(N, T))
+    w += w2[:3].T.reshape(N, T, 3)
     return w
 
 
@@ -156,8 +184,9 @@ class SecondOrder:
     def propagate(self, batch):
         x0 = np.concatenate([batch.sep0, batch.relv0], axis=1)
         out = np.empty(batch.t.shape + (3,))
-        for i in range(0, len(batch), _CHUNK):
-            s = slice(i, i + _CHUNK)
+        step = max(1, _CHUNK_SAMPLES // max(batch.t.shape[1], 1))
+        for i in range(0, len(batch), step):
+            s = slice(i, i + step)
             out[s] = _flow_panels(batch.leader0[s], x0[s], batch.t[s], batch.n[s], batch.mu[s])
         return batch.mask_padding(out)
 
