@@ -2,7 +2,7 @@
 generated four-orbit cases (bench_engine's: eccentric, inclined, skew
 offsets), with the truth's cost and the paper's model as the baselines.
 
-Usage: python3 benchmarks/bench_models.py [--n 200] [--repeat 2]
+Usage: python3 benchmarks/bench_models.py [--n 200] [--repeat 3]
 """
 
 import argparse
@@ -22,7 +22,7 @@ SLOW = {"second-order-truncated": 10}
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=200)
-    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
     cases = generated_cases(a.n, 1)
     b = from_cases(cases)

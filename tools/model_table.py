@@ -92,4 +92,3 @@ def environment():
 if __name__ == "__main__":
     main()
     environment()
-    main()

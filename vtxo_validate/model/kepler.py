@@ -125,14 +125,20 @@ def kepler_increment(M, esinE0, ecosE0, iterations=None, start=None):
             f, fp = residual(x)
             x = x - f / fp
         return x + 2.0 * np.pi * k
-    eps = np.finfo(float).eps
-    done = np.zeros(np.shape(x), dtype=bool)
+    floor = 8.0 * np.finfo(float).eps
+    bound = floor * (1.0 + np.abs(M))
+    done = None
     for _ in range(_MAX_KEPLER):
         f, fp = residual(x)
         d = f / fp
-        at_floor = np.abs(f) <= 8.0 * eps * (1.0 + np.abs(x) + np.abs(M))
-        x = np.where(done, x, x - d)
-        done |= at_floor | (np.abs(d) < 1e-15 * (1.0 + np.abs(x)))
+        ax = np.abs(x)
+        conv = (np.abs(f) <= bound + floor * ax) | (np.abs(d) < 1e-15 * (1.0 + ax))
+        if done is None:  # the first step: nothing is done yet
+            x = x - d
+            done = conv
+        else:
+            x = np.where(done, x, x - d)
+            done |= conv
         if np.all(done):
             return x + 2.0 * np.pi * k
     raise RuntimeError(f"kepler_increment: Newton did not converge in {_MAX_KEPLER} steps")

@@ -157,20 +157,22 @@ def _flow_panels(leader0, x0, t, n, mu, base=PANELS_PER_ORBIT):
         -10.0 * P0 - 6.0 * V0 - 1.5 * A0 + 10.0 * P1 - 4.0 * V1 + 0.5 * A1,
         0.5 * A0, V0, P0], axis=-1)                                       # c5 ... c0 of [w2, dE], (N, Jm, 24)
     coef = np.concatenate([tb[:, :-1, None], 1.0 / np.where(h > 0.0, h, 1.0), poly], axis=-1)
-    coef = np.ascontiguousarray(coef.reshape(N * Jm, 26).T)              # (26, N Jm): t0, 1/h, c5 ... c0
-    k = np.empty((N, T), dtype=np.intp)
+    coef = np.ascontiguousarray(np.moveaxis(coef, -1, 1))                # (N, 26, Jm): t0, 1/h, c5 ... c0
+    # Case by case, so that the gathered coefficients (26 x T) stay in cache.
+    w2 = np.empty((N, 4, T))
     for i in range(N):
-        k[i] = np.searchsorted(tb[i], t[i], side="right") - 1
-    k = (np.clip(k, 0, Jm - 1) + (rows * Jm)[:, None]).ravel()
-    c = np.take(coef, k, axis=1)                                          # (26, N T)
-    s = np.clip((t.ravel() - c[0]) * c[1], 0.0, 1.0)
-    w2 = c[2:6].copy()
-    for j in range(6, 26, 4):
-        w2 *= s
-        w2 += c[j:j + 4]
+        k = np.clip(np.searchsorted(tb[i], t[i], side="right") - 1, 0, Jm - 1)
+        c = np.take(coef[i], k, axis=1)                                   # (26, T)
+        s = np.clip((t[i] - c[0]) * c[1], 0.0, 1.0)
+        wi = w2[i]
+        np.multiply(c[2:6], s, out=wi)
+        for j in range(6, 22, 4):
+            wi += c[j:j + 4]
+            wi *= s
+        wi += c[22:26]
     # w1, exact on the output times: Kepler's equation solved from the anomaly's quintic.
-    _, w = kepler_tangent(leader0, x0, t, mu, positions_only=True, anomaly_guess=w2[3].reshape(N, T))
-    w += w2[:3].T.reshape(N, T, 3)
+    _, w = kepler_tangent(leader0, x0, t, mu, positions_only=True, anomaly_guess=w2[:, 3])
+    w += np.swapaxes(w2[:, :3], 1, 2)
     return w
 
 
