@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import truth
-from vtxo_validate.model.kepler import (anomaly_constants, kepler_increment, kepler_states, kepler_tangent,
+from vtxo_validate.model.kepler import (anomaly_constants, anomaly_guess, kepler_increment, kepler_states, kepler_tangent,
                                         kepler_stm_at_anomaly, kepler_tangent_at_anomaly,
                                         kepler_tangent_complex_step)
 
@@ -98,6 +98,24 @@ def test_kepler_increment_converges_at_high_eccentricity_over_many_orbits(ecc):
     assert np.abs(dE[:, 1000:1201] - (one + 10 * np.pi)).max() < 1e-12
 
 
+@pytest.mark.parametrize("ecc,tol", [(0.01, 1e-11), (0.724, 1e-7), (0.9, 1e-7), (0.95, 1e-7)])
+def test_anomaly_guess_is_near_the_root(ecc, tol):
+    """The dense-grid start (a quintic Hermite in M on panels uniform in the
+    anomaly) against Kepler's equation solved from Danby's start, over four
+    orbits at 60 s: measured 1.2e-12, 5.9e-8, 3.3e-8 and 2.3e-8 rad (the
+    panels grow with e past 0.724). Outside the grid's range it holds the
+    end values: a start only, Newton's method gives the answer."""
+    sma = 6578.0 / (1.0 - ecc)
+    s = leader_state(sma, ecc, 28.5, 40.0, 70.0, 20.0)[None]
+    ac = anomaly_constants(s, MU)
+    M = ac.n[:, None] * grid(s[0])[None]
+    exact = kepler_increment(M, ac.esinE0[:, None], ac.ecosE0[:, None])
+    assert np.abs(anomaly_guess(M, ac.esinE0, ac.ecosE0) - exact).max() < tol
+    held = anomaly_guess(np.array([[-1.0, 3.0]]), ac.esinE0, ac.ecosE0)
+    assert held[0, 0] == 0.0
+    assert held[0, 1] == pytest.approx(kepler_increment(np.array([3.0]), ac.esinE0, ac.ecosE0)[0], abs=1e-12)
+
+
 @pytest.mark.parametrize("name", ORBITS)
 def test_tangent_at_anomaly_equals_tangent_at_its_time(name):
     """Given the anomaly instead of the time: the time it returns is Kepler's
@@ -150,7 +168,8 @@ def test_factored_stm_is_the_matrix_of_six_tangents(name):
     three invariants) against the six tangents of the unit directions, as
     Phi d and as Phi_pos^T a with every component nonzero: 1e-13 of the
     scale (measured 1.2e-14: round-off), and the positions-only form gives
-    the same position rows bit for bit."""
+    the same position rows to round-off (measured 1.7e-16; the matrix
+    products take other inner loops for one row block than for two)."""
     s = leader_state(*ORBITS[name])[None]
     dE = np.concatenate([[0.0, 1e-9, 2 * np.pi], np.linspace(0.0, 8 * np.pi, 97)[1:] - 0.05])[None]
     F = kepler_stm_at_anomaly(s, dE, MU)
@@ -165,7 +184,7 @@ def test_factored_stm_is_the_matrix_of_six_tangents(name):
     reft = np.einsum("nkij,nki->nkj", Phi[:, :, :3], a)
     assert np.abs(F.transpose_positions(a) - reft).max() < 1e-13 * np.abs(reft).max()
     P = kepler_stm_at_anomaly(s, dE, MU, positions_only=True)
-    assert np.array_equal(P.apply(d), F.apply(d)[..., :3])
+    assert np.abs(P.apply(d) - F.apply(d)[..., :3]).max() < 1e-15 * np.abs(F.apply(d)[..., :3]).max()
     assert np.array_equal(P.transpose_positions(a), F.transpose_positions(a))
     assert np.array_equal(F.at(slice(3, 9)).apply(d), F.apply(d)[:, 3:9])
 

@@ -144,6 +144,70 @@ def kepler_increment(M, esinE0, ecosE0, iterations=None, start=None):
     raise RuntimeError(f"kepler_increment: Newton did not converge in {_MAX_KEPLER} steps")
 
 
+#: Panels an orbit of :func:`anomaly_guess` (and of the second-order model's
+#: quadrature), uniform in eccentric anomaly, up to e = 0.724. Past it the
+#: functions of the anomaly have poles at E = +-i acosh(1/e) closing in on
+#: the real axis, and panels grow as 1 / acosh(1/e): 87 an orbit at
+#: e = 0.9, 127 at 0.95.
+PANELS_PER_ORBIT = 48
+_E_PANELS = 0.724
+
+
+def panels_per_orbit(e, base=PANELS_PER_ORBIT):
+    """Panels an orbit for eccentricities e (N,): ``base`` up to e = 0.724,
+    then base acosh(1/0.724) / acosh(1/e)."""
+    e = np.clip(np.asarray(e, dtype=float), 0.0, 1.0 - 1e-12)
+    scale = np.arccosh(1.0 / _E_PANELS) / np.arccosh(1.0 / np.maximum(e, _E_PANELS))
+    return np.ceil(base * np.maximum(scale, 1.0) - 1e-6).astype(int)
+
+
+def anomaly_guess(M, esinE0, ecosE0, base=PANELS_PER_ORBIT):
+    """A start for Kepler's equation on dense grids: the eccentric-anomaly
+    increment at mean-anomaly increments M (N, T) >= 0, by a quintic Hermite
+    in M on panels uniform in the anomaly, where M(dE) is explicit (Kepler's
+    equation evaluated) with dE' = 1 / (1 - e cos E) and
+    dE'' = -e sin E dE'^3. Within 6e-8 rad at e = 0.724, 3e-8 at 0.9 and 0.95
+    (with the panels of :func:`panels_per_orbit`) and 1e-12 at 0.01, so
+    Newton's method from it converges in two or three steps.
+    Any M is taken (outside [0, max M] the end values are held); it is a
+    start only, never the answer."""
+    M = np.asarray(M, dtype=float)
+    N, T = M.shape
+    esinE0 = np.broadcast_to(np.asarray(esinE0, dtype=float), (N,))
+    ecosE0 = np.broadcast_to(np.asarray(ecosE0, dtype=float), (N,))
+    dE_max = kepler_increment(np.maximum(np.max(M, axis=1), 0.0), esinE0, ecosE0)
+    J = np.maximum(1, np.ceil(dE_max * panels_per_orbit(np.hypot(esinE0, ecosE0), base) / (2 * np.pi)))
+    J = J.astype(int)
+    Jm = int(J.max())
+    Eb = np.minimum(np.arange(Jm + 1)[None, :] / J[:, None], 1.0) * dE_max[:, None]   # (N, Jm+1)
+    sd, cd = np.sin(Eb), np.cos(Eb)
+    es, ec = esinE0[:, None], ecosE0[:, None]
+    Mb = Eb + es * (1.0 - cd) - ec * sd
+    d1 = 1.0 / (1.0 - (ec * cd - es * sd))
+    d2 = -(es * cd + ec * sd) * d1 ** 3
+    h = np.diff(Mb, axis=1)
+    P0, V0, A0 = Eb[:, :-1], h * d1[:, :-1], h * h * d2[:, :-1]
+    P1, V1, A1 = Eb[:, 1:], h * d1[:, 1:], h * h * d2[:, 1:]
+    coef = np.stack([
+        Mb[:, :-1], 1.0 / np.where(h > 0.0, h, 1.0),
+        -6.0 * P0 - 3.0 * V0 - 0.5 * A0 + 6.0 * P1 - 3.0 * V1 + 0.5 * A1,
+        15.0 * P0 + 8.0 * V0 + 1.5 * A0 - 15.0 * P1 + 7.0 * V1 - A1,
+        -10.0 * P0 - 6.0 * V0 - 1.5 * A0 + 10.0 * P1 - 4.0 * V1 + 0.5 * A1,
+        0.5 * A0, V0, P0], axis=1)                                        # (N, 8, Jm): M0, 1/h, c5 ... c0
+    out = np.empty((N, T))
+    for i in range(N):  # case by case: the gathered coefficients stay in cache
+        k = np.clip(np.searchsorted(Mb[i], M[i], side="right") - 1, 0, Jm - 1)
+        c = np.take(coef[i], k, axis=1)
+        s = np.clip((M[i] - c[0]) * c[1], 0.0, 1.0)
+        o = out[i]
+        np.multiply(c[2], s, out=o)
+        for j in range(3, 7):
+            o += c[j]
+            o *= s
+        o += c[7]
+    return out
+
+
 def _newton(x, step, tol, iterations, max_iterations, who):
     """Newton's method, x <- x - step(x), elementwise. With ``iterations``:
     exactly that many steps. Otherwise each element stops once its own step
@@ -400,6 +464,19 @@ def _tangent(o, chi, dstate0, many, positions_only):
     d_sig0 = (dot(dr0v, v0v) + dot(r0v, dv0v)) / smu
     d_alpha = -2.0 * d_r0 / (r0 * r0) - 2.0 * dot(v0v, dv0v) / o.mu
     (f, g, fd, gd), (d_f, d_g, d_fd, d_gd) = _partials(o, chi, d_r0, d_sig0, d_alpha, positions_only)
+    if not many:
+        # d(f r0 + g v0) = df r0 + dg v0 + f dr0 + g dv0, and the same for the
+        # velocity, as one small matrix product per case (an elementwise sum
+        # of (..., 1) x (..., 3) products costs about 8x as much).
+        # One (samples x 4) @ (4 x 3) product per case: stacked products of
+        # single rows would each be a separate small BLAS call.
+        N = chi.shape[0]
+        basis = np.stack([x.reshape(N, 3) for x in (r0v, v0v, dr0v, dv0v)], axis=-2)   # (N, 4, 3)
+        pos = (np.stack([d_f, d_g, f, g], axis=-1).reshape(N, -1, 4) @ basis).reshape(chi.shape + (3,))
+        if positions_only:
+            return None, pos
+        vel = (np.stack([d_fd, d_gd, fd, gd], axis=-1).reshape(N, -1, 4) @ basis).reshape(chi.shape + (3,))
+        return _combine_fg(f, g, fd, gd, r0v, v0v), np.concatenate([pos, vel], axis=-1)
     if positions_only:
         return None, (d_f[..., None] * r0v + d_g[..., None] * v0v) + (f[..., None] * dr0v + g[..., None] * dv0v)
     # d(f r0 + g v0) = df r0 + f dr0 + dg v0 + g dv0, and the same for the velocity.
@@ -475,17 +552,25 @@ class FactoredSTM(NamedTuple):
 
     def apply(self, d):
         """Phi d for d (N, 6) or (N, K, 6): (N, K, 6), or (N, K, 3) from a
-        positions-only factorization."""
-        d = d[:, None, :] if d.ndim == 2 else d
-        q = np.einsum("nkqj,nkj->nkq", np.broadcast_to(self.G, d.shape[:2] + (3, 6)), d)   # dq (N, K, 3)
-        c = np.einsum("nkaq,nkq->nka", self.dfg, q)                                        # df, dg(, dfd, dgd)
-        e = lambda i: self.fg[..., i, None]  # noqa: E731
-        ce = lambda i: c[..., i, None]  # noqa: E731
-        pos = e(0) * d[..., 0:3] + e(1) * d[..., 3:6] + ce(0) * self.r0v + ce(1) * self.v0v
-        if self.fg.shape[-1] == 2:
-            return pos
-        vel = e(2) * d[..., 0:3] + e(3) * d[..., 3:6] + ce(2) * self.r0v + ce(3) * self.v0v
-        return np.concatenate([pos, vel], axis=-1)
+        positions-only factorization. One matrix product per case where the
+        data allow it (an elementwise (..., 1) x (..., 3) broadcast costs
+        several times more, and stacked products of single rows are each a
+        separate small BLAS call)."""
+        N, K = self.fg.shape[:2]
+        m = self.fg.shape[-1] // 2                                                 # 1: positions, 2: both
+        rv = np.concatenate([self.r0v, self.v0v], axis=-2)                        # (N, 2, 3)
+        if d.ndim == 2:  # one initial perturbation per case: dq and the basis are per case
+            q = self.G[:, 0] @ d[:, :, None]                                      # (N, 3, 1)
+            c = (self.dfg.reshape(N, -1, 3) @ q).reshape(N, K, 2 * m)             # df, dg(, dfd, dgd)
+            basis = np.concatenate([d.reshape(N, 2, 3), rv], axis=-2)           # (N, 4, 3): dr, dv, r0, v0
+            coeffs = np.concatenate([self.fg.reshape(N, K, m, 2), c.reshape(N, K, m, 2)], axis=-1)
+            out = (coeffs.reshape(N, -1, 4) @ basis).reshape(N, K, m, 3)
+        else:
+            q = d @ np.swapaxes(self.G[:, 0], -1, -2)                             # (N, K, 3)
+            c = np.einsum("nkaq,nkq->nka", self.dfg, q)
+            out = np.stack([self.fg[..., 2 * i, None] * d[..., 0:3] + self.fg[..., 2 * i + 1, None] * d[..., 3:6]
+                            + c[..., 2 * i:2 * i + 2] @ rv for i in range(m)], axis=-2)
+        return out[..., 0, :] if m == 1 else out.reshape(N, K, 6)
 
     def at(self, k):
         """The factorization at the anomalies k (a slice of the K axis)."""
@@ -493,11 +578,11 @@ class FactoredSTM(NamedTuple):
 
     def transpose_positions(self, a):
         """Phi[0:3]^T a for a (N, K, 3): (N, K, 6)."""
-        ra = np.sum(self.r0v * a, axis=-1, keepdims=True)
-        va = np.sum(self.v0v * a, axis=-1, keepdims=True)
-        c = self.dfg[..., 0, :] * ra + self.dfg[..., 1, :] * va                           # (N, K, 3)
+        rv = np.concatenate([self.r0v, self.v0v], axis=-2)                        # (N, 2, 3)
+        proj = a @ np.swapaxes(rv, -1, -2)                                        # (N, K, 2): r0.a, v0.a
+        c = proj[..., 0, None] * self.dfg[..., 0, :] + proj[..., 1, None] * self.dfg[..., 1, :]   # (N, K, 3)
         return (np.concatenate([self.fg[..., 0, None] * a, self.fg[..., 1, None] * a], axis=-1)
-                + np.einsum("nkq,nkqj->nkj", c, np.broadcast_to(self.G, c.shape[:2] + (3, 6))))
+                + c @ self.G[:, 0])
 
 
 def kepler_stm_at_anomaly(state0, dE, mu, positions_only=False):

@@ -48,7 +48,7 @@ delta_ddot at the two nodes.
 
 import numpy as np
 
-from vtxo_validate.model.kepler import anomaly_constants, kepler_increment, kepler_tangent
+from vtxo_validate.model.kepler import anomaly_constants, anomaly_guess, kepler_increment, kepler_tangent
 
 _S15 = np.sqrt(15.0)
 #: Gauss-Legendre s = 3 Butcher tableau (Hairer-Norsett-Wanner, Table 7.4).
@@ -277,12 +277,16 @@ def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=T
     # tangent is ~80 elementwise operations; on whole batches they ran from
     # memory at 2-3x the cost). Elementwise, so chunking changes no bit.
     step = max(1, _CHUNK_SAMPLES // max(T, 1))
+    ac = anomaly_constants(leader0, mu)
     for a in range(0, N, step):
         b = slice(a, a + step)
+        # Kepler's equation on the dense grid, from a quintic start (round-off only).
+        guess = anomaly_guess(ac.n[b, None] * t_eval[b], ac.esinE0[b], ac.ecosE0[b])
         if velocity:
-            w[b] = kepler_tangent(leader0[b], w0[b], t_eval[b], mu[b])[1]
+            w[b] = kepler_tangent(leader0[b], w0[b], t_eval[b], mu[b], anomaly_guess=guess)[1]
         else:
-            w[b, :, 0:3] = kepler_tangent(leader0[b], w0[b], t_eval[b], mu[b], positions_only=True)[1]
+            w[b, :, 0:3] = kepler_tangent(leader0[b], w0[b], t_eval[b], mu[b], positions_only=True,
+                                          anomaly_guess=guess)[1]
     w[..., 0:3] -= R_ref[:, None, :]
     w[np.arange(T)[None, :] >= n_eval[:, None]] = np.nan
     return w

@@ -33,7 +33,7 @@ class Orbit:
     along-track = -sin th P + cos th Q."""
 
     def __init__(self, batch):
-        from vtxo_validate.model.kepler import anomaly_constants, kepler_increment
+        from vtxo_validate.model.kepler import anomaly_constants, anomaly_guess, kepler_increment
         x0, mu = batch.leader0, batch.mu
         r, v = x0[:, :3], x0[:, 3:]
         rn = np.linalg.norm(r, axis=1)
@@ -47,7 +47,9 @@ class Orbit:
         self.p = np.sum(h * h, axis=1) / mu
         self.k2 = np.sqrt(mu / self.p ** 3)
         ac = anomaly_constants(x0, mu)
-        dE = kepler_increment(ac.n[:, None] * batch.t, ac.esinE0[:, None], ac.ecosE0[:, None])
+        M = ac.n[:, None] * batch.t
+        dE = kepler_increment(M, ac.esinE0[:, None], ac.ecosE0[:, None],
+                              start=anomaly_guess(M, ac.esinE0, ac.ecosE0))
         E = np.arctan2(ac.esinE0, ac.ecosE0)[:, None] + dE
         beta = (self.e / (1.0 + np.sqrt(1.0 - self.e ** 2)))[:, None]
         # theta(E) = E + 2 atan(beta sin E / (1 - beta cos E)): continuous in E.

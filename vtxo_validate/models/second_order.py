@@ -26,7 +26,9 @@ They differ from the third order on (docs/models.md measures both).
 
 import numpy as np
 
-from vtxo_validate.model.kepler import anomaly_constants, kepler_increment, kepler_stm_at_anomaly, kepler_tangent
+from vtxo_validate.model import kepler
+from vtxo_validate.model.kepler import (anomaly_constants, anomaly_guess, kepler_increment, kepler_stm_at_anomaly,
+                                        kepler_tangent)
 
 #: Three-point Gauss-Legendre nodes on [-1, 1] and weights (exact to degree 5).
 _GL_X = np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
@@ -68,25 +70,13 @@ def _flow(leader0, x0, t, n, mu):
     return w1 + w2
 
 
-#: Quadrature panels per orbit for the fast flow, uniform in eccentric anomaly
-#: (dense in time at perigee, where the integrand changes fastest), up to
-#: e = 0.724. The integrand goes as 1 / (1 - e cos E)^3, with poles at
-#: E = +-i acosh(1/e): Gauss' error on a panel is set by the panel's width
-#: against that distance, so higher eccentricities take panels in
-#: proportion to 1 / acosh(1/e) (87 an orbit at e = 0.9, 127 at 0.95).
-#: Measured against 3,072 panels an orbit, at 60 m over two orbits: 1.3e-8
-#: of the separation at e = 0.724; 48 panels left 1e-4 at e = 0.9 and 0.31
-#: at e = 0.95.
-PANELS_PER_ORBIT = 48
-_E_PANELS = 0.724
-
-
-def panels_per_orbit(e, base=PANELS_PER_ORBIT):
-    """Panels an orbit for eccentricities e (N,): ``base`` up to e = 0.724,
-    then base acosh(1/0.724) / acosh(1/e)."""
-    e = np.clip(np.asarray(e, dtype=float), 0.0, 1.0 - 1e-12)
-    scale = np.arccosh(1.0 / _E_PANELS) / np.arccosh(1.0 / np.maximum(e, _E_PANELS))
-    return np.ceil(base * np.maximum(scale, 1.0) - 1e-6).astype(int)
+#: Quadrature panels per orbit for the fast flow: 48 up to e = 0.724, more
+#: past it (:func:`vtxo_validate.model.kepler.panels_per_orbit`). Measured
+#: against 3,072 panels an orbit, at 60 m over two orbits: 1.3e-8 of the
+#: separation at e = 0.724; 48 panels left 1e-4 at e = 0.9 and 0.31 at
+#: e = 0.95, the scaled count 1.6e-7 and 1.8e-6.
+PANELS_PER_ORBIT = kepler.PANELS_PER_ORBIT
+panels_per_orbit = kepler.panels_per_orbit
 
 
 def _flow_panels(leader0, x0, t, n, mu, base=PANELS_PER_ORBIT):
@@ -142,37 +132,29 @@ def _flow_panels(leader0, x0, t, n, mu, base=PANELS_PER_ORBIT):
     h = np.diff(tb, axis=1)[..., None]                                    # (N, Jm, 1)
     P0, V0, A0 = x2b[:, :-1, :3], h * x2b[:, :-1, 3:], h * h * a2b[:, :-1]
     P1, V1, A1 = x2b[:, 1:, :3], h * x2b[:, 1:, 3:], h * h * a2b[:, 1:]
-    # ... and the same quintic of the anomaly, dE' = a n / r and dE'' = -a n r' / r^2,
-    # as the output times' Kepler starter.
-    Ed = (ac.a * ac.n)[:, None, None] / rbn
-    Edd = -Ed * np.sum(rb * Fb.x[..., 3:], axis=-1, keepdims=True) / rbn ** 2
-    Eb = dEb[..., None]
-    P0, V0, A0 = np.concatenate([P0, Eb[:, :-1]], -1), np.concatenate([V0, h * Ed[:, :-1]], -1), \
-        np.concatenate([A0, h * h * Edd[:, :-1]], -1)
-    P1, V1, A1 = np.concatenate([P1, Eb[:, 1:]], -1), np.concatenate([V1, h * Ed[:, 1:]], -1), \
-        np.concatenate([A1, h * h * Edd[:, 1:]], -1)
     poly = np.concatenate([
         -6.0 * P0 - 3.0 * V0 - 0.5 * A0 + 6.0 * P1 - 3.0 * V1 + 0.5 * A1,
         15.0 * P0 + 8.0 * V0 + 1.5 * A0 - 15.0 * P1 + 7.0 * V1 - A1,
         -10.0 * P0 - 6.0 * V0 - 1.5 * A0 + 10.0 * P1 - 4.0 * V1 + 0.5 * A1,
-        0.5 * A0, V0, P0], axis=-1)                                       # c5 ... c0 of [w2, dE], (N, Jm, 24)
+        0.5 * A0, V0, P0], axis=-1)                                       # c5 ... c0 of w2, (N, Jm, 18)
     coef = np.concatenate([tb[:, :-1, None], 1.0 / np.where(h > 0.0, h, 1.0), poly], axis=-1)
-    coef = np.ascontiguousarray(np.moveaxis(coef, -1, 1))                # (N, 26, Jm): t0, 1/h, c5 ... c0
-    # Case by case, so that the gathered coefficients (26 x T) stay in cache.
-    w2 = np.empty((N, 4, T))
+    coef = np.ascontiguousarray(np.moveaxis(coef, -1, 1))                # (N, 20, Jm): t0, 1/h, c5 ... c0
+    # Case by case, so that the gathered coefficients (20 x T) stay in cache.
+    w2 = np.empty((N, 3, T))
     for i in range(N):
         k = np.clip(np.searchsorted(tb[i], t[i], side="right") - 1, 0, Jm - 1)
-        c = np.take(coef[i], k, axis=1)                                   # (26, T)
+        c = np.take(coef[i], k, axis=1)                                   # (20, T)
         s = np.clip((t[i] - c[0]) * c[1], 0.0, 1.0)
         wi = w2[i]
-        np.multiply(c[2:6], s, out=wi)
-        for j in range(6, 22, 4):
-            wi += c[j:j + 4]
+        np.multiply(c[2:5], s, out=wi)
+        for j in range(5, 17, 3):
+            wi += c[j:j + 3]
             wi *= s
-        wi += c[22:26]
-    # w1, exact on the output times: Kepler's equation solved from the anomaly's quintic.
-    _, w = kepler_tangent(leader0, x0, t, mu, positions_only=True, anomaly_guess=w2[:, 3])
-    w += np.swapaxes(w2[:, :3], 1, 2)
+        wi += c[17:20]
+    # w1, exact on the output times (Kepler's equation solved from a quintic start).
+    guess = anomaly_guess(ac.n[:, None] * t, ac.esinE0, ac.ecosE0)
+    _, w = kepler_tangent(leader0, x0, t, mu, positions_only=True, anomaly_guess=guess)
+    w += np.swapaxes(w2, 1, 2)
     return w
 
 
