@@ -5,9 +5,16 @@ import numpy as np
 import pytest
 
 import truth
-from vtxo_validate.model.kepler import (anomaly_constants, anomaly_guess, kepler_increment, kepler_states, kepler_tangent,
-                                        kepler_stm_at_anomaly, kepler_tangent_at_anomaly,
-                                        kepler_tangent_complex_step)
+from vtxo_validate.model.kepler import (
+    anomaly_constants,
+    anomaly_guess,
+    kepler_increment,
+    kepler_states,
+    kepler_stm_at_anomaly,
+    kepler_tangent,
+    kepler_tangent_at_anomaly,
+    kepler_tangent_complex_step,
+)
 
 from .conftest import MU, ORBITS, grid, leader_state
 

@@ -202,6 +202,23 @@ def test_ode45_refuses_a_bad_tolerance():
         models.get("calhoun-shah-ode45").propagate(batch(7000.0, 0.01), rel_tol=-1.0)
 
 
+@pytest.mark.parametrize("name", ["calhoun-shah", "hcw", "yamanaka-ankersen", "second-order"])
+def test_a_case_alone_equals_it_in_a_mixed_batch(name):
+    """Every closed-form model, bit for bit: each registry case alone and in
+    one batch with the others (other lengths, so other padding and panel
+    counts, and other chunks). Kepler's equation stops within a tolerance,
+    so a start that depended on the batch would move the last bits."""
+    import vtxo_validate as vv
+    from vtxo_validate.models.batch import from_cases
+    reg = [c for c in vv.load_cases() if c.truth_backend == "encke"]
+    m = models.get(name)
+    mixed = m.propagate(from_cases(reg))
+    for i, c in enumerate(reg):
+        b = from_cases([c])
+        alone = m.propagate(b)
+        assert np.array_equal(alone[0], mixed[i, :b.n[0]]), c.case_id
+
+
 def test_the_kepler_tangent_of_many_directions_is_each_direction_alone():
     """One Kepler solve for several directions (the STM's columns) gives the
     single-direction tangents to round-off (1e-12 of the largest entry)."""

@@ -196,7 +196,9 @@ def anomaly_guess(M, esinE0, ecosE0, base=PANELS_PER_ORBIT):
         0.5 * A0, V0, P0], axis=1)                                        # (N, 8, Jm): M0, 1/h, c5 ... c0
     out = np.empty((N, T))
     for i in range(N):  # case by case: the gathered coefficients stay in cache
-        k = np.clip(np.searchsorted(Mb[i], M[i], side="right") - 1, 0, Jm - 1)
+        # Its own panels only (not the batch's padding), so the start, and
+        # with it the root's last bits, never depend on the batch.
+        k = np.clip(np.searchsorted(Mb[i, :J[i] + 1], M[i], side="right") - 1, 0, J[i] - 1)
         c = np.take(coef[i], k, axis=1)
         s = np.clip((M[i] - c[0]) * c[1], 0.0, 1.0)
         o = out[i]
@@ -451,6 +453,18 @@ def kepler_tangent_at_anomaly(state0, dstate0, dE, mu, positions_only=False):
     return (t[..., 0] if many else t), x, d
 
 
+def _sum_of_products(scalars, vectors):
+    """sum_i scalars[i] vectors[i] (..., 3), one component at a time, summed
+    in order: elementwise, so each sample's bits never depend on the batch."""
+    out = []
+    for j in range(3):
+        acc = scalars[0] * vectors[0][..., j]
+        for a, v in zip(scalars[1:], vectors[1:]):
+            acc = acc + a * v[..., j]
+        out.append(acc)
+    return np.stack(out, axis=-1)
+
+
 def _tangent(o, chi, dstate0, many, positions_only):
     """The body of :func:`kepler_tangent` at the converged anomaly chi of ``o``."""
     r0v, v0v, r0, smu = o.r0v, o.v0v, o.r0, o.smu
@@ -466,16 +480,13 @@ def _tangent(o, chi, dstate0, many, positions_only):
     (f, g, fd, gd), (d_f, d_g, d_fd, d_gd) = _partials(o, chi, d_r0, d_sig0, d_alpha, positions_only)
     if not many:
         # d(f r0 + g v0) = df r0 + dg v0 + f dr0 + g dv0, and the same for the
-        # velocity, as one small matrix product per case (an elementwise sum
-        # of (..., 1) x (..., 3) products costs about 8x as much).
-        # One (samples x 4) @ (4 x 3) product per case: stacked products of
-        # single rows would each be a separate small BLAS call.
-        N = chi.shape[0]
-        basis = np.stack([x.reshape(N, 3) for x in (r0v, v0v, dr0v, dv0v)], axis=-2)   # (N, 4, 3)
-        pos = (np.stack([d_f, d_g, f, g], axis=-1).reshape(N, -1, 4) @ basis).reshape(chi.shape + (3,))
+        # velocity, a component at a time on contiguous arrays (a (..., 1) x
+        # (..., 3) broadcast costs 4x as much; a matrix product per case
+        # would be BLAS, whose summation order changes with the batch size).
+        pos = _sum_of_products((d_f, d_g, f, g), (r0v, v0v, dr0v, dv0v))
         if positions_only:
             return None, pos
-        vel = (np.stack([d_fd, d_gd, fd, gd], axis=-1).reshape(N, -1, 4) @ basis).reshape(chi.shape + (3,))
+        vel = _sum_of_products((d_fd, d_gd, fd, gd), (r0v, v0v, dr0v, dv0v))
         return _combine_fg(f, g, fd, gd, r0v, v0v), np.concatenate([pos, vel], axis=-1)
     if positions_only:
         return None, (d_f[..., None] * r0v + d_g[..., None] * v0v) + (f[..., None] * dr0v + g[..., None] * dv0v)
@@ -552,25 +563,22 @@ class FactoredSTM(NamedTuple):
 
     def apply(self, d):
         """Phi d for d (N, 6) or (N, K, 6): (N, K, 6), or (N, K, 3) from a
-        positions-only factorization. One matrix product per case where the
-        data allow it (an elementwise (..., 1) x (..., 3) broadcast costs
-        several times more, and stacked products of single rows are each a
-        separate small BLAS call)."""
-        N, K = self.fg.shape[:2]
+        positions-only factorization. Elementwise sums in a fixed order, a
+        component at a time (each sample's bits never depend on the batch)."""
         m = self.fg.shape[-1] // 2                                                 # 1: positions, 2: both
-        rv = np.concatenate([self.r0v, self.v0v], axis=-2)                        # (N, 2, 3)
-        if d.ndim == 2:  # one initial perturbation per case: dq and the basis are per case
-            q = self.G[:, 0] @ d[:, :, None]                                      # (N, 3, 1)
-            c = (self.dfg.reshape(N, -1, 3) @ q).reshape(N, K, 2 * m)             # df, dg(, dfd, dgd)
-            basis = np.concatenate([d.reshape(N, 2, 3), rv], axis=-2)           # (N, 4, 3): dr, dv, r0, v0
-            coeffs = np.concatenate([self.fg.reshape(N, K, m, 2), c.reshape(N, K, m, 2)], axis=-1)
-            out = (coeffs.reshape(N, -1, 4) @ basis).reshape(N, K, m, 3)
-        else:
-            q = d @ np.swapaxes(self.G[:, 0], -1, -2)                             # (N, K, 3)
-            c = np.einsum("nkaq,nkq->nka", self.dfg, q)
-            out = np.stack([self.fg[..., 2 * i, None] * d[..., 0:3] + self.fg[..., 2 * i + 1, None] * d[..., 3:6]
-                            + c[..., 2 * i:2 * i + 2] @ rv for i in range(m)], axis=-2)
-        return out[..., 0, :] if m == 1 else out.reshape(N, K, 6)
+        G = self.G[:, 0]                                                           # (N, 3, 6)
+        if d.ndim == 2:
+            d = d[:, None, :]                                                      # (N, 1, 6)
+        q = [_ordered(tuple(G[:, None, i, j] * d[..., j] for j in range(6))) for i in range(3)]   # dq (N, K)
+        r0, v0 = self.r0v[:, 0], self.v0v[:, 0]                                    # (N, 3)
+        blocks = []
+        for i in range(m):
+            c_f = _ordered(tuple(self.dfg[..., 2 * i, k] * q[k] for k in range(3)))
+            c_g = _ordered(tuple(self.dfg[..., 2 * i + 1, k] * q[k] for k in range(3)))
+            f, g = self.fg[..., 2 * i], self.fg[..., 2 * i + 1]
+            blocks += [f * d[..., j] + g * d[..., 3 + j] + c_f * r0[:, None, j] + c_g * v0[:, None, j]
+                       for j in range(3)]
+        return np.stack(blocks, axis=-1)
 
     def at(self, k):
         """The factorization at the anomalies k (a slice of the K axis)."""
@@ -578,11 +586,21 @@ class FactoredSTM(NamedTuple):
 
     def transpose_positions(self, a):
         """Phi[0:3]^T a for a (N, K, 3): (N, K, 6)."""
-        rv = np.concatenate([self.r0v, self.v0v], axis=-2)                        # (N, 2, 3)
-        proj = a @ np.swapaxes(rv, -1, -2)                                        # (N, K, 2): r0.a, v0.a
-        c = proj[..., 0, None] * self.dfg[..., 0, :] + proj[..., 1, None] * self.dfg[..., 1, :]   # (N, K, 3)
-        return (np.concatenate([self.fg[..., 0, None] * a, self.fg[..., 1, None] * a], axis=-1)
-                + c @ self.G[:, 0])
+        r0, v0, G = self.r0v[:, 0], self.v0v[:, 0], self.G[:, 0]
+        ra = _ordered(tuple(r0[:, None, j] * a[..., j] for j in range(3)))
+        va = _ordered(tuple(v0[:, None, j] * a[..., j] for j in range(3)))
+        c = [self.dfg[..., 0, i] * ra + self.dfg[..., 1, i] * va for i in range(3)]   # (N, K) each
+        f, g = self.fg[..., 0], self.fg[..., 1]
+        return np.stack([(f if j < 3 else g) * a[..., j % 3]
+                         + _ordered(tuple(c[i] * G[:, None, i, j] for i in range(3))) for j in range(6)], axis=-1)
+
+
+def _ordered(terms):
+    """The sum of the terms, left to right."""
+    acc = terms[0]
+    for x in terms[1:]:
+        acc = acc + x
+    return acc
 
 
 def kepler_stm_at_anomaly(state0, dE, mu, positions_only=False):

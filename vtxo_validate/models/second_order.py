@@ -27,8 +27,13 @@ They differ from the third order on (docs/models.md measures both).
 import numpy as np
 
 from vtxo_validate.model import kepler
-from vtxo_validate.model.kepler import (anomaly_constants, anomaly_guess, kepler_increment, kepler_stm_at_anomaly,
-                                        kepler_tangent)
+from vtxo_validate.model.kepler import (
+    anomaly_constants,
+    anomaly_guess,
+    kepler_increment,
+    kepler_stm_at_anomaly,
+    kepler_tangent,
+)
 
 #: Three-point Gauss-Legendre nodes on [-1, 1] and weights (exact to degree 5).
 _GL_X = np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
@@ -142,7 +147,7 @@ def _flow_panels(leader0, x0, t, n, mu, base=PANELS_PER_ORBIT):
     # Case by case, so that the gathered coefficients (20 x T) stay in cache.
     w2 = np.empty((N, 3, T))
     for i in range(N):
-        k = np.clip(np.searchsorted(tb[i], t[i], side="right") - 1, 0, Jm - 1)
+        k = np.clip(np.searchsorted(tb[i, :J[i] + 1], t[i], side="right") - 1, 0, J[i] - 1)   # its own panels
         c = np.take(coef[i], k, axis=1)                                   # (20, T)
         s = np.clip((t[i] - c[0]) * c[1], 0.0, 1.0)
         wi = w2[i]
