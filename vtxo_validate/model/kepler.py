@@ -319,14 +319,17 @@ def _solve_chi(o, chi=None, newton=_MAX_NEWTON):
                    "kepler_states: universal-variable")
 
 
-def _fg(o, chi):
-    """psi, c2, c3, r and the Lagrange coefficients f, g, f_dot, g_dot at chi."""
+def _fg(o, chi, positions_only=False):
+    """psi, c2, c3, r and the Lagrange coefficients f, g, f_dot, g_dot at chi
+    (f_dot and g_dot None with ``positions_only``)."""
     chi2 = chi * chi
     psi = o.alpha * chi2
     c2, c3 = _stumpff(psi)
     r = chi2 * c2 + o.sig0 * chi * (1.0 - psi * c3) + o.r0 * (1.0 - psi * c2)
     f = 1.0 - chi2 * c2 / o.r0
     g = o.tr - chi2 * chi * c3 / o.smu
+    if positions_only:
+        return psi, c2, c3, r, f, g, None, None
     fd = o.smu / (r * o.r0) * chi * (psi * c3 - 1.0)
     gd = 1.0 - chi2 * c2 / r
     return psi, c2, c3, r, f, g, fd, gd
@@ -510,7 +513,7 @@ def _partials(o, chi, d_r0, d_sig0, d_alpha, positions_only=False, extra=False):
     d f_dot and d g_dot (returned as None)."""
     r0, smu, sig0, alpha, P, k = o.r0, o.smu, o.sig0, o.alpha, o.P, o.k
     chi2 = chi * chi
-    psi, c2, c3, r, f, g, fd, gd = _fg(o, chi)
+    psi, c2, c3, r, f, g, fd, gd = _fg(o, chi, positions_only)
     c2p, c3p = _stumpff_prime(psi, c2, c3)
     base = (f, g, fd, gd)
     if extra:
