@@ -219,6 +219,23 @@ def test_a_case_alone_equals_it_in_a_mixed_batch(name):
         assert np.array_equal(alone[0], mixed[i, :b.n[0]]), c.case_id
 
 
+@pytest.mark.parametrize("name", ["calhoun-shah", "hcw", "yamanaka-ankersen", "second-order"])
+def test_any_order_of_samples_and_an_empty_batch(name):
+    """The samples are evaluated where they are: shuffled, every model gives
+    the shuffled output bit for bit (second-order's panels run to the
+    latest sample, not the last one; they did not). No case at all is an
+    empty answer, not an error."""
+    b = batch(24471.0, 0.724)
+    perm = np.random.default_rng(0).permutation(b.t.shape[1])
+    shuffled = ModelBatch(leader0=b.leader0, sep0=b.sep0, relv0=b.relv0, t=b.t[:, perm], n=None, mu=b.mu,
+                          kp=None, kd=None)
+    m = models.get(name)
+    assert np.array_equal(m.propagate(b)[:, perm], m.propagate(shuffled))
+    empty = ModelBatch(leader0=np.zeros((0, 6)), sep0=np.zeros((0, 3)), relv0=np.zeros((0, 3)), t=np.zeros((0, 5)),
+                       n=np.zeros(0, dtype=int), mu=np.zeros(0), kp=None, kd=None)
+    assert m.propagate(empty).shape == (0, 5, 3)
+
+
 def test_the_kepler_tangent_of_many_directions_is_each_direction_alone():
     """One Kepler solve for several directions (the STM's columns) gives the
     single-direction tangents to round-off (1e-12 of the largest entry)."""

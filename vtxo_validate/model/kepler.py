@@ -173,6 +173,8 @@ def anomaly_guess(M, esinE0, ecosE0, base=PANELS_PER_ORBIT):
     start only, never the answer."""
     M = np.asarray(M, dtype=float)
     N, T = M.shape
+    if N == 0 or T == 0:
+        return np.zeros((N, T))
     esinE0 = np.broadcast_to(np.asarray(esinE0, dtype=float), (N,))
     ecosE0 = np.broadcast_to(np.asarray(ecosE0, dtype=float), (N,))
     dE_max = kepler_increment(np.maximum(np.max(M, axis=1), 0.0), esinE0, ecosE0)

@@ -98,8 +98,8 @@ def _flow_panels(leader0, x0, t, n, mu, base=PANELS_PER_ORBIT):
     """
     N, T = t.shape
     ac = anomaly_constants(leader0, mu)
-    rows = np.arange(N)
-    t_end = t[rows, n - 1]
+    real = np.arange(T)[None, :] < n[:, None]
+    t_end = np.max(np.where(real, t, 0.0), axis=1)                         # any order of samples
     # The anomaly reached at t_end: Kepler's equation, by the model's own solver.
     dE_end = kepler_increment(ac.n * t_end, ac.esinE0, ac.ecosE0)
     ppo = panels_per_orbit(np.hypot(ac.esinE0, ac.ecosE0), base)
