@@ -187,6 +187,11 @@ def test_factored_stm_is_the_matrix_of_six_tangents(name):
     ref = np.einsum("nkij,nj->nki", Phi, d)
     for sl in (slice(0, 3), slice(3, 6)):
         assert np.abs(F.apply(d)[..., sl] - ref[..., sl]).max() < 1e-13 * np.abs(ref[..., sl]).max()
+    # A perturbation per anomaly (the second-order model's integral), every component nonzero.
+    dk = d[:, None, :] * (1.0 + np.linspace(0.0, 2.0, dE.shape[1]))[None, :, None] * np.array([1, -2, 3, 1, 2, -1])
+    refk = np.einsum("nkij,nkj->nki", Phi, dk)
+    for sl in (slice(0, 3), slice(3, 6)):
+        assert np.abs(F.apply(dk)[..., sl] - refk[..., sl]).max() < 1e-13 * np.abs(refk[..., sl]).max()
     a = np.stack([np.sin(dE[0]), np.cos(3 * dE[0]) + 0.1, np.full(dE.shape[1], -0.4)], axis=-1)[None]
     reft = np.einsum("nkij,nki->nkj", Phi[:, :, :3], a)
     assert np.abs(F.transpose_positions(a) - reft).max() < 1e-13 * np.abs(reft).max()
