@@ -173,10 +173,10 @@ def test_an_anomaly_guess_changes_the_tangent_by_round_off_only(name):
 def test_factored_stm_is_the_matrix_of_six_tangents(name):
     """The factored matrix (f, g, f_dot, g_dot and their partials in the
     three invariants) against the six tangents of the unit directions, as
-    Phi d and as Phi_pos^T a with every component nonzero: 1e-13 of the
-    scale (measured 1.2e-14: round-off), and the positions-only form gives
-    the same position rows to round-off (measured 1.7e-16; the matrix
-    products take other inner loops for one row block than for two)."""
+    Phi d (one d per case, and one per anomaly) and as Phi_pos^T a, with
+    every component nonzero: 1e-13 of the scale (measured 1.2e-14:
+    round-off); the positions-only form gives the same position rows bit
+    for bit."""
     s = leader_state(*ORBITS[name])[None]
     dE = np.concatenate([[0.0, 1e-9, 2 * np.pi], np.linspace(0.0, 8 * np.pi, 97)[1:] - 0.05])[None]
     F = kepler_stm_at_anomaly(s, dE, MU)
@@ -196,7 +196,8 @@ def test_factored_stm_is_the_matrix_of_six_tangents(name):
     reft = np.einsum("nkij,nki->nkj", Phi[:, :, :3], a)
     assert np.abs(F.transpose_positions(a) - reft).max() < 1e-13 * np.abs(reft).max()
     P = kepler_stm_at_anomaly(s, dE, MU, positions_only=True)
-    assert np.abs(P.apply(d) - F.apply(d)[..., :3]).max() < 1e-15 * np.abs(F.apply(d)[..., :3]).max()
+    assert np.array_equal(P.apply(d), F.apply(d)[..., :3])
+    assert np.array_equal(P.apply(dk), F.apply(dk)[..., :3])
     assert np.array_equal(P.transpose_positions(a), F.transpose_positions(a))
     assert np.array_equal(F.at(slice(3, 9)).apply(d), F.apply(d)[:, 3:9])
 
