@@ -21,6 +21,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from vtxo_validate.model.hermite import quintic_on_panels
+
 _MAX_NEWTON = 60  # universal-variable Newton converges in < 10 steps once the period is removed
 
 
@@ -161,6 +163,16 @@ def panels_per_orbit(e, base=PANELS_PER_ORBIT):
     return np.ceil(base * np.maximum(scale, 1.0) - 1e-6).astype(int)
 
 
+def anomaly_panels(dE_end, e, base=PANELS_PER_ORBIT):
+    """Panel ends uniform in the eccentric-anomaly increment, from 0 to
+    dE_end (N,), :func:`panels_per_orbit` of eccentricities e (N,) an orbit:
+    (J (N,) panels, dEb (N, max J + 1)), each case's ends past its own J
+    repeating its last (padding)."""
+    J = np.maximum(1, np.ceil(dE_end * panels_per_orbit(e, base) / (2 * np.pi))).astype(int)
+    Jm = int(J.max())
+    return J, np.minimum(np.arange(Jm + 1)[None, :] / J[:, None], 1.0) * dE_end[:, None]
+
+
 def anomaly_guess(M, esinE0, ecosE0, base=PANELS_PER_ORBIT):
     """A start for Kepler's equation on dense grids: the eccentric-anomaly
     increment at mean-anomaly increments M (N, T) >= 0, by a quintic Hermite
@@ -170,7 +182,8 @@ def anomaly_guess(M, esinE0, ecosE0, base=PANELS_PER_ORBIT):
     (with the panels of :func:`panels_per_orbit`) and 1e-12 at 0.01, so
     Newton's method from it converges in two or three steps.
     Any M is taken (outside [0, max M] the end values are held); it is a
-    start only, never the answer."""
+    start only, never the answer. Each case reads its own panels only, so
+    the start, and with it the root's last bits, never depend on the batch."""
     M = np.asarray(M, dtype=float)
     N, T = M.shape
     if N == 0 or T == 0:
@@ -178,38 +191,13 @@ def anomaly_guess(M, esinE0, ecosE0, base=PANELS_PER_ORBIT):
     esinE0 = np.broadcast_to(np.asarray(esinE0, dtype=float), (N,))
     ecosE0 = np.broadcast_to(np.asarray(ecosE0, dtype=float), (N,))
     dE_max = kepler_increment(np.maximum(np.max(M, axis=1), 0.0), esinE0, ecosE0)
-    J = np.maximum(1, np.ceil(dE_max * panels_per_orbit(np.hypot(esinE0, ecosE0), base) / (2 * np.pi)))
-    J = J.astype(int)
-    Jm = int(J.max())
-    Eb = np.minimum(np.arange(Jm + 1)[None, :] / J[:, None], 1.0) * dE_max[:, None]   # (N, Jm+1)
+    J, Eb = anomaly_panels(dE_max, np.hypot(esinE0, ecosE0), base)       # (N, Jm+1)
     sd, cd = np.sin(Eb), np.cos(Eb)
     es, ec = esinE0[:, None], ecosE0[:, None]
     Mb = Eb + es * (1.0 - cd) - ec * sd
     d1 = 1.0 / (1.0 - (ec * cd - es * sd))
     d2 = -(es * cd + ec * sd) * d1 ** 3
-    h = np.diff(Mb, axis=1)
-    P0, V0, A0 = Eb[:, :-1], h * d1[:, :-1], h * h * d2[:, :-1]
-    P1, V1, A1 = Eb[:, 1:], h * d1[:, 1:], h * h * d2[:, 1:]
-    coef = np.stack([
-        Mb[:, :-1], 1.0 / np.where(h > 0.0, h, 1.0),
-        -6.0 * P0 - 3.0 * V0 - 0.5 * A0 + 6.0 * P1 - 3.0 * V1 + 0.5 * A1,
-        15.0 * P0 + 8.0 * V0 + 1.5 * A0 - 15.0 * P1 + 7.0 * V1 - A1,
-        -10.0 * P0 - 6.0 * V0 - 1.5 * A0 + 10.0 * P1 - 4.0 * V1 + 0.5 * A1,
-        0.5 * A0, V0, P0], axis=1)                                        # (N, 8, Jm): M0, 1/h, c5 ... c0
-    out = np.empty((N, T))
-    for i in range(N):  # case by case: the gathered coefficients stay in cache
-        # Its own panels only (not the batch's padding), so the start, and
-        # with it the root's last bits, never depend on the batch.
-        k = np.clip(np.searchsorted(Mb[i, :J[i] + 1], M[i], side="right") - 1, 0, J[i] - 1)
-        c = np.take(coef[i], k, axis=1)
-        s = np.clip((M[i] - c[0]) * c[1], 0.0, 1.0)
-        o = out[i]
-        np.multiply(c[2], s, out=o)
-        for j in range(3, 7):
-            o += c[j]
-            o *= s
-        o += c[7]
-    return out
+    return quintic_on_panels(Mb, J, Eb[..., None], d1[..., None], d2[..., None], M)[:, 0]
 
 
 def _newton(x, step, tol, iterations, max_iterations, who):
@@ -443,19 +431,23 @@ def kepler_tangent_at_anomaly(state0, dstate0, dE, mu, positions_only=False):
     dstate0 = np.asarray(dstate0, dtype=float)
     dE = np.asarray(dE, dtype=float)
     many = dstate0.ndim == 3
-    o = _orbit(state0, np.zeros_like(dE[..., None] if many else dE), mu, "kepler_tangent_at_anomaly")
+    o, chi = _orbit_at_anomaly(state0, dE[..., None] if many else dE, mu, "kepler_tangent_at_anomaly")
+    t = o.tr + o.k * o.P
+    x, d = _tangent(o, chi, dstate0, many, positions_only)
+    return (t[..., 0] if many else t), x, d
+
+
+def _orbit_at_anomaly(state0, dE, mu, who):
+    """:func:`_orbit` and chi at anomaly increments dE instead of times:
+    k = the whole orbits in dE, chi = sqrt(a) (dE - 2 pi k), and the reduced
+    time tr from Kepler's equation in universal variables, evaluated."""
+    o = _orbit(state0, np.zeros_like(dE), mu, who)
     k = np.floor(dE / (2.0 * np.pi))
-    if many:
-        k = k[..., None]
-        dE = dE[..., None]
     chi = (dE - 2.0 * np.pi * k) / np.sqrt(o.alpha)
     psi = o.alpha * chi * chi
     c2, c3 = _stumpff(psi)
     tr = (o.sig0 * chi * chi * c2 + (1.0 - o.r0 * o.alpha) * chi ** 3 * c3 + o.r0 * chi) / o.smu
-    o = o._replace(k=k, tr=tr)
-    t = tr + k * o.P
-    x, d = _tangent(o, chi, dstate0, many, positions_only)
-    return (t[..., 0] if many else t), x, d
+    return o._replace(k=k, tr=tr), chi
 
 
 def _sum_of_products(scalars, vectors):
@@ -616,13 +608,7 @@ def kepler_stm_at_anomaly(state0, dE, mu, positions_only=False):
     the work. Tests compare it with the columns of :func:`kepler_tangent`."""
     state0 = np.asarray(state0, dtype=float)
     dE = np.asarray(dE, dtype=float)
-    o = _orbit(state0, np.zeros_like(dE), mu, "kepler_stm_at_anomaly")
-    k = np.floor(dE / (2.0 * np.pi))
-    chi = (dE - 2.0 * np.pi * k) / np.sqrt(o.alpha)
-    psi = o.alpha * chi * chi
-    c2, c3 = _stumpff(psi)
-    tr = (o.sig0 * chi * chi * c2 + (1.0 - o.r0 * o.alpha) * chi ** 3 * c3 + o.r0 * chi) / o.smu
-    o = o._replace(k=k, tr=tr)
+    o, chi = _orbit_at_anomaly(state0, dE, mu, "kepler_stm_at_anomaly")
     eye = np.eye(3)
     base, parts = _partials(o, chi, eye[0], eye[1], eye[2], positions_only, extra=True)
     f, g, fd, gd = base
@@ -637,7 +623,7 @@ def kepler_stm_at_anomaly(state0, dE, mu, positions_only=False):
     G = np.stack([np.concatenate([r0v / r0, z], axis=-1),
                   np.concatenate([v0v, r0v], axis=-1) / o.smu[..., None],
                   np.concatenate([-2.0 * r0v / r0 ** 3, -2.0 * v0v / o.mu[..., None]], axis=-1)], axis=-2)
-    return FactoredSTM(tr + k * o.P, x, np.stack(base, axis=-1), np.stack(parts, axis=-2), r0v, v0v, G)
+    return FactoredSTM(o.tr + o.k * o.P, x, np.stack(base, axis=-1), np.stack(parts, axis=-2), r0v, v0v, G)
 
 
 def kepler_tangent_complex_step(state0, dstate0, t, mu, h=1e-100):

@@ -27,9 +27,11 @@ They differ from the third order on (docs/models.md measures both).
 import numpy as np
 
 from vtxo_validate.model import kepler
+from vtxo_validate.model.hermite import quintic_on_panels
 from vtxo_validate.model.kepler import (
     anomaly_constants,
     anomaly_guess,
+    anomaly_panels,
     kepler_increment,
     kepler_stm_at_anomaly,
     kepler_tangent,
@@ -81,7 +83,6 @@ def _flow(leader0, x0, t, n, mu):
 #: separation at e = 0.724; 48 panels left 1e-4 at e = 0.9 and 0.31 at
 #: e = 0.95, the scaled count 1.6e-7 and 1.8e-6.
 PANELS_PER_ORBIT = kepler.PANELS_PER_ORBIT
-panels_per_orbit = kepler.panels_per_orbit
 
 
 def _flow_panels(leader0, x0, t, n, mu, base=PANELS_PER_ORBIT):
@@ -102,11 +103,8 @@ def _flow_panels(leader0, x0, t, n, mu, base=PANELS_PER_ORBIT):
     t_end = np.max(np.where(real, t, 0.0), axis=1)                         # any order of samples
     # The anomaly reached at t_end: Kepler's equation, by the model's own solver.
     dE_end = kepler_increment(ac.n * t_end, ac.esinE0, ac.ecosE0)
-    ppo = panels_per_orbit(np.hypot(ac.esinE0, ac.ecosE0), base)
-    J = np.maximum(1, np.ceil(dE_end * ppo / (2 * np.pi))).astype(int)
-    Jm = int(J.max())
-    frac = np.minimum(np.arange(Jm + 1)[None, :] / J[:, None], 1.0)      # (N, Jm+1): padding repeats the end
-    dEb = frac * dE_end[:, None]                                          # panel ends
+    J, dEb = anomaly_panels(dE_end, np.hypot(ac.esinE0, ac.ecosE0), base)   # (N, Jm+1): padding repeats the end
+    Jm = dEb.shape[1] - 1
     dEp = np.diff(dEb, axis=1)                                            # (N, Jm)
     dEn = (dEb[:, :-1, None] + 0.5 * dEp[..., None] * (1.0 + _GL_X)).reshape(N, -1)   # Gauss nodes
     mu_b = np.asarray(mu)[:, None]
@@ -132,30 +130,8 @@ def _flow_panels(leader0, x0, t, n, mu, base=PANELS_PER_ORBIT):
            + quadratic_accel(rb, w1b, mu_b))
     tb = np.minimum(Fb.t, t_end[:, None])
     tb[:, 0] = 0.0
-    # The quintic's coefficients in s = (t - t0) / h, per panel, gathered
-    # onto the output times (rows contiguous) for Horner's rule.
-    h = np.diff(tb, axis=1)[..., None]                                    # (N, Jm, 1)
-    P0, V0, A0 = x2b[:, :-1, :3], h * x2b[:, :-1, 3:], h * h * a2b[:, :-1]
-    P1, V1, A1 = x2b[:, 1:, :3], h * x2b[:, 1:, 3:], h * h * a2b[:, 1:]
-    poly = np.concatenate([
-        -6.0 * P0 - 3.0 * V0 - 0.5 * A0 + 6.0 * P1 - 3.0 * V1 + 0.5 * A1,
-        15.0 * P0 + 8.0 * V0 + 1.5 * A0 - 15.0 * P1 + 7.0 * V1 - A1,
-        -10.0 * P0 - 6.0 * V0 - 1.5 * A0 + 10.0 * P1 - 4.0 * V1 + 0.5 * A1,
-        0.5 * A0, V0, P0], axis=-1)                                       # c5 ... c0 of w2, (N, Jm, 18)
-    coef = np.concatenate([tb[:, :-1, None], 1.0 / np.where(h > 0.0, h, 1.0), poly], axis=-1)
-    coef = np.ascontiguousarray(np.moveaxis(coef, -1, 1))                # (N, 20, Jm): t0, 1/h, c5 ... c0
-    # Case by case, so that the gathered coefficients (20 x T) stay in cache.
-    w2 = np.empty((N, 3, T))
-    for i in range(N):
-        k = np.clip(np.searchsorted(tb[i, :J[i] + 1], t[i], side="right") - 1, 0, J[i] - 1)   # its own panels
-        c = np.take(coef[i], k, axis=1)                                   # (20, T)
-        s = np.clip((t[i] - c[0]) * c[1], 0.0, 1.0)
-        wi = w2[i]
-        np.multiply(c[2:5], s, out=wi)
-        for j in range(5, 17, 3):
-            wi += c[j:j + 3]
-            wi *= s
-        wi += c[17:20]
+    # Onto the output times, each case on its own panels.
+    w2 = quintic_on_panels(tb, J, x2b[..., :3], x2b[..., 3:], a2b, t)
     # w1, exact on the output times (Kepler's equation solved from a quintic start).
     guess = anomaly_guess(ac.n[:, None] * t, ac.esinE0, ac.ecosE0)
     _, w = kepler_tangent(leader0, x0, t, mu, positions_only=True, anomaly_guess=guess)
