@@ -14,6 +14,7 @@ import pytest
 
 import vtxo_validate as vv
 from vtxo_validate.cli import main
+from vtxo_validate.store import write_manifest
 
 from .campaign_cases import PAIR, SWEEP, write_cases
 
@@ -120,13 +121,13 @@ def _resign(d):
     for rel in list(m["files"]):
         if (d / rel).is_file():
             m["files"][rel] = hashlib.sha256((d / rel).read_bytes()).hexdigest()
-    (d / "manifest.json").write_text(json.dumps(m))
+    write_manifest(d / "manifest.json", m)
 
 
 @pytest.mark.parametrize("damage,resign,message", [
     ("nodir", False, "no such run directory"),
     ("no-manifest", False, "no manifest.json, so the run did not finish"),
-    ("no-summary", False, "summary.csv: unreadable (No such file"),
+    ("no-summary", False, "summary.csv: missing; the run is damaged"),
     ("garbage-summary", False, "summary.csv: altered since the run wrote it"),
     ("garbage-summary", True, "not a summary file (missing columns"),
     ("truncated-summary", True, "is truncated"),
@@ -167,7 +168,7 @@ def test_gate_bad_input_exits_2(runs, tmp_path, capsys, damage, resign, message)
         s.write_text(lines[0])
         c.write_text(c.read_text().splitlines(keepends=True)[0])
         m["case_ids"] = []
-        (d / "manifest.json").write_text(json.dumps(m))
+        write_manifest(d / "manifest.json", m)
     elif damage == "manifest-mismatch":
         s.write_text("".join(lines[:-1]))
     elif damage == "edit-value":  # the failing case's max error set below its threshold
@@ -180,10 +181,10 @@ def test_gate_bad_input_exits_2(runs, tmp_path, capsys, damage, resign, message)
         c.write_text(c.read_text().replace(tight, ""))
     elif damage == "edit-manifest-threshold":
         m["thresholds"]["pair-gto-tight"]["max_error_percent"] = 100.0
-        (d / "manifest.json").write_text(json.dumps(m))
+        write_manifest(d / "manifest.json", m)
     elif damage == "no-threshold":
         m["thresholds"]["pair-meo"]["max_error_percent"] = None
-        (d / "manifest.json").write_text(json.dumps(m))
+        write_manifest(d / "manifest.json", m)
     if resign:
         _resign(d)
     capsys.readouterr()

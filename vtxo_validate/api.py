@@ -307,7 +307,7 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
     if out is None:
         return _run_in_memory(cases, jobs, scheduler, batch_size, started)
 
-    from vtxo_validate.store import prepare_out, remove_stale, run_lock, sha256_hex, write_json
+    from vtxo_validate.store import prepare_out, remove_stale, run_lock, sha256_hex, write_manifest
     out = prepare_out(out)
     n_batches = len(plan(cases, batch_size))
     draw = figures and not summary_only
@@ -350,7 +350,7 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
                     ("in-process" if executor is None else f"process-pool:{workers}"),
                     "batches": stats["batches"], "computed_batches": stats["computed_batches"],
                     "reused_batches": stats["reused_batches"], "compute_s": round(stats["compute_s"], 3)}
-        write_json(out / "manifest.json", manifest(cases, started, now_utc(), settings, files))
+        write_manifest(out / "manifest.json", manifest(cases, started, now_utc(), settings, files))
     r = open_run(out)
     r.stats = stats
     return r

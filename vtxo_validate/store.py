@@ -286,8 +286,26 @@ LOCK = ".lock"
 PARTS_DIR = ".campaign"
 
 
+#: The manifest's own digest: the sha256 of the manifest's text without this
+#: key, the last key of the file. It seals the manifest against damage (a
+#: flipped bit, a truncation, a hand edit that does not reseal), as the
+#: manifest's digests seal every other file; it is not a signature.
+SEAL = "manifest_sha256"
+
+
+def _manifest_text(man):
+    return json.dumps(man, indent=2, sort_keys=False) + "\n"
+
+
+def write_manifest(path, man):
+    """Write a manifest (atomically) with its seal (:data:`SEAL`) as its last key."""
+    body = {k: v for k, v in man.items() if k != SEAL}
+    atomic_write_text(path, _manifest_text({**body, SEAL: sha256_hex(_manifest_text(body).encode())}))
+
+
 def read_manifest(run_dir):
-    """The manifest of a finished run; RunError for a missing or incomplete run."""
+    """The manifest of a finished run, its seal checked; RunError for a
+    missing, incomplete or damaged one."""
     d = Path(run_dir)
     if not d.is_dir():
         raise RunError(f"{d}: no such run directory; give the --out of a `vtxo-validate run`")
@@ -296,12 +314,24 @@ def read_manifest(run_dir):
         raise RunError(f"{d}: no manifest.json, so the run did not finish (or this is not a run "
                        f"directory); finish it with `vtxo-validate run --out {d}` (it resumes)")
     try:
-        man = json.loads(mp.read_text(encoding="utf-8"))
+        raw = mp.read_bytes()
+        man = json.loads(raw.decode("utf-8"))
+        if not isinstance(man, dict):
+            raise TypeError("not a JSON object")
+        seal = man.pop(SEAL, None)
+        if seal is None:
+            raise KeyError(SEAL)
+        if sha256_hex(_manifest_text(man).encode()) != seal or _manifest_text({**man, SEAL: seal}).encode() != raw:
+            raise RunError(f"{mp}: altered since the run wrote it (its text does not match its {SEAL}); "
+                           f"re-run `vtxo-validate run --out {d}` rather than edit results")
         ids = list(man["case_ids"])
         files, thr = man["files"], man["thresholds"]
         if not isinstance(files, dict) or not isinstance(thr, dict) or not all(i in thr for i in ids):
             raise TypeError("files or thresholds are not complete tables")
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, OSError) as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError, OSError,
+            RecursionError) as exc:
+        if isinstance(exc, RunError):
+            raise
         raise RunError(f"{mp}: corrupt manifest or one written by an older version ({exc}); "
                        f"re-run `vtxo-validate run --out {d}`") from None
     return man
@@ -326,6 +356,50 @@ def read_verified(run_dir, rel, man=None):
         raise RunError(f"{p}: altered since the run wrote it (its sha256 differs from the one in "
                        f"{MANIFEST}); re-run `vtxo-validate run --out {d}` rather than edit results")
     return data
+
+
+def _file_sha256(path):
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+def verify_files(run_dir, man=None, threads=4):
+    """Check that every file the manifest lists exists and has its digest:
+    one hash pass over the run (sha256 releases the GIL, so a few threads
+    read and hash in parallel). RunError naming the first bad file, and how
+    many are bad in all."""
+    from concurrent.futures import ThreadPoolExecutor
+    d = Path(run_dir)
+    man = read_manifest(d) if man is None else man
+    files = man["files"]
+    if not all(isinstance(k, str) and isinstance(v, str) for k, v in files.items()):
+        raise RunError(f"{d / MANIFEST}: its files table is not a table of digests; re-run `vtxo-validate run "
+                       f"--out {d}`")
+
+    def check(item):
+        rel, want = item
+        p = d / rel
+        if Path(rel).is_absolute() or ".." in Path(rel).parts:
+            return rel, "lies outside the run directory"
+        try:
+            got = _file_sha256(p)
+        except FileNotFoundError:
+            return rel, "missing"
+        except OSError as exc:
+            return rel, f"unreadable ({exc.strerror})"
+        return (rel, "altered since the run wrote it (its sha256 differs from the one in manifest.json)") \
+            if got != want else None
+    items = sorted(files.items())
+    if len(items) > 64 and threads > 1:
+        with ThreadPoolExecutor(threads) as ex:
+            bad = [b for b in ex.map(check, items, chunksize=64) if b]
+    else:
+        bad = [b for b in map(check, items) if b]
+    if bad:
+        rel, why = bad[0]
+        more = f" ({len(bad)} of the run's {len(items)} files are bad)" if len(bad) > 1 else ""
+        raise RunError(f"{d / rel}: {why}{more}; the run is damaged, re-run `vtxo-validate run --out {d}` "
+                       "rather than edit results")
 
 
 def _parse_csv(path, data, columns, what):
@@ -357,7 +431,8 @@ def _float(path, line, row, key):
 def load_run(run_dir):
     """(manifest, summary rows, {case_id: [checks]}) of a finished, unaltered run.
 
-    Every file is checked against the manifest's digest, and every check row
+    Every file the manifest lists is checked against its digest (a missing
+    case folder or one flipped bit anywhere refuses the run), and every check row
     against the case's resolved thresholds in the manifest: the values of
     ``max_error`` and ``final_error`` must be the summary's, the thresholds
     and times the case file's, and no check may be missing or extra. Each
@@ -367,6 +442,7 @@ def load_run(run_dir):
     """
     d = Path(run_dir)
     man = read_manifest(d)
+    verify_files(d, man)  # every file the manifest lists, before any verdict
     ids = list(man["case_ids"])
     summary = _parse_csv(d / "summary.csv", read_verified(d, "summary.csv", man), SUMMARY_COLUMNS, "summary")
     checks_rows = _parse_csv(d / "checks.csv", read_verified(d, "checks.csv", man), CHECK_COLUMNS, "checks")
@@ -428,7 +504,7 @@ def prepare_out(out, flag="--out"):
     and a non-empty directory that is not a vtxo-validate run (a run deletes
     its stale files, so it must not be pointed at a user's folder).
     """
-    out = check_output_dir(out, flag)
+    out = check_output_dir(out, flag, own_run=True)
     is_run = (out / MANIFEST).is_file() or (out / PARTS_DIR).is_dir()
     foreign = sorted(p.name for p in out.iterdir()
                      if p.name not in _RUN_NAMES and not (p.name.startswith(".") and p.name.endswith(".tmp")))
@@ -493,10 +569,67 @@ def remove_stale(out, case_ids, figures, keep_parts):
                 p.unlink()
 
 
-def check_output_dir(path, flag):
-    """Refuse, before any work, an output directory that is a file or cannot
-    be created and written; returns it as a Path."""
+def run_root(path):
+    """The run directory at or above ``path`` (symbolic links resolved): the
+    nearest folder holding a manifest.json or a campaign's .campaign folder;
+    None outside every run."""
+    p = Path(os.path.realpath(path))
+    for q in (p, *p.parents):
+        try:
+            if (q / MANIFEST).is_file() or (q / PARTS_DIR).is_dir():
+                return q
+        except OSError:  # an unreadable folder on the way up holds no run we could vouch for
+            continue
+    return None
+
+
+def guard_output(path, flag, owns=(), run_dir=None):
+    """Refuse, before any work, an output path inside a run directory.
+
+    A run directory's files are the evidence its manifest vouches for; no
+    command writes over them, nor puts anything else inside the run, except
+    what it owns there: ``owns`` lists those first path components (the
+    report's ``report.html``, ``analyze``'s ``analysis`` folder, the
+    baselines' ``baseline`` folder). With ``run_dir``, an owned name counts
+    only inside that run (a report owns its own run's page, not another's).
+    Raises RunError naming ``flag`` and the run."""
+    p = Path(os.path.realpath(path))
+    root = run_root(p)
+    if root is None:
+        return
+    rel = p.relative_to(root)
+    mine = run_dir is None or Path(os.path.realpath(run_dir)) == root
+    if rel.parts and rel.parts[0] in owns and mine:
+        return
+    what = "is a run directory" if not rel.parts else f"is inside the run directory {root} (at {rel})"
+    raise RunError(f"{flag} {path}: {what}, whose files are evidence that its manifest vouches for; "
+                   "write the output outside the run" + (f" (or to {root / owns[0]})" if owns and mine else ""))
+
+
+def guard_case_files(path, flag, man):
+    """Refuse an output path that is one of the case files a run's manifest
+    records by digest (the inputs the run vouches for)."""
+    p = os.path.realpath(path)
+    for cf in man.get("case_files", []):
+        if isinstance(cf, dict) and isinstance(cf.get("path"), str) and os.path.realpath(cf["path"]) == p:
+            raise RunError(f"{flag} {path}: is the case file {cf['path']} that the run's manifest vouches for; "
+                           "write the output elsewhere")
+
+
+def check_output_dir(path, flag, owns=(), run_dir=None, own_run=False, guard=True):
+    """Refuse, before any work, an output directory that is a file, cannot
+    be created and written, or lies inside a run directory (see
+    :func:`guard_output`); returns it as a Path. ``own_run``: the path is a
+    run directory the caller is about to write (``run --out``), so only a
+    run around it is refused."""
     p = Path(path)
+    if own_run:
+        outer = run_root(Path(os.path.realpath(p)).parent)
+        if outer is not None:
+            raise RunError(f"{flag} {p}: is inside the run directory {outer}, whose files are evidence that its "
+                           "manifest vouches for; give a directory outside every run")
+    elif guard:
+        guard_output(p, flag, owns, run_dir)
     if p.exists() and not p.is_dir():
         raise RunError(f"{flag} {p}: is a file, not a directory; give a directory (it is created if missing)")
     try:
@@ -509,11 +642,20 @@ def check_output_dir(path, flag):
     return p
 
 
-def check_output_file(path, flag):
-    """Refuse, before any work, an output file path that is a directory or
-    whose folder cannot be written; returns it as a Path."""
+def check_output_file(path, flag, owns=(), run_dir=None):
+    """Refuse, before any work, an output file path that is a directory, whose
+    folder cannot be written, or that lies inside a run directory (see
+    :func:`guard_output`); returns it as a Path."""
     p = Path(path)
+    guard_output(p, flag, owns, run_dir)
     if p.is_dir():
         raise RunError(f"{flag} {p}: is a directory; give a file name, e.g. {p / 'out'}")
-    check_output_dir(p.parent if str(p.parent) else Path("."), f"{flag} {p}: its folder")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunError(f"{flag} {p}: its folder cannot be created ({exc.strerror}); give a path you can "
+                           "write") from None
+    check_output_dir(parent, f"{flag} {p}: its folder", guard=False)
     return p

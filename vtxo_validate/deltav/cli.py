@@ -401,4 +401,8 @@ COMMANDS = {"accel": cmd_accel, "pointing": cmd_pointing, "window": cmd_window, 
 def run(args):
     """Run one subcommand. Input errors (InputError, RunError) reach the CLI
     as exit 2; any other exception is a bug, exit 3."""
+    from vtxo_validate.store import check_output_dir
+    # The default --out, results/analysis, sits inside the default run
+    # directory, results: analyze owns that one folder there.
+    check_output_dir(args.out, "--out", owns=("analysis",))
     return COMMANDS[args.analysis](args)

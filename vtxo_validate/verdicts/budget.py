@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vtxo_validate.store import RunError, read_manifest, read_timeseries, write_csv
+from vtxo_validate.store import RunError, load_run, read_timeseries, write_csv
 
 COLUMNS = ["case_id", "model", "part", "max_percent", "final_percent"]
 PARTS = ("total", "linearization", "reference_orbit", "differential_forces", "sum_check")
@@ -61,7 +61,7 @@ def budget(run_dir):
     """({case_id: {part: (N,) percent curve}}, rows of budget.csv, t per case)."""
     import truth
     from vtxo_validate.pipeline.engine import environment_args, padded_grids
-    man = read_manifest(run_dir)
+    man = load_run(run_dir)[0]  # every file verified, every check against its thresholds
     cases = _run_cases(run_dir, man)
     if not cases:
         raise RunError(f"{run_dir}: the run holds zero cases; a budget over zero cases means nothing")

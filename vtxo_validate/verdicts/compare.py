@@ -114,6 +114,11 @@ def read_baseline(path):
         a = np.array(rows[1:], dtype=float)
         if a.ndim != 2 or a.shape[1] != 2 or not len(a):
             raise ValueError("expected rows of two numbers")
+        bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
+        if len(bad):  # a reference that is not a number compares as within any tolerance: refuse it
+            k = int(bad[0])
+            raise ValueError(f"line {k + 2} holds a non-finite value ({rows[k + 1][0]}, {rows[k + 1][1]}), "
+                             f"{len(bad)} line(s) in all; a baseline is a finite curve")
     except (ValueError, UnicodeDecodeError, csv.Error) as exc:
         raise RunError(f"{path}: not a baseline curve ({exc}); rewrite it with "
                        "`vtxo-validate compare --baseline RUN --update-baseline`") from None
@@ -133,10 +138,14 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None):
         raise RunError(f"{run_dir}: no time series for {len(no_series)} case(s) (e.g. {no_series[0]}); "
                        "baselines compare error curves: re-run without --summary-only")
     base = Path(baseline_dir)
+    # It writes <case_id>.obtained.csv there on a regression, and the curves
+    # with --update-baseline: never inside a run but in its baseline folder.
+    from vtxo_validate.store import guard_output
+    guard_output(base, "--baseline-dir", owns=("baseline",))
     tols = {i: read_case_json(run_dir, i, man)["thresholds"].get("baseline_tolerance_percent") for i in ids}
     if update:
         from vtxo_validate.store import check_output_dir
-        check_output_dir(base, "--baseline-dir")
+        check_output_dir(base, "--baseline-dir", owns=("baseline",))
     if not update:
         no_tol = [i for i in ids if tols[i] is None]
         if no_tol:
@@ -165,12 +174,19 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None):
         if len(tb) != len(t) or np.max(np.abs(tb - t)) > 1e-6 * max(1.0, float(t[-1])):
             why = f"grid changed ({len(tb)} samples to {tb[-1]:.1f} s -> {len(t)} to {t[-1]:.1f} s)"
             bad = True
+        elif not np.all(np.isfinite(e)):
+            # A NaN is never within a tolerance (nan > tol is false, and
+            # argmax would stop at the first NaN): a non-finite curve regressed.
+            k = int(np.flatnonzero(~np.isfinite(e))[0])
+            why = (f"the error curve is not finite at {int(np.sum(~np.isfinite(e)))} of {len(e)} samples "
+                   f"(first at t = {t[k]:.1f} s: {e[k]})")
+            bad = True
         else:
             d = np.abs(e - eb)
             k = int(np.argmax(d))
             why = (f"max |change| {d[k]:.3e} pp at t = {t[k]:.1f} s "
                    f"({eb[k]:.6f} -> {e[k]:.6f} %), tolerance {tols[i]:g} pp")
-            bad = bool(d[k] > tols[i])
+            bad = not bool(d[k] <= tols[i])
         if bad:
             atomic_write_text(got_p, _curve_csv(t, e))
             regressions.append(i)

@@ -64,6 +64,10 @@ def gate(run_dir, junit=None, summary_md=None, stream=None):
             check_output_file(path, flag)
     from vtxo_validate.api import open_run
     run = open_run(run_dir)
+    from vtxo_validate.store import guard_case_files
+    for path, flag in ((junit, "--junit"), (summary_md, "--summary-md")):
+        if path:
+            guard_case_files(path, flag, run.manifest)
     verdicts = evaluate(run.gate(), run.summary_rows)
     run_id = run.run_id
     if junit:

@@ -91,9 +91,11 @@ def render(run_dir):
 
 
 def write_report(run_dir, out=None):
-    from vtxo_validate.store import check_output_file
+    from vtxo_validate.store import check_output_file, guard_case_files, read_manifest
     if out:
-        check_output_file(out, "--out")
+        # A report owns one name inside a run: its own run's report.html.
+        check_output_file(out, "--out", owns=("report.html",), run_dir=run_dir)
+        guard_case_files(out, "--out", read_manifest(run_dir))
     page, n_fail = render(run_dir)
     out = Path(out) if out else Path(run_dir) / "report.html"
     atomic_write_text(out, page)
