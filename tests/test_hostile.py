@@ -8,10 +8,8 @@ harness; nothing already written is lost or silently changed.
 """
 
 import hashlib
-import json
 import shutil
 import sys
-import textwrap
 from pathlib import Path
 
 import pytest
@@ -192,3 +190,106 @@ def test_3_every_reader_verifies_every_file(run_dir, tmp_path, capsys, damage):
         _one_line(capsys.readouterr().err)
     with pytest.raises(vv.RunError):
         vv.open_run(d).gate()
+
+
+# 4 and 9. A user's model that exits, raises or returns nonsense -------------
+
+class _Exits:
+    name = "exits"
+    description = "calls sys.exit(0) from propagate"
+    source = "tests"
+
+    def propagate(self, batch):
+        sys.exit(0)
+
+
+class _Raises:
+    name = "raises"
+    description = "raises from propagate"
+    source = "tests"
+
+    def propagate(self, batch):
+        return self._inner(batch)
+
+    def _inner(self, batch):
+        raise ZeroDivisionError("the model's own bug")
+
+
+class _Strings:
+    name = "strings"
+    description = "returns text"
+    source = "tests"
+
+    def propagate(self, batch):
+        return [["a", "b", "c"]]
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+@pytest.mark.parametrize("model,message", [
+    ("_Exits", "propagate called sys.exit(0), which is never a success"),
+    ("_Raises", "propagate raised ZeroDivisionError: the model's own bug"),
+    ("_Strings", "propagate returned list, which is not an array of numbers"),
+])
+def test_4_9_a_models_escape_is_its_authors_input_error(tmp_path, capsys, jobs, model, message):
+    d = write_cases(tmp_path / "c", pair=PAIR)
+    out = tmp_path / "o"
+    code = main(["run", "--cases", str(d), "--out", str(out), "--no-progress", "--no-figures", "--jobs", jobs,
+                 "--batch-size", "1", "--model", f"{__name__}:{model}"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    first = err.strip().splitlines()[0]
+    assert message in first and f"{__name__}:{model}" in first and "please report" not in err
+    if model == "_Raises":  # the model's own traceback, down to its frame, for its author
+        assert "the model's traceback:" in err and "in _inner" in err
+    assert not (out / "manifest.json").exists()  # no run that looks finished
+    with pytest.raises(vv.ModelError):
+        vv.run(vv.load_cases(d), models=[f"{__name__}:{model}"])
+
+
+# 5. A user's file in a run directory is never deleted ------------------------
+
+@pytest.mark.parametrize("where", ["cases/pair-meo/notes.txt", "figures/mine.png", "figures/notes.txt",
+                                   ".campaign/mine.json", "results.xlsx"])
+def test_5_a_users_file_in_a_run_is_refused_and_kept(run_dir, tmp_path, capsys, where):
+    r, cases = run_dir
+    d = _copy(r, tmp_path)
+    (d / where).write_text("the user's own notes")
+    before = digests(d)
+    capsys.readouterr()
+    # The next run into the directory (another selection, so pair-meo's folder would be stale).
+    assert main(["run", "pair-gto-tight", "--cases", str(cases), "--out", str(d), "--no-progress", "--jobs", "1"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert where in line and "did not write" in line
+    assert digests(d) == before
+    vv.open_run(d)
+
+
+def test_5_a_run_still_replaces_its_own_files(run_dir, tmp_path, capsys):
+    r, cases = run_dir
+    d = _copy(r, tmp_path)
+    assert main(["run", "pair-gto-tight", "--cases", str(cases), "--out", str(d), "--no-progress", "--jobs", "1"]) == 1
+    assert sorted(p.name for p in (d / "cases").iterdir()) == ["pair-gto-tight"]
+    assert vv.open_run(d).case_ids == ["pair-gto-tight"]
+
+
+# 6. Every command's --help ---------------------------------------------------
+
+def _commands():
+    from vtxo_validate.cli import _parser
+    p = _parser()
+    sub = next(a for a in p._actions if a.__class__.__name__ == "_SubParsersAction")
+    out = [[]]
+    for name, sp in sub.choices.items():
+        out.append([name])
+        for a in sp._actions:
+            if a.__class__.__name__ == "_SubParsersAction":
+                out += [[name, s] for s in a.choices]
+    return out
+
+
+@pytest.mark.parametrize("argv", _commands(), ids=lambda a: " ".join(a) or "top")
+def test_6_every_help_answers(capsys, argv):
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--help"])
+    assert exc.value.code == 0
+    assert "usage: vtxo-validate" in capsys.readouterr().out

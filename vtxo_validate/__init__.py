@@ -14,11 +14,11 @@ Names are imported on first use, so ``import vtxo_validate`` (and the CLI's
 
 __version__ = "0.2.0"
 
-__all__ = ["Check", "InputError", "RegistryError", "Run", "RunError", "UserError", "Verdict",
+__all__ = ["Check", "InputError", "ModelError", "RegistryError", "Run", "RunError", "UserError", "Verdict",
            "breakdown", "budget", "load_cases", "open_run", "run"]
 
 _API = {"Check", "Run", "Verdict", "breakdown", "budget", "load_cases", "open_run", "run"}
-_ERRORS = {"InputError", "RegistryError", "RunError", "UserError"}
+_ERRORS = {"InputError", "ModelError", "RegistryError", "RunError", "UserError"}
 
 
 def __getattr__(name):

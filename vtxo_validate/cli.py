@@ -123,7 +123,7 @@ def _parser():
                     help="cases (default: every case of the registry on the encke truth)")
     pb.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
     pb.add_argument("--threshold-percent", type=float, required=True, metavar="P",
-                    help="the max error over the run allowed, % of the separation")
+                    help="the max error over the run allowed, %% of the separation")
     pb.add_argument("--orbits", type=float, default=4.0, metavar="N", help="orbits of each run (default 4)")
     pb.add_argument("--direction", action="append", metavar="D",
                     help="case (default), a named axis (apse, inplane, normal, ...), x,y,z or sphere:K; repeatable")
@@ -360,6 +360,10 @@ def main(argv=None):
     except (UserError, InputError) as exc:
         for line in str(exc).splitlines() or [""]:
             print(f"vtxo-validate {args.command}: {line}", file=sys.stderr)
+        trace = getattr(exc, "trace", "")  # a model's own traceback (ModelError): its author needs it
+        if trace:
+            print("  the model's traceback:\n" + "".join(f"    {x}\n" for x in trace.rstrip().splitlines()),
+                  file=sys.stderr, end="")
         return EXIT_USAGE
     except OSError as exc:
         if exc.filename is None:
@@ -376,6 +380,11 @@ def main(argv=None):
         print(f"vtxo-validate {args.command}: terminated (SIGTERM); finished batches are kept, "
               "the same command resumes", file=sys.stderr)
         return EXIT_SIGTERM
+    except SystemExit as exc:  # no command exits on its own: whatever called exit() is a bug, not a success
+        traceback.print_exc()
+        print(f"vtxo-validate: internal error: something called exit({exc.code!r}) (exit 3); please report it "
+              "with the trace above", file=sys.stderr)
+        return EXIT_INTERNAL
     except Exception:  # noqa: BLE001 - the last line of defence: report, exit 3
         traceback.print_exc()
         print("vtxo-validate: internal error (exit 3); please report it with the trace above",

@@ -16,6 +16,19 @@ class RunError(UserError):
     """A run directory that cannot be used: the message says what and how to fix it."""
 
 
+class ModelError(UserError):
+    """A model under test that raised, exited, or returned what is not rho:
+    the model author's error, not the harness's. ``trace`` is the model's
+    own traceback, which the CLI prints under the one-line message."""
+
+    def __init__(self, message, trace=""):
+        super().__init__(message)
+        self.trace = trace
+
+    def __reduce__(self):  # crosses process pools and Dask intact
+        return (type(self), (str(self), self.trace))
+
+
 class RegistryError(UserError):
     """Every problem found in a set of case files, one line each."""
 

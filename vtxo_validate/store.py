@@ -506,13 +506,83 @@ def prepare_out(out, flag="--out"):
     """
     out = check_output_dir(out, flag, own_run=True)
     is_run = (out / MANIFEST).is_file() or (out / PARTS_DIR).is_dir()
-    foreign = sorted(p.name for p in out.iterdir()
-                     if p.name not in _RUN_NAMES and not (p.name.startswith(".") and p.name.endswith(".tmp")))
+    foreign = sorted(p.name for p in out.iterdir() if p.name not in _RUN_NAMES and not _is_tmp(p))
     if foreign and not is_run:
         raise RunError(f"{flag} {out}: not empty and not a vtxo-validate run directory (holds "
                        f"{', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}); "
                        "give a new or empty directory")
+    if is_run:
+        theirs = foreign_files(out)
+        if theirs:
+            raise RunError(f"{flag} {out}: holds {len(theirs)} file(s) the harness did not write "
+                           f"({', '.join(str(p) for p in theirs[:3])}{', ...' if len(theirs) > 3 else ''}), "
+                           "which the run would replace or delete; move them out of the run directory, or "
+                           "give another --out")
     return out
+
+
+def _is_tmp(p):
+    """A temporary name of :func:`atomic_open` (or of the output probe)."""
+    return p.name.startswith(".") and p.name.endswith(".tmp")
+
+
+def _harness_figures(out):
+    """The figures a finished run's manifest lists, or None where there is
+    no readable manifest (an interrupted run: its figures/ is its own)."""
+    try:
+        return {Path(f).name for f in read_manifest(out)["files"] if f.startswith("figures/")}
+    except RunError:
+        return None
+
+
+def foreign_files(out):
+    """Paths (relative to ``out``) inside a run directory that the harness
+    did not write there: anything at the top but its names
+    (:data:`_RUN_NAMES`), anything in a case folder but case.json and
+    timeseries.parquet, anything in figures/ but the run's PNGs, anything in
+    .campaign/ but its parts. A run replaces or deletes only what it wrote,
+    so it refuses to start over any of these."""
+    out = Path(out)
+    bad = [Path(p.name) for p in out.iterdir() if p.name not in _RUN_NAMES and not _is_tmp(p)]
+    for name, want_dir in (("cases", True), ("figures", True), (PARTS_DIR, True), ("summary.csv", False),
+                           ("checks.csv", False), ("report.html", False), (MANIFEST, False), (LOCK, False)):
+        p = out / name
+        if (p.exists() or p.is_symlink()) and (p.is_symlink() or p.is_dir() != want_dir):
+            bad.append(Path(name))
+    cdir = out / "cases"
+    if cdir.is_dir() and not cdir.is_symlink():
+        for c in cdir.iterdir():
+            if c.is_symlink() or not c.is_dir():
+                bad.append(c.relative_to(out))
+                continue
+            bad += [f.relative_to(out) for f in c.iterdir()
+                    if not (f.name in ("case.json", "timeseries.parquet") and f.is_file() and not f.is_symlink())
+                    and not _is_tmp(f)]
+    fdir = out / "figures"
+    if fdir.is_dir() and not fdir.is_symlink():
+        mine = _harness_figures(out)
+        bad += [f.relative_to(out) for f in fdir.iterdir()
+                if not _is_tmp(f) and (f.suffix != ".png" or not f.is_file() or f.is_symlink()
+                                       or (mine is not None and f.name not in mine))]
+    pdir = out / PARTS_DIR
+    if pdir.is_dir() and not pdir.is_symlink():
+        bad += [f.relative_to(out) for f in pdir.iterdir()
+                if not _is_tmp(f) and not (f.name.startswith("batch-") and f.suffix == ".json" and f.is_file())]
+    return sorted(bad)
+
+
+def clear_temporaries(out):
+    """Remove what a killed run left under temporary names (never renamed
+    into place, so nothing reads them), in the run's own folders only."""
+    out = Path(out)
+    dirs = [out, out / "figures", out / PARTS_DIR]
+    if (out / "cases").is_dir():
+        dirs += [p for p in (out / "cases").iterdir() if p.is_dir() and not p.is_symlink()]
+    for d in dirs:
+        if d.is_dir() and not d.is_symlink():
+            for p in d.iterdir():
+                if _is_tmp(p) and p.is_file():
+                    p.unlink(missing_ok=True)
 
 
 @contextlib.contextmanager
@@ -542,15 +612,22 @@ def remove_stale(out, case_ids, figures, keep_parts):
     """After a run: delete what an earlier run left that this one did not
     write (case folders of other cases, or all of them for a summary-only run;
     figures; a report; campaign parts of other batches). Only names the
-    harness writes are touched."""
-    import shutil
+    harness writes are touched: a folder that holds anything else (put
+    there while the run ran; :func:`prepare_out` refuses it before) is left
+    in place, and said so on stderr."""
     out = Path(out)
     keep = set(case_ids)
     cdir = out / "cases"
     if cdir.is_dir():
         for p in cdir.iterdir():
-            if p.is_dir() and p.name not in keep:
-                shutil.rmtree(p)
+            if p.is_dir() and not p.is_symlink() and p.name not in keep:
+                for name in ("case.json", "timeseries.parquet"):
+                    (p / name).unlink(missing_ok=True)
+                try:
+                    p.rmdir()
+                except OSError:
+                    print(f"vtxo-validate: left {p} in place: it holds files the harness did not write",
+                          file=sys.stderr)
         if not any(cdir.iterdir()):
             cdir.rmdir()
     fdir = out / "figures"

@@ -39,6 +39,7 @@ from vtxo_validate.store import (
     atomic_write_text,
     check_columns,
     check_rows,
+    clear_temporaries,
     csv_writer,
     multi_model,
     sha256_hex,
@@ -178,10 +179,7 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     out.mkdir(parents=True, exist_ok=True)
     (out / "manifest.json").unlink(missing_ok=True)  # incomplete until the end
     (out / "report.html").unlink(missing_ok=True)    # describes an earlier run
-    # Temporary files of a killed run were never renamed into place, so
-    # nothing reads them; clear them away.
-    for tmp in out.rglob(".*.tmp"):
-        tmp.unlink(missing_ok=True)
+    clear_temporaries(out)  # what a killed run left under temporary names
     code = _code_fingerprint()
     batches = plan(cases, batch_size)
     keys = [batch_key(b, summary_only, code) for b in batches]

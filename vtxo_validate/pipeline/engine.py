@@ -138,12 +138,38 @@ def _other_models(cases, variants, base_of, leader_full, rho_out):
         Tb = b.t.shape[1]
         if getattr(m, "needs_leader_truth", False):
             b.leader_truth = leader_full[[base_of[v] for v in vs], :Tb]
-        rho = np.asarray(m.propagate(b, **dict(opts)), dtype=float)
+        rho = call_model(m, spec, b, dict(opts))
         if rho.shape != (len(vs), Tb, 3):
-            from vtxo_validate.errors import InputError
-            raise InputError(f"model {m.name!r} ({spec}): propagate returned an array of shape {rho.shape}, "
+            from vtxo_validate.errors import ModelError
+            raise ModelError(f"model {m.name!r} ({spec}): propagate returned an array of shape {rho.shape}, "
                              f"not ({len(vs)}, {Tb}, 3) (rho in km for each case and sample of the batch)")
         rho_out[vs, :Tb] = rho
+
+
+def call_model(m, spec, batch, opts):
+    """``m.propagate(batch, **opts)`` as a float array. Whatever escapes the
+    model (an exception, ``sys.exit``, output that is not numbers) is a
+    :class:`~vtxo_validate.errors.ModelError` naming the model, with its own
+    traceback: never a success, never the harness's bug. An interrupt
+    (Ctrl-C, SIGTERM) passes through as what it is."""
+    import traceback
+
+    from vtxo_validate.errors import ModelError
+
+    def fail(what, exc):
+        tb = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__.tb_next))
+        return ModelError(f"model {m.name!r} ({spec}): {what}; fix the model (its traceback follows)", tb)
+    try:
+        out = m.propagate(batch, **opts)
+    except (Exception, SystemExit, GeneratorExit) as exc:
+        what = (f"propagate called sys.exit({exc.code!r}), which is never a success"
+                if isinstance(exc, SystemExit) else f"propagate raised {type(exc).__name__}: {exc}")
+        raise fail(what, exc) from None
+    try:
+        return np.asarray(out, dtype=float)
+    except (Exception, SystemExit) as exc:
+        raise fail(f"propagate returned {type(out).__name__}, which is not an array of numbers "
+                   f"({type(exc).__name__}: {exc})", exc) from None
 
 
 def _truth_key(c):
