@@ -127,7 +127,7 @@ def test_run_model_flag_replaces_the_files_models(tmp_path, capsys):
     ('names = "hcw"', "model.names: expected a non-empty list of model names"),
     ('names = ["hcw", "hcw"]', "model.names: names a model twice"),
     ('names = ["calhoun-shah-ode45"]\n[model.calhoun-shah-ode45]\nreltol = 1e-4',
-     "model.calhoun-shah-ode45: model 'calhoun-shah-ode45': unknown option(s) reltol"),
+     "model.calhoun-shah-ode45.reltol: model 'calhoun-shah-ode45': unknown option reltol"),
     ('names = ["calhoun-shah"]\n[model.hcw]\nfoo = 1', "model.hcw: is not a table of options of a model"),
 ])
 def test_bad_model_tables_exit_2(tmp_path, capsys, model_table, message):

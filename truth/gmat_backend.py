@@ -17,6 +17,8 @@ import subprocess
 
 import numpy as np
 
+from .errors import BackendError
+
 #: Gravity models gmatpy ships and the highest degree of each.
 GRAVITY_MODELS = {"EGM96": 360, "JGM3": 70}
 GM_km3_s2 = 398600.4415
@@ -115,20 +117,44 @@ def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_pro
     if _in_process():
         ns = {"__name__": "truth.gmat_backend.driver"}
         exec(compile(DRIVER, "truth.gmat_backend.DRIVER", "exec"), ns)
-        ans = ns["run"](req)
+        try:
+            ans = ns["run"](req)
+        except Exception as exc:  # gmatpy's own failure: its installation, not our code
+            raise BackendError(f"GMAT (gmatpy in this interpreter) failed: {type(exc).__name__}: {exc}; "
+                               "reinstall gmatpy==0.2.1") from None
+        where = "gmatpy in this interpreter"
     else:
         ok, why = available()
         if not ok:
-            raise RuntimeError(why)
-        r = subprocess.run([os.environ[ENV], "-c", DRIVER], input=json.dumps(req), capture_output=True, text=True)
+            raise BackendError(why)
+        exe = os.environ[ENV]
+        where = f"{ENV}={exe}"
+        try:
+            r = subprocess.run([exe, "-c", DRIVER], input=json.dumps(req), capture_output=True, text=True)
+        except OSError as exc:
+            raise BackendError(f"{where}: cannot run it ({exc}); name a Python >= 3.12 with gmatpy==0.2.1") from None
+        said = (r.stderr.strip() or r.stdout.strip())[-300:].replace("\n", " | ") or "nothing"
         if r.returncode != 0:
-            raise RuntimeError(f"GMAT ({os.environ[ENV]}) failed: {r.stderr.strip()[-2000:]}")
-        ans = json.loads(r.stdout)
+            raise BackendError(f"{where}: GMAT failed (exit {r.returncode}; it said: {said}); fix the GMAT "
+                               f"installation {ENV} names (gmatpy==0.2.1), or unset it") from None
+        try:
+            ans = json.loads(r.stdout)
+        except ValueError:
+            raise BackendError(f"{where}: GMAT answered what is not JSON ({r.stdout.strip()[:200]!r}; stderr: "
+                               f"{said}); fix the GMAT installation {ENV} names (gmatpy==0.2.1)") from None
     out = np.full((N, T, 12), np.nan)
-    for i, c in enumerate(ans["cases"]):
-        k = int(n_eval[i])
-        L, F = np.array(c["leader"]), np.array(c["follower"])
-        out[i, :k, 0:6] = L
-        out[i, :k, 6:12] = F - L
-    # compute_s: GMAT's own time for the propagations, its start-up excluded.
-    return out[..., 0:6], out[..., 6:12], {"gmatpy": ans["gmatpy"], "compute_s": ans["compute_s"]}
+    try:
+        cases = ans["cases"]
+        if len(cases) != N:
+            raise ValueError(f"{len(cases)} cases for the {N} asked")
+        # compute_s: GMAT's own time for the propagations, its start-up excluded.
+        meta = {"gmatpy": ans["gmatpy"], "compute_s": ans["compute_s"]}
+        for i, c in enumerate(cases):
+            k = int(n_eval[i])
+            L, F = np.array(c["leader"], dtype=float), np.array(c["follower"], dtype=float)
+            out[i, :k, 0:6] = L
+            out[i, :k, 6:12] = F - L
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise BackendError(f"{where}: GMAT's answer is not states of the cases asked ({type(exc).__name__}: "
+                           f"{exc}); fix the GMAT installation (gmatpy==0.2.1)") from None
+    return out[..., 0:6], out[..., 6:12], meta

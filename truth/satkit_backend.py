@@ -155,13 +155,18 @@ def propagate(leader0, follower0, t_eval, n_eval, epochs_utc, forces, leader_pro
         return np.asarray(r.interp([t0 + sk.duration(seconds=float(x)) for x in t_eval[i, :k]])) / 1e3
 
     jobs = [(i, craft) for i in range(N) for craft in (0, 1)]
-    n_threads = min(len(jobs), threads or THREADS or usable_cpus())
-    if n_threads > 1:
-        from concurrent.futures import ThreadPoolExecutor
-        with ThreadPoolExecutor(n_threads) as ex:
-            states = list(ex.map(one, jobs))
-    else:
-        states = [one(j) for j in jobs]
+    n_threads = max(1, min(len(jobs), threads or THREADS or usable_cpus()))
+    # Always in worker threads, one thread or many: this thread only waits,
+    # so a signal (SIGTERM, Ctrl-C) is handled at once, not when a long
+    # satkit call returns; the calls in flight are abandoned, not waited for.
+    from concurrent.futures import ThreadPoolExecutor
+    ex = ThreadPoolExecutor(n_threads, thread_name_prefix="satkit")
+    try:
+        states = list(ex.map(one, jobs))
+    except BaseException:
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise
+    ex.shutdown(wait=True)
     for i in range(N):
         k = int(n_eval[i])
         lead, foll = states[2 * i], states[2 * i + 1]

@@ -252,6 +252,15 @@ def check_work(cases, max_steps=MAX_STEPS_PER_CASE):
                        f"steps ({w['why']}) exceed the limit of {max_steps:.3g} per case; lower run.orbits"
                        + (" or the gains in [control]" if w["controlled"] else "")
                        + ", or raise the limit with --max-steps (API: max_steps=)")
+        if c.model != "calhoun-shah":  # a model that counts its own steps (e.g. ode45's max_step_s)
+            from vtxo_validate import models
+            est = getattr(models.get(c.model_spec or c.model), "steps_estimate", None)
+            m_steps = est(c.duration_s, c.model_options) if est else 0.0
+            if m_steps > max_steps:
+                bad.append(f"{c.source_file}: case {c.case_id}: model {c.model} would take at least "
+                           f"{m_steps:.3g} steps ({c.duration_s:.3g} s at its max_step_s), more than the limit of "
+                           f"{max_steps:.3g} per case; raise [model.{c.model}] max_step_s, or raise the limit with "
+                           "--max-steps (API: max_steps=)")
     if bad:
         raise InputError("\n".join(bad))
 
@@ -424,7 +433,7 @@ def budget(run_dir, out=None):
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
-def breakdown(cases, threshold_percent, *, models=None, directions=("case",), orbits=4.0):
+def breakdown(cases, threshold_percent, *, models=None, directions=("case",), orbits=4.0, max_steps=1e8):
     """The breakdown separations (see :mod:`vtxo_validate.verdicts.breakdown`)
     of ``cases`` for ``models`` (default the paper's): a pandas DataFrame
     with breakdown.csv's columns."""
@@ -436,5 +445,6 @@ def breakdown(cases, threshold_percent, *, models=None, directions=("case",), or
     bases = list({c.base_case_id: c for c in cases}.values())
     if not bases:
         raise InputError("breakdown: no cases; give at least one")
-    rows, _ = _breakdown(bases, list(models or [zoo.DEFAULT]), list(directions), threshold_percent, orbits)
+    rows, _ = _breakdown(bases, list(models or [zoo.DEFAULT]), list(directions), threshold_percent, orbits,
+                         max_steps=max_steps)
     return pd.DataFrame(rows, columns=COLUMNS)

@@ -130,6 +130,9 @@ def _parser():
     pb.add_argument("--model", action="append", metavar="NAME", dest="models",
                     help="model (default: calhoun-shah); repeatable")
     pb.add_argument("--out", metavar="DIR", default="breakdown", help="output directory (default: breakdown)")
+    pb.add_argument("--max-steps", type=_positive_number, default=1e8, metavar="N",
+                    help="refuse a breakdown whose estimated truth integrator steps exceed N (default 1e8, "
+                         "a few minutes)")
     from vtxo_validate.deltav.args import add_parser as add_analyze
     add_analyze(sub, _Parser)
     return p
@@ -176,7 +179,8 @@ def _cmd_breakdown(args):
         if any((any(c.kp_s2) or any(c.kd_s)) for c in bases) and not getattr(zoo.get(n), "supports_control", False):
             raise InputError(f"--model {n}: has no PD control and a selected case has gains")
     tic = time.perf_counter()
-    rows, scans = breakdown(bases, specs, args.direction or ["case"], args.threshold_percent, args.orbits)
+    rows, scans = breakdown(bases, specs, args.direction or ["case"], args.threshold_percent, args.orbits,
+                            max_steps=args.max_steps)
     write_csv(out / "breakdown.csv", COLUMNS, rows)
     from vtxo_validate.plots import _save, plt
     fig, axes = plt.subplots(1, len(names), figsize=(5.5 * len(names), 4.5), squeeze=False)
@@ -372,14 +376,14 @@ def main(argv=None):
         print(f"vtxo-validate {args.command}: {exc.filename}: {exc.strerror or exc}; give a path that "
               "exists and that you can read and write", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print(f"vtxo-validate {args.command}: interrupted (Ctrl-C); finished batches are kept, "
-              "the same command resumes", file=sys.stderr)
-        return EXIT_SIGINT
-    except Terminated:
-        print(f"vtxo-validate {args.command}: terminated (SIGTERM); finished batches are kept, "
-              "the same command resumes", file=sys.stderr)
-        return EXIT_SIGTERM
+    except (KeyboardInterrupt, Terminated) as exc:
+        how = "interrupted (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else "terminated (SIGTERM)"
+        # Only `run` keeps work to resume from (its batches); every command
+        # writes each file whole or not at all.
+        then = ("finished batches are kept, the same command resumes" if args.command == "run" else
+                "no file was left half-written, and what it had not finished was not written; run it again")
+        print(f"vtxo-validate {args.command}: {how}; {then}", file=sys.stderr)
+        return EXIT_SIGINT if isinstance(exc, KeyboardInterrupt) else EXIT_SIGTERM
     except SystemExit as exc:  # no command exits on its own: whatever called exit() is a bug, not a success
         traceback.print_exc()
         print(f"vtxo-validate: internal error: something called exit({exc.code!r}) (exit 3); please report it "

@@ -728,11 +728,5 @@ def check_output_file(path, flag, owns=(), run_dir=None):
     if p.is_dir():
         raise RunError(f"{flag} {p}: is a directory; give a file name, e.g. {p / 'out'}")
     parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise RunError(f"{flag} {p}: its folder cannot be created ({exc.strerror}); give a path you can "
-                           "write") from None
     check_output_dir(parent, f"{flag} {p}: its folder", guard=False)
     return p

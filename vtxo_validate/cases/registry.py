@@ -75,6 +75,11 @@ _ANGLE_KEYS = ("inc_deg", "raan_deg", "aop_deg", "ta_deg")
 _NAME_RE = re.compile(r"[a-z0-9][a-z0-9_.-]*")  # used with fullmatch: no trailing newline slips through
 #: Largest sample count per case: 60 s samples over 100 GTO orbits are 64,000.
 MAX_SAMPLES = 200_000
+#: Lowest perigee altitude a drag truth flies: the conventional entry interface
+#: (400,000 ft, 122 km, the altitude from which re-entry is analysed). Below it
+#: the orbit decays within a revolution, and the integrator follows the fall
+#: at ever smaller steps (a 12 km perigee ran for minutes).
+DRAG_FLOOR_KM = 122.0
 
 TEMPLATE = """\
 family = "my-family"
@@ -395,6 +400,26 @@ def _read_case_file(path):
         return None, f"{path}: cannot be read ({exc.strerror}); fix its permissions or remove it"
 
 
+#: Deepest nesting of tables and arrays a case file may hold (the deepest
+#: key the registry reads, a [sweep] of [gate.model.<name>] values, is 5).
+MAX_DEPTH = 8
+
+
+def _too_deep(doc):
+    """The dotted key of the first value nested deeper than MAX_DEPTH, or
+    None (walked without recursion, so no file can exhaust the stack)."""
+    stack = [(doc, "", 0)]
+    while stack:
+        v, where, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            return where or "top level"
+        if isinstance(v, dict):
+            stack += [(x, f"{where}.{k}" if where else str(k), depth + 1) for k, x in v.items()]
+        elif isinstance(v, list):
+            stack += [(x, f"{where}[{i}]", depth + 1) for i, x in enumerate(v)]
+    return None
+
+
 def _file_cases(path):
     """Parse and check one file, expanding its sweep. Returns (cases, problems)."""
     raw, problem = _read_case_file(path)
@@ -405,6 +430,13 @@ def _file_cases(path):
         doc = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         return [], [f"{path}: not valid TOML ({exc}); the expected layout is:\n{TEMPLATE}"]
+    except RecursionError:  # tomllib parses nested arrays and tables recursively
+        return [], [f"{path}: arrays or tables nested too deep for the TOML parser; a case file nests at most "
+                    f"{MAX_DEPTH} levels (a 3x3 gain is 2): flatten it"]
+    deep = _too_deep(doc)
+    if deep is not None:
+        return [], [f"{path}: {deep}: nested more than {MAX_DEPTH} levels deep; a case file nests at most "
+                    f"{MAX_DEPTH} (a 3x3 gain is 2, a sweep of vectors 3): flatten it"]
     chk = _Checker(path)
     variants = _expand_sweep(chk, doc)
     cases, problems = [], list(chk.problems)
@@ -499,6 +531,59 @@ def check_epoch(epoch, backend):
         return None, f"{epoch} is outside the {backend} ephemeris's span ({years[0]}-{years[1]})", \
             "give an epoch within it"
     return epoch, None, None
+
+def span_problems(epoch, duration_s, backend, drag):
+    """[(key, problem, fix)] of a real-environment run from ``epoch`` (as
+    :func:`check_epoch` normalises it) over ``duration_s``: its end within
+    the backend's ephemeris and, with drag on satkit, every day of it within
+    the space-weather table (past its last row NRLMSISE-00 would fly on the
+    row held, a flux nobody measured or predicted)."""
+    import datetime as dt
+    start = dt.datetime.fromisoformat(epoch.replace("Z", "+00:00"))
+    try:
+        end = start + dt.timedelta(seconds=float(duration_s))
+    except OverflowError:
+        end = dt.datetime.max.replace(tzinfo=dt.UTC)
+    out = []
+    years = _backend_lib(backend).EPHEMERIS_YEARS
+    if end.year >= years[1]:
+        out.append(("run.orbits", f"the run ends {end:%Y-%m-%d}, past the {backend} ephemeris's span "
+                    f"({years[0]}-{years[1]})", "give an earlier epoch_utc or fewer orbits"))
+    if drag and backend == "satkit":
+        first, last = _backend_lib(backend).space_weather_span()
+        if f"{start:%Y-%m-%d}" < first:
+            out.append(("truth.drag", f"the run starts {start:%Y-%m-%d}, before the space-weather table ({first} to "
+                        f"{last}): NRLMSISE-00 would fly on a made-up flux", "switch drag off or give a later epoch_utc"))
+        elif f"{end:%Y-%m-%d}" > last:
+            out.append(("truth.drag", f"the run ends {end:%Y-%m-%d}, past the space-weather table ({first} to "
+                        f"{last}): NRLMSISE-00 would fly on its last row held",
+                        "switch drag off, give an earlier epoch_utc or fewer orbits"))
+    return out
+
+
+def gain_problems(kp, kd):
+    """[(key, problem)] of a PD law u = -Kd delta' - Kp delta (3x3 row-major
+    tuples): free drift (both zero) is none; otherwise each gain's
+    symmetric part must be positive definite and the loop delta'' = -Kd
+    delta' - Kp delta asymptotically stable (every eigenvalue of [[0, I],
+    [-Kp, -Kd]] in the left half-plane). The gravity gradient, at most
+    2 mu/r^3 = 2.7e-6 s^-2 at a 300 km perigee, is left out of the check."""
+    P, D = np.reshape(np.asarray(kp, float), (3, 3)), np.reshape(np.asarray(kd, float), (3, 3))
+    if not (P.any() or D.any()):
+        return []
+    out = []
+    for key, K in (("control.kp_s2", P), ("control.kd_s", D)):
+        lam = np.linalg.eigvalsh(0.5 * (K + K.T))
+        if not lam.min() > 0:
+            out.append((key, f"is not positive definite (its symmetric part's smallest eigenvalue is "
+                        f"{lam.min():.3g}), so the PD loop does not hold the formation"))
+    if not out:
+        A = np.block([[np.zeros((3, 3)), np.eye(3)], [-P, -D]])
+        re = float(np.max(np.linalg.eigvals(A).real))
+        if not re < 0:
+            out.append(("control", f"the PD loop is not stable (a closed-loop pole at real part {re:.3g} s^-1)"))
+    return out
+
 
 def _backend_lib(backend):
     """The truth module of a real-environment backend."""
@@ -633,6 +718,10 @@ def _doc_settings(chk, doc):
                        default=(0.0, 0.0, 0.0))
     ctl = doc.get("control", {})
     kp, kd = chk.gain(ctl, "kp_s2"), chk.gain(ctl, "kd_s")
+    for key, problem in gain_problems(kp, kd):
+        chk.bad(key, problem, "give positive gains (a scalar > 0 times I, three positive diagonal values, or a "
+                "positive definite 3x3 matrix), e.g. the paper's kp_s2 = 1.0 and kd_s = 1.0, or remove [control] "
+                "for free drift")
     run = doc.get("run", {})
     if "run" not in doc:
         chk.bad("run", "missing", "add a [run] table with orbits and sample_step_s")
@@ -746,10 +835,16 @@ def _model_settings(chk, doc, controlled):
     for name in names:
         try:
             m = models.get(name)
-            opts = models.check_options(m, dict(tab.get(name, {}) or {}))
         except InputError as exc:
-            chk.bad(f"model.{name}" if name in tab else "model.names", str(exc), "see `vtxo-validate models`")
+            chk.bad("model.names", str(exc), "see `vtxo-validate models`")
             continue
+        given = tab.get(name, {}) or {}
+        problems = models.option_problems(m, dict(given)) if isinstance(given, dict) else []
+        for key, problem in problems:
+            chk.bad(f"model.{name}.{key}", problem, "see `vtxo-validate models` for its options and their defaults")
+        opts = dict(getattr(m, "options", {}) or {})
+        if isinstance(given, dict) and not problems:
+            opts.update(given)
         if any(m.name == o[0] for o in out):
             chk.bad("model.names", f"{name!r} is model {m.name!r} again", "list each model once")
             continue
@@ -771,7 +866,8 @@ def _model_settings(chk, doc, controlled):
             v = chk.number(g, key, f"gate.model.{name}", positive=True)
             if v is not None:
                 gate[key] = v
-        out.append((m.name, tuple(sorted(opts.items())), tuple(sorted(gate.items())), name))
+        if not problems:
+            out.append((m.name, tuple(sorted(opts.items())), tuple(sorted(gate.items())), name))
     return out
 
 
@@ -863,6 +959,12 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
         sma, ecc = _orbit_size(chk, ot, where)
         ceiling = _backend_lib(backend).DRAG_CEILING_KM if backend != "encke" else None
         if forces and dict(forces).get("drag") and sma is not None and ecc is not None \
+                and sma * (1.0 - ecc) - R_EARTH_EQ_km < DRAG_FLOOR_KM:
+            chk.bad("truth.drag", f"orbit {ot.get('name')!r} has its perigee {sma * (1.0 - ecc) - R_EARTH_EQ_km:.0f} "
+                    f"km above the ground, below the {DRAG_FLOOR_KM:.0f} km entry interface: it re-enters, and the "
+                    "drag truth would integrate the fall", "raise the perigee, or switch drag off")
+            continue
+        if forces and dict(forces).get("drag") and sma is not None and ecc is not None \
                 and sma * (1.0 - ecc) - R_EARTH_EQ_km > ceiling:
             chk.bad("truth.drag", f"orbit {ot.get('name')!r} never comes below {ceiling:.0f} km altitude "
                     f"(perigee {sma * (1.0 - ecc) - R_EARTH_EQ_km:.0f} km), where the {backend} atmosphere stops",
@@ -890,6 +992,12 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             continue
         per = float(period_s(leader, mu))
         duration = orbits * per
+        if backend != "encke" and epoch is not None:
+            span = span_problems(epoch, duration, backend, dict(forces).get("drag"))
+            for key, problem, fix in span:
+                chk.bad(key, f"{problem} (orbit {name}, {orbits:g} orbits)", fix)
+            if span:
+                continue
         if duration / step + 2 > MAX_SAMPLES:
             chk.bad("run.sample_step_s", f"{duration / step:.0f} samples over {orbits} orbits of "
                     f"{name} is more than {MAX_SAMPLES}", "raise sample_step_s or lower orbits")

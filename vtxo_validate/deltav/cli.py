@@ -59,6 +59,15 @@ def _setup(args, case=None):
     lam = float(fastest_pd_pole(s.kp, s.kd))
     span_s = (2.0 * s.search_h + max(getattr(args, "windows_h", None) or [s.window_h])) * 3600.0
     steps = span_s * lam / 2.0
+    windows = getattr(args, "windows_h", None) or ([args.window_h] if getattr(args, "window_h", None) else [])
+    if steps > MAX_TRUTH_STEPS and windows and 2.0 * s.search_h * 3600.0 * lam / 2.0 <= MAX_TRUTH_STEPS / 2:
+        # The gains alone fit (the search range takes at most half the
+        # limit): it is the window that runs away.
+        flag = "--windows-h" if getattr(args, "windows_h", None) else "--window-h"
+        fit_h = (2.0 * MAX_TRUTH_STEPS / lam - 2.0 * s.search_h * 3600.0) / 3600.0
+        raise InputError(f"{flag} {max(windows):g}: a {max(windows):g} h window needs about {steps:.3g} truth steps "
+                         f"at the PD gains' fastest pole ({lam:.3g} rad/s), more than {MAX_TRUTH_STEPS:.0e}; give a "
+                         f"window of at most {fit_h:,.0f} h (VTXO observes for 1-3 h)")
     if steps > MAX_TRUTH_STEPS:
         raise InputError(f"--kp/--kd: the fastest PD pole, {lam:.3g} rad/s, needs about {steps:.3g} truth steps "
                          f"over the {span_s / 3600.0:g} h the analysis flies, more than {MAX_TRUTH_STEPS:.0e}; "
@@ -332,7 +341,7 @@ def cmd_environment(args):
     if args.epoch is not None:
         epoch, problem, fix = check_epoch(args.epoch, "satkit")
         if problem:
-            raise InputError(f"--epoch: {problem}; {fix}")
+            raise InputError(f"--epoch {args.epoch}: {problem}; {fix}")
     hold_max = 2.0 / fastest_pd_pole(s.kp, s.kd)
     if not (np.isfinite(args.control_step_s) and 0.01 <= args.control_step_s <= hold_max):
         raise InputError(f"--control-step-s {args.control_step_s:g}: give 0.01 s to {hold_max:.3g} s "
@@ -343,6 +352,13 @@ def cmd_environment(args):
     ta = s.apogee_time()
     lo, hi = ta - H / 2, ta + H / 2
     s.check_window(lo - an.SETTLE_S, hi)
+    # The same span checks as `run`: the ephemeris to the window's end, and
+    # with drag the measured or predicted space weather over all of it.
+    from vtxo_validate.cases.registry import span_problems
+    span = span_problems(epoch, hi, "satkit", dict(c.forces).get("drag"))
+    if span:
+        flag = "--epoch" if args.epoch is not None else f"{c.source_file}: truth.epoch_utc"
+        raise InputError("\n".join(f"{flag} {epoch}: {problem} ({key}); {fix}" for key, problem, fix in span))
     arcs = 2 * (H + an.SETTLE_S) / args.control_step_s
     if arcs > MAX_TRUTH_STEPS / 100:  # each arc is two satkit calls, ~0.3 ms each
         raise InputError(f"--window-h/--control-step-s: {arcs:.3g} satkit arcs a force step, more than "

@@ -22,7 +22,7 @@ import importlib.metadata
 from vtxo_validate.errors import InputError
 from vtxo_validate.models.batch import ModelBatch
 
-__all__ = ["BUILTINS", "DEFAULT", "ENTRY_POINT_GROUP", "ModelBatch", "available", "get", "check_options"]
+__all__ = ["BUILTINS", "DEFAULT", "ENTRY_POINT_GROUP", "ModelBatch", "available", "get", "check_options", "option_problems"]
 
 ENTRY_POINT_GROUP = "vtxo_validate.models"
 #: The paper's model, the default of every case.
@@ -95,21 +95,42 @@ def get(name):
     return model
 
 
-def check_options(model, options):
-    """The model's options with its defaults filled in. An unknown option, or
-    a value of another kind than its default's (true/false for a boolean
-    default, a number for a numeric one), is an InputError naming it."""
+def option_problems(model, options):
+    """[(option, problem)] of a model's options, every one found: an unknown
+    option, a value of another kind than its default's (true/false for a
+    boolean default, a number for a numeric one), a number that is not
+    finite, or one outside the model's ``option_ranges`` (``{name: (low,
+    high)}``, both bounds excluded)."""
+    import math
     import numbers
     known = dict(getattr(model, "options", {}) or {})
-    bad = sorted(set(options) - set(known))
-    if bad:
-        raise InputError(f"model {model.name!r}: unknown option(s) {', '.join(bad)}; "
-                         f"it takes {', '.join(sorted(known)) or 'none'}")
+    ranges = dict(getattr(model, "option_ranges", {}) or {})
+    out = []
+    for k in sorted(set(options) - set(known), key=str):
+        out.append((k, f"model {model.name!r}: unknown option {k}; it takes {', '.join(sorted(known)) or 'none'}"))
     for k, v in options.items():
+        if k not in known:
+            continue
         d = known[k]
-        if isinstance(d, bool) and not isinstance(v, bool):
-            raise InputError(f"model {model.name!r}: option {k} must be true or false, got {v!r}")
-        if (d is None or isinstance(d, numbers.Real)) and not isinstance(d, bool) \
-                and not (isinstance(v, numbers.Real) and not isinstance(v, bool)):
-            raise InputError(f"model {model.name!r}: option {k} must be a number, got {v!r}")
-    return {**known, **options}
+        if isinstance(d, bool):
+            if not isinstance(v, bool):
+                out.append((k, f"model {model.name!r}: option {k} must be true or false, got {v!r}"))
+            continue
+        if d is None or isinstance(d, numbers.Real):
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                out.append((k, f"model {model.name!r}: option {k} must be a number, got {v!r}"))
+                continue
+            lo, hi = ranges.get(k, (-math.inf, math.inf))
+            if not (math.isfinite(v) and lo < v < hi):
+                span = (f"above {lo:g}" if hi == math.inf else f"between {lo:g} and {hi:g} (both excluded)")
+                out.append((k, f"model {model.name!r}: option {k} must be a finite number {span}, got {v!r}"))
+    return out
+
+
+def check_options(model, options):
+    """The model's options with its defaults filled in; InputError naming
+    every problem (:func:`option_problems`) otherwise."""
+    bad = option_problems(model, options)
+    if bad:
+        raise InputError("; ".join(p for _, p in bad))
+    return {**dict(getattr(model, "options", {}) or {}), **options}

@@ -196,6 +196,15 @@ class CalhounShahOde45:
     source = "VTXO paper, eqs. 1-4; MATLAB ode45 (Shampine and Reichelt, 1997)"
     supports_control = True
     options = {"rel_tol": 1e-3, "abs_tol": 1e-6, "max_step_s": None}
+    #: Checked when the case file loads (bounds excluded): a step of zero,
+    #: or a tolerance of zero or below, would never finish.
+    option_ranges = {"rel_tol": (0.0, 1.0), "abs_tol": (0.0, float("inf")), "max_step_s": (0.0, float("inf"))}
+
+    @staticmethod
+    def steps_estimate(duration_s, options):
+        """Integrator steps a case takes at least: a max_step_s caps each step."""
+        h = dict(options).get("max_step_s")
+        return 0.0 if h is None else float(duration_s) / float(h)
 
     def propagate(self, batch, rel_tol=1e-3, abs_tol=1e-6, max_step_s=None):
         for k, v in (("rel_tol", rel_tol), ("abs_tol", abs_tol)):

@@ -162,6 +162,7 @@ class SecondOrderTruncated:
     source = "the paper's eqs. 1-2 to second order, integrated"
     supports_control = False
     options = {"rel_tol": 1e-12}
+    option_ranges = {"rel_tol": (0.0, 1.0)}  # checked when the case file loads; 0 would never finish
 
     def propagate(self, batch, rel_tol=1e-12):
         from vtxo_validate.models.ode45 import ode45

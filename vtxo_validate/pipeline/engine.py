@@ -99,7 +99,12 @@ def _truth_and_paper_model(cases, paper_model):
         if backend in ("satkit", "gmat"):  # the real environment, case by case (its own epoch and forces)
             from truth import gmat_backend, satkit_backend
             lib = satkit_backend if backend == "satkit" else gmat_backend
-            lt, rt, _ = lib.propagate(leader0, follower0, t, n, *environment_args(sub))
+            from truth.errors import BackendError
+            try:
+                lt, rt, _ = lib.propagate(leader0, follower0, t, n, *environment_args(sub))
+            except BackendError as exc:  # the user's installation: exit 2, with what the backend said
+                from vtxo_validate.errors import InputError
+                raise InputError(f"[truth] backend = {backend!r}: {exc}") from None
         else:
             lt, rt, _ = truth.propagate(leader0, follower0, t, mu, n_eval=n,
                                         control=(kp, kd, sep0) if controlled else None,

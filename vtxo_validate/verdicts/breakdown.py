@@ -84,13 +84,50 @@ def _name(spec):
 
 
 def max_errors(items, orbits):
-    """Max error (%) over the run for items [(case, model, direction, s)], in one batch."""
-    from vtxo_validate.pipeline.engine import run_batch
-    cases = [_variant(c, m, d, s, orbits) for c, m, d, s in items]
-    return np.array([r["summary"]["max_error_percent"] for r in run_batch(cases)])
+    """Max error (%) over the run for items [(case, model, direction, s)],
+    in batches of the engine's size (memory stays flat; a case's numbers do
+    not depend on its batch)."""
+    from vtxo_validate.pipeline.engine import BATCH_SIZE, run_batch
+    out = []
+    for i in range(0, len(items), BATCH_SIZE):
+        cases = [_variant(c, m, d, s, orbits) for c, m, d, s in items[i:i + BATCH_SIZE]]
+        out += [r["summary"]["max_error_percent"] for r in run_batch(cases)]
+    return np.array(out, dtype=float)
 
 
-def breakdown(cases, models, direction_specs, threshold, orbits):
+#: Bisection steps from a scan bracket (a ratio of 10**(1/SCAN_PER_DECADE))
+#: down to REL_TOL: log2(log(1.334) / log(1.001)) = 8.2, so 9.
+BISECTION_STEPS = 9
+#: Default limit of :func:`work_estimate`'s truth steps: the registry's 14
+#: orbits over 4 orbits at one direction are 1.3e6 steps (2.4 s measured),
+#: so 1e8 is a few minutes.
+MAX_STEPS = 1e8
+
+
+def work_estimate(cases, models, direction_specs, orbits):
+    """(propagations, truth steps) a breakdown takes at most, before it runs:
+    every (case, model, direction) scans SCAN points and bisects
+    BISECTION_STEPS times, each a run of ``orbits`` orbits at about
+    engine._FREE_STEPS_PER_ORBIT steps an orbit (the registry's truth)."""
+    from vtxo_validate.pipeline.engine import _FREE_STEPS_PER_ORBIT
+    lo_e, hi_e = (math.log10(x) for x in SCAN_KM)
+    n_scan = int(round((hi_e - lo_e) * SCAN_PER_DECADE)) + 1
+    n_dir = sum(len(directions(c, spec)) for c in cases for spec in direction_specs)
+    runs = n_dir * len(models) * (n_scan + BISECTION_STEPS)
+    return runs, runs * _FREE_STEPS_PER_ORBIT * orbits
+
+
+def check_work(cases, models, direction_specs, orbits, max_steps=MAX_STEPS):
+    """Refuse, before anything runs, a breakdown whose estimate exceeds ``max_steps``."""
+    runs, steps = work_estimate(cases, models, direction_specs, orbits)
+    if steps > max_steps:
+        raise InputError(f"an estimated {runs:,} runs of {orbits:g} orbits, {steps:.3g} truth integrator "
+                         f"steps in all, exceed the limit of {max_steps:.3g}; give fewer cases, models or "
+                         "directions (a smaller sphere:K), fewer --orbits, or raise the limit with --max-steps")
+    return runs, steps
+
+
+def breakdown(cases, models, direction_specs, threshold, orbits, max_steps=MAX_STEPS):
     """Rows of breakdown.csv and the scans {(case_id, model, label): (s, err)};
     ``models`` are names or "module:attribute" specs."""
     def real(x):
@@ -99,6 +136,9 @@ def breakdown(cases, models, direction_specs, threshold, orbits):
         raise InputError(f"--threshold-percent {threshold!r}: give a positive number")
     if not (real(orbits) and 0 < orbits <= 100):
         raise InputError(f"--orbits {orbits!r}: give a number of orbits in (0, 100]")
+    if not (real(max_steps) and max_steps > 0):
+        raise InputError(f"--max-steps {max_steps!r}: give a positive number")
+    check_work(cases, models, direction_specs, orbits, max_steps)
     lo_e, hi_e = (math.log10(x) for x in SCAN_KM)
     scan = np.logspace(lo_e, hi_e, int(round((hi_e - lo_e) * SCAN_PER_DECADE)) + 1)
     items = [(c, m, lab, d) for c in cases for m in models for spec in direction_specs
