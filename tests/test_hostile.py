@@ -293,3 +293,282 @@ def test_6_every_help_answers(capsys, argv):
         main([*argv, "--help"])
     assert exc.value.code == 0
     assert "usage: vtxo-validate" in capsys.readouterr().out
+
+
+# Case files for items 7-17 ---------------------------------------------------
+
+BASE = """\
+family = "hostile"
+description = "an eccentric, inclined orbit and a skew separation"
+[formation]
+separation_km = [0.1, -0.05, 0.03]
+[run]
+orbits = 1
+sample_step_s = 600.0
+[gate]
+max_error_percent = 1000.0
+{extra}
+[[orbit]]
+name = "gto"
+perigee_radius_km = {rp}
+apogee_radius_km = 42164.0
+inc_deg = 27.0
+raan_deg = 35.0
+aop_deg = 120.0
+ta_deg = 15.0
+"""
+
+
+def _case_file(tmp_path, extra="", rp=6778.0, **replace):
+    text = BASE.format(extra=extra, rp=rp)
+    for k, v in replace.items():
+        text = text.replace(k, v)
+    return write_cases(tmp_path / "c", hostile=text)
+
+
+@pytest.fixture
+def no_engine(monkeypatch):
+    """The engine patched to fail if called: what must be refused up front is."""
+    from vtxo_validate.pipeline import engine
+
+    def never(*a, **k):
+        raise AssertionError("the engine ran; the input should have been refused before any numerics")
+    monkeypatch.setattr(engine, "run_batch", never)
+
+
+def _refused(tmp_path, capsys, cases, *keys, argv=None):
+    capsys.readouterr()
+    code = main(argv or ["run", "--cases", str(cases), "--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err, err
+    for k in keys:
+        assert k in err, (k, err)
+    return err
+
+
+SATKIT = '[truth]\nbackend = "satkit"\nepoch_utc = "{epoch}"\n{forces}'
+
+
+# 7. A satkit run whose end falls past DE440 ----------------------------------
+
+def test_7_a_run_past_the_ephemeris_is_refused_up_front(tmp_path, capsys, no_engine):
+    cases = _case_file(tmp_path, SATKIT.format(epoch="2649-12-31T00:00:00Z", forces=""),
+                       **{"orbits = 1": "orbits = 80"})
+    err = _refused(tmp_path, capsys, cases, "hostile.toml: run.orbits", "past the satkit ephemeris's span")
+    assert "give an earlier epoch_utc or fewer orbits" in err
+
+
+# 8. A TOML array nested 500 deep -----------------------------------------------
+
+@pytest.mark.parametrize("depth,what", [(500, "nested too deep for the TOML parser"), (20, "nested more than 8")])
+def test_8_deep_nesting_is_an_input_error(tmp_path, capsys, depth, what):
+    cases = _case_file(tmp_path, f"[analysis]\nx = {'[' * depth}{']' * depth}")
+    _refused(tmp_path, capsys, cases, "hostile.toml", what)
+    _refused(tmp_path, capsys, cases, what, argv=["cases", "--cases", str(cases)])
+
+
+# 10. A broken GMAT installation -------------------------------------------------
+
+@pytest.mark.parametrize("mode,said", [("fails", "GMAT failed (exit 3; it said: GMAT core: bad licence)"),
+                                       ("garbage", "GMAT answered what is not JSON"),
+                                       ("wrong", "GMAT's answer is not states of the cases asked")])
+def test_10_a_broken_gmat_is_exit_2_naming_the_setting(tmp_path, capsys, monkeypatch, mode, said):
+    """An interpreter that imports 'gmatpy' for the probe, then fails the run
+    (or answers garbage): exit 2 naming VTXO_GMAT_PYTHON and what GMAT said."""
+    from truth import gmat_backend
+    if gmat_backend._in_process():
+        pytest.skip("gmatpy imports in this interpreter: the out-of-process path is not taken")
+    exe = tmp_path / f"python-{mode}"
+    answer = {"fails": 'echo "GMAT core: bad licence" >&2; exit 3',
+              "garbage": 'echo "Welcome to GMAT"; exit 0',
+              "wrong": 'echo \'{"gmatpy": "0.2.1", "cases": [], "compute_s": 0}\'; exit 0'}[mode]
+    exe.write_text("#!/bin/sh\n"
+                   'case "$2" in *"print(gmatpy.__version__"*) echo "0.2.1 (3, 12)"; exit 0;; esac\n'
+                   f"cat > /dev/null\n{answer}\n")
+    exe.chmod(0o755)
+    monkeypatch.setenv("VTXO_GMAT_PYTHON", str(exe))
+    cases = _case_file(tmp_path, '[truth]\nbackend = "gmat"\nepoch_utc = "2026-03-20T00:00:00Z"\n')
+    _refused(tmp_path, capsys, cases, "VTXO_GMAT_PYTHON=", said, "[truth] backend = 'gmat'")
+
+
+# 11. A PD law that is not stable ------------------------------------------------
+
+@pytest.mark.parametrize("control,key", [
+    ("kp_s2 = -1.0\nkd_s = 1.0", "control.kp_s2: is not positive definite"),
+    ("kp_s2 = 1e-6\nkd_s = -1e-4", "control.kd_s: is not positive definite"),
+    ("kp_s2 = 1.0", "control.kd_s: is not positive definite"),
+    ("kp_s2 = [[1.0, 0, 0], [0, 1.0, 0], [0, 0, -0.5]]\nkd_s = 1.0", "control.kp_s2"),
+])
+def test_11_an_unstable_pd_law_is_refused_naming_its_key(tmp_path, capsys, no_engine, control, key):
+    cases = _case_file(tmp_path, f"[control]\n{control}")
+    _refused(tmp_path, capsys, cases, f"hostile.toml: {key}")
+
+
+def test_11_the_papers_gains_and_free_drift_still_load(tmp_path):
+    from vtxo_validate.cases.registry import gain_problems
+    eye = (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0)
+    assert gain_problems(eye, eye) == [] and gain_problems((0.0,) * 9, (0.0,) * 9) == []
+    # Each gain positive definite, yet the loop unstable: a circulatory
+    # (skew) stiffness, as a follower force, beats light damping.
+    kp = (1.0, 5.0, 0, -5.0, 1.0, 0, 0, 0, 1.0)
+    kd = (0.1, 0, 0, 0, 0.1, 0, 0, 0, 0.1)
+    (key, problem), = gain_problems(kp, kd)
+    assert key == "control" and "not stable" in problem
+    # Skew damping with a symmetric positive definite stiffness stays stable (the energy decays).
+    assert gain_problems(eye, (0.01, 10.0, 0, -10.0, 0.01, 0, 0, 0, 1.0)) == []
+    assert [k for k, _ in gain_problems(eye, (1.0, 0, 0, 0, 1.0, 0, 0, 0, 0.0))] == ["control.kd_s"]
+
+
+# 12 and 15. Model options range-checked up front, every problem at once ---------
+
+@pytest.mark.parametrize("model,option", [("second-order-truncated", "rel_tol = -1"),
+                                          ("second-order-truncated", "rel_tol = 0"),
+                                          ("calhoun-shah-ode45", "max_step_s = 0"),
+                                          ("calhoun-shah-ode45", "max_step_s = -5"),
+                                          ("calhoun-shah-ode45", "rel_tol = nan")])
+def test_12_a_model_option_out_of_range_is_refused_before_any_work(tmp_path, capsys, no_engine, model, option):
+    cases = _case_file(tmp_path, f'[model]\nnames = ["{model}"]\n[model.{model}]\n{option}')
+    key = option.split()[0]
+    _refused(tmp_path, capsys, cases, f"hostile.toml: model.{model}.{key}: ", "must be a finite number")
+
+
+def test_12_a_tiny_max_step_is_refused_with_its_estimate(tmp_path, capsys, no_engine):
+    cases = _case_file(tmp_path, '[model]\nnames = ["calhoun-shah-ode45"]\n[model.calhoun-shah-ode45]\n'
+                                 "max_step_s = 1e-4")
+    _refused(tmp_path, capsys, cases, "would take at least", "--max-steps")
+
+
+def test_15_five_problems_of_one_file_in_one_run(tmp_path, capsys, no_engine):
+    extra = ('[model]\nnames = ["calhoun-shah-ode45", "second-order-truncated"]\n'
+             '[model.calhoun-shah-ode45]\nrel_tol = "tight"\nmax_step_s = 0\n'
+             '[model.second-order-truncated]\nrel_tol = -1\n'
+             '[gate.model.calhoun-shah-ode45]\nmax_error_percent = -3\n')
+    cases = _case_file(tmp_path, extra, **{"inc_deg = 27.0": "inc_deg = 270.0"})
+    err = _refused(tmp_path, capsys, cases,
+                   "model.calhoun-shah-ode45.rel_tol: ", "model.calhoun-shah-ode45.max_step_s: ",
+                   "model.second-order-truncated.rel_tol: ", "gate.model.calhoun-shah-ode45.max_error_percent: ",
+                   "orbit[0] (gto).inc_deg: ")
+    assert "5 problem(s) in the case files" in err
+
+
+# 13. Drag below the atmosphere's floor; SIGTERM inside a backend call -----------
+
+def test_13_drag_on_a_perigee_12_km_up_is_refused(tmp_path, capsys, no_engine):
+    cases = _case_file(tmp_path, SATKIT.format(epoch="2026-03-20T00:00:00Z", forces="drag = true"),
+                       rp=6378.1366 + 12.0)
+    _refused(tmp_path, capsys, cases, "hostile.toml: truth.drag", "below the 122 km entry interface")
+
+
+def test_13_sigterm_is_handled_while_a_satkit_call_runs(monkeypatch):
+    """A satkit call that does not return for a while and does not see
+    signals (SIGTERM blocked in its thread, as inside satkit's Rust): the
+    handler's exception reaches the caller before the call returns. The
+    old code ran the call in the main thread, so the handler waited for it."""
+    import os
+    import signal
+    import threading
+    import time
+
+    import numpy as np
+
+    from truth import satkit_backend
+    sk = satkit_backend._setup()
+    finished = threading.Event()
+
+    class _Traj:
+        def interp(self, times):
+            return np.zeros((len(times), 6))
+
+    def slow(*a, **k):
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+        try:
+            time.sleep(3.0)
+        finally:
+            finished.set()
+        return _Traj()
+    monkeypatch.setattr(sk, "propagate", slow)
+
+    class _Term(BaseException):
+        pass
+
+    def handler(signum, frame):
+        raise _Term()
+    old = signal.signal(signal.SIGTERM, handler)
+    timer = threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGTERM))
+    try:
+        timer.start()
+        s0 = np.array([[7000.0, 100.0, 50.0, 0.1, 7.5, 0.2]])
+        with pytest.raises(_Term):
+            satkit_backend.propagate(s0, s0 + [[0.1, 0, 0, 0, 0, 0]], np.array([[0.0, 60.0]]), np.array([2]),
+                                     ["2026-03-20T00:00:00Z"], [{"gravity_model": "EGM2008", "gravity_degree": 2,
+                                                                 "gravity_order": 2, "sun": False, "moon": False,
+                                                                 "srp": False, "drag": False}],
+                                     [{}], [{}], threads=1)
+        assert not finished.is_set()  # handled while the call still ran
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGTERM, old)
+        finished.wait(5.0)
+
+
+# 14. breakdown: an up-front estimate, and the truth on interrupt ----------------
+
+def test_14_a_runaway_breakdown_is_refused_with_its_estimate(capsys, no_engine):
+    capsys.readouterr()
+    assert main(["breakdown", "--direction", "sphere:1000", "--orbits", "100", "--threshold-percent", "1"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "an estimated" in line and "truth integrator steps" in line and "--max-steps" in line
+
+
+def test_14_an_interrupted_breakdown_does_not_claim_to_resume(tmp_path, capsys, monkeypatch):
+    from vtxo_validate.verdicts import breakdown
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(breakdown, "max_errors", interrupted)
+    capsys.readouterr()
+    assert main(["breakdown", "drift-100m-gto", "--threshold-percent", "1", "--out", str(tmp_path / "b")]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted" in err and "resumes" not in err and "run it again" in err
+
+
+# 16 and 17. Space weather over the whole span -------------------------------------
+
+@pytest.mark.parametrize("epoch,what", [("1900-01-01T00:00:00Z", "before the space-weather table"),
+                                        ("2200-01-01T00:00:00Z", "past the space-weather table")])
+def test_16_analyze_environment_refuses_made_up_space_weather(tmp_path, capsys, monkeypatch, epoch, what):
+    from vtxo_validate.deltav import analysis
+
+    def never(*a, **k):
+        raise AssertionError("the environment ran on made-up space weather")
+    monkeypatch.setattr(analysis, "environment_window_dv", never)
+    capsys.readouterr()
+    assert main(["analyze", "environment", "--epoch", epoch, "--out", str(tmp_path / "a")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert f"--epoch {epoch}" in line and what in line
+
+
+def test_17_a_drag_run_ending_past_the_table_is_refused(tmp_path, capsys, no_engine):
+    from truth.satkit_backend import space_weather_span
+    last = space_weather_span()[1]
+    start = f"{int(last[:4])}-{last[5:7]}-01T00:00:00Z"  # the table's last month, and 200 GTO orbits (87 d) on
+    cases = _case_file(tmp_path, SATKIT.format(epoch=start, forces="drag = true"), **{"orbits = 1": "orbits = 200"})
+    _refused(tmp_path, capsys, cases, "hostile.toml: truth.drag", "past the space-weather table")
+
+
+# 18 and 19. analyze's messages -----------------------------------------------------
+
+def test_18_a_runaway_window_blames_the_window(tmp_path, capsys):
+    capsys.readouterr()
+    assert main(["analyze", "lifetime", "--window-h", "1e6", "--out", str(tmp_path / "a")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "--window-h" in line and "--kp" not in line
+
+
+@pytest.mark.parametrize("n", ["0", "-1"])
+def test_19_max_directions_must_be_positive(tmp_path, capsys, n):
+    with pytest.raises(SystemExit) as exc:
+        main(["analyze", "pointing", "--max-directions", n, "--out", str(tmp_path / "a")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "must be a positive whole number" in err and "raise" not in err

@@ -553,7 +553,8 @@ def span_problems(epoch, duration_s, backend, drag):
         first, last = _backend_lib(backend).space_weather_span()
         if f"{start:%Y-%m-%d}" < first:
             out.append(("truth.drag", f"the run starts {start:%Y-%m-%d}, before the space-weather table ({first} to "
-                        f"{last}): NRLMSISE-00 would fly on a made-up flux", "switch drag off or give a later epoch_utc"))
+                        f"{last}): NRLMSISE-00 would fly on a made-up flux",
+                        "switch drag off or give a later epoch_utc"))
         elif f"{end:%Y-%m-%d}" > last:
             out.append(("truth.drag", f"the run ends {end:%Y-%m-%d}, past the space-weather table ({first} to "
                         f"{last}): NRLMSISE-00 would fly on its last row held",

@@ -22,7 +22,8 @@ import importlib.metadata
 from vtxo_validate.errors import InputError
 from vtxo_validate.models.batch import ModelBatch
 
-__all__ = ["BUILTINS", "DEFAULT", "ENTRY_POINT_GROUP", "ModelBatch", "available", "get", "check_options", "option_problems"]
+__all__ = ["BUILTINS", "DEFAULT", "ENTRY_POINT_GROUP", "ModelBatch", "available", "get", "check_options",
+           "option_problems"]
 
 ENTRY_POINT_GROUP = "vtxo_validate.models"
 #: The paper's model, the default of every case.
