@@ -572,3 +572,19 @@ def test_19_max_directions_must_be_positive(tmp_path, capsys, n):
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert "must be a positive whole number" in err and "raise" not in err
+
+
+def test_a_damaged_campaign_part_is_recomputed_not_trusted(tmp_path, capsys):
+    """A part of an interrupted campaign edited to pass (its failing row set
+    to pass): the resumed run recomputes that batch instead of sealing the
+    edited verdict into a new manifest."""
+    cases = write_cases(tmp_path / "c", pair=PAIR)
+    out = tmp_path / "r"
+    assert _run(cases, out, "--batch-size", "1", "--no-figures") == 1
+    (out / "manifest.json").unlink()  # as if killed before the end
+    part = next(p for p in sorted((out / ".campaign").glob("batch-*.json")) if "pair-gto-tight" in p.read_text())
+    part.write_text(part.read_text().replace('"passed": false', '"passed": true'))
+    capsys.readouterr()
+    assert _run(cases, out, "--batch-size", "1", "--no-figures") == 1
+    assert "1 of 2 batches reused" in capsys.readouterr().out
+    assert not vv.open_run(out).gate().passed

@@ -211,7 +211,7 @@ class _Checker:
         self.problems.append(f"{self.path}: {key}: {what}; {fix}")
 
     def number(self, table, key, where, *, required=True, default=None, positive=False,
-               nonneg=False):
+               nonneg=False, most=None):
         full = f"{where}.{key}" if where else key
         if key not in table:
             if required:
@@ -231,6 +231,11 @@ class _Checker:
         if nonneg and v < 0:
             self.bad(full, f"must be >= 0, got {v}", "give a value >= 0")
             return default
+        most, why = _BOUNDS.get(key, (MAX_ABS, "no quantity of a case file is that large")) if most is None \
+            else (most, "")
+        if abs(v) > most:
+            self.bad(full, f"{v:g} is larger than {most:g}" + (f" ({why})" if why else ""), "give a physical value")
+            return default
         return v
 
     def vector3(self, table, key, where, *, required=True, default=None):
@@ -246,6 +251,10 @@ class _Checker:
             return default
         if not all(math.isfinite(float(x)) for x in v):
             self.bad(full, f"not all finite ({v})", "give three finite numbers")
+            return default
+        most, why = _BOUNDS.get(key, (MAX_ABS, "no quantity of a case file is that large"))
+        if max(abs(float(x)) for x in v) > most:
+            self.bad(full, f"a component is larger than {most:g} ({why})", "give a physical value")
             return default
         return tuple(float(x) for x in v)
 
@@ -562,6 +571,22 @@ def span_problems(epoch, duration_s, backend, drag):
     return out
 
 
+#: Largest magnitude of any number of a case file: its squares and cubes stay
+#: finite in double precision (1e45), so no check overflows.
+MAX_ABS = 1e15
+#: Tighter bounds where the physics sets one: (largest magnitude, why).
+_BOUNDS = {
+    "sma_km": (1.5e6, "the Earth's Hill sphere, beyond which no orbit is the Earth's"),
+    "perigee_radius_km": (1.5e6, "the Earth's Hill sphere, beyond which no orbit is the Earth's"),
+    "apogee_radius_km": (1.5e6, "the Earth's Hill sphere, beyond which no orbit is the Earth's"),
+    "separation_km": (1e5, "the harness models formations, not two orbits (the breakdown scan ends at 1,000 km)"),
+    "relative_velocity_km_s": (20.0, "faster than escape speed at the Earth's surface (11.2 km/s)"),
+    "mu_km3_s2": (1.4e11, "the Sun's GM is 1.327e11 km^3/s^2"),
+}
+#: Largest entry of a gain matrix: 1e12 s^-2 is a pole of 1e6 rad/s.
+MAX_GAIN = 1e12
+
+
 def gain_problems(kp, kd):
     """[(key, problem)] of a PD law u = -Kd delta' - Kp delta (3x3 row-major
     tuples): free drift (both zero) is none; otherwise each gain's
@@ -574,6 +599,10 @@ def gain_problems(kp, kd):
         return []
     out = []
     for key, K in (("control.kp_s2", P), ("control.kd_s", D)):
+        if np.max(np.abs(K)) > MAX_GAIN:
+            out.append((key, f"has an entry of {np.max(np.abs(K)):.3g}, above {MAX_GAIN:.0e} (a pole faster than "
+                        "a microsecond; the paper's gains are 1)"))
+            continue
         lam = np.linalg.eigvalsh(0.5 * (K + K.T))
         if not lam.min() > 0:
             out.append((key, f"is not positive definite (its symmetric part's smallest eigenvalue is "
@@ -637,7 +666,7 @@ def _truth_settings(chk, doc):
         if problem:
             chk.bad("truth.epoch_utc", problem, fix)
     model = tab.get("gravity_model", default_model)
-    if model not in models:
+    if not isinstance(model, str) or model not in models:
         near = difflib.get_close_matches(str(model), list(models), n=1)
         chk.bad("truth.gravity_model", f"unknown gravity model {model!r} for the {backend} backend",
                 f"use one of {', '.join(models)}" + (f" (did you mean {near[0]!r}?)" if near else ""))

@@ -165,6 +165,26 @@ def _part_path(out, index, key):
     return Path(out) / PARTS_DIR / f"batch-{index:06d}-{key}.json"
 
 
+def _seal_part(part):
+    """A part's text with its own sha256 (of the part without it) as its last key."""
+    body = json.dumps(part, sort_keys=True)
+    return json.dumps({**part, "sha256": sha256_hex(body.encode())}, sort_keys=True) + "\n"
+
+
+def read_part(path):
+    """A finished batch's part, or None when it is missing or damaged (its
+    seal does not match: a flipped bit, a truncation, a hand edit), so that
+    the batch is computed again rather than its rows trusted."""
+    try:
+        part = json.loads(Path(path).read_text(encoding="utf-8"))
+        seal = part.pop("sha256")
+        if sha256_hex(json.dumps(part, sort_keys=True).encode()) != seal:
+            return None
+        return part if all(k in part for k in ("rows", "checks", "files")) else None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError):
+        return None
+
+
 def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, summary_only=False,
                  progress=False, keep=(), on_result=None):
     """Run (or resume) a campaign into ``out``. Returns a dict of counts.
@@ -183,7 +203,7 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     code = _code_fingerprint()
     batches = plan(cases, batch_size)
     keys = [batch_key(b, summary_only, code) for b in batches]
-    todo = [i for i, k in enumerate(keys) if not _part_path(out, i, k).is_file()]
+    todo = [i for i, k in enumerate(keys) if read_part(_part_path(out, i, k)) is None]
     reused = len(batches) - len(todo)
     bar = Progress(len(cases), progress)
     todo_set = set(todo)
@@ -204,7 +224,7 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
                 "case_ids": [c.case_id for c in batches[i]], "files": files,
                 "rows": [r["row"] for r in results],
                 "checks": [ch for r in results for ch in r["checks"]]}
-        atomic_write_text(_part_path(out, i, keys[i]), json.dumps(part) + "\n")
+        atomic_write_text(_part_path(out, i, keys[i]), _seal_part(part))
         bar.advance(len(results))
 
     t0 = time.perf_counter()
@@ -238,12 +258,11 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     with csv_writer(out / "summary.csv", summary_columns(multi)) as w_sum, \
             csv_writer(out / "checks.csv", check_columns(multi)) as w_chk:
         for i, k in enumerate(keys):
-            try:
-                part = json.loads(_part_path(out, i, k).read_text())
-                files.update(part["files"])
-            except (OSError, ValueError, KeyError) as exc:
-                raise RunError(f"{_part_path(out, i, k)}: unreadable campaign part ({exc}); delete "
-                               f"{out / PARTS_DIR} and re-run") from None
+            part = read_part(_part_path(out, i, k))
+            if part is None:  # damaged while this run ran: its rows are not to be trusted
+                raise RunError(f"{_part_path(out, i, k)}: a campaign part changed while the run ran; "
+                               "re-run the same command (it recomputes that batch)")
+            files.update(part["files"])
             for row in part["rows"]:
                 w_sum(row)
                 n_fail += not row["passed"]
