@@ -2,6 +2,8 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
+from vtxo_validate.model.kepler import elements_to_state, period_s
+
 # The fuzzer's profiles (tests/test_fuzz.py): `ci`, the default, is bounded
 # and reproducible (the same examples on every machine); `long` hunts
 # locally: python3 -m pytest tests/test_fuzz.py --hypothesis-profile long
@@ -9,8 +11,6 @@ settings.register_profile("ci", max_examples=100, derandomize=True, database=Non
                           print_blob=True)
 settings.register_profile("long", max_examples=1500, deadline=None)
 settings.load_profile("ci")
-
-from vtxo_validate.model.kepler import elements_to_state, period_s
 
 MU = 398600.4418  # km^3/s^2, IERS 2010 (the registry default)
 

@@ -363,12 +363,12 @@ def _file_sha256(path):
         return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
-def verify_files(run_dir, man=None, threads=4):
+def verify_files(run_dir, man=None):
     """Check that every file the manifest lists exists and has its digest:
-    one hash pass over the run (sha256 releases the GIL, so a few threads
-    read and hash in parallel). RunError naming the first bad file, and how
-    many are bad in all."""
-    from concurrent.futures import ThreadPoolExecutor
+    one hash pass over the run, 2.7 s for a 10,000-case run of 2.6 GB in the
+    page cache (threads measured slower: 3.4 s with two, 4.1 with four, on
+    files of 130 kB). RunError naming the first bad file, and how many are
+    bad in all."""
     d = Path(run_dir)
     man = read_manifest(d) if man is None else man
     files = man["files"]
@@ -390,11 +390,7 @@ def verify_files(run_dir, man=None, threads=4):
         return (rel, "altered since the run wrote it (its sha256 differs from the one in manifest.json)") \
             if got != want else None
     items = sorted(files.items())
-    if len(items) > 64 and threads > 1:
-        with ThreadPoolExecutor(threads) as ex:
-            bad = [b for b in ex.map(check, items, chunksize=64) if b]
-    else:
-        bad = [b for b in map(check, items) if b]
+    bad = [b for b in map(check, items) if b]
     if bad:
         rel, why = bad[0]
         more = f" ({len(bad)} of the run's {len(items)} files are bad)" if len(bad) > 1 else ""

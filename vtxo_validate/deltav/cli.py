@@ -341,7 +341,7 @@ def cmd_environment(args):
     if args.epoch is not None:
         epoch, problem, fix = check_epoch(args.epoch, "satkit")
         if problem:
-            raise InputError(f"--epoch {args.epoch}: {problem}; {fix}")
+            raise InputError(f"--epoch: {problem}; {fix}")
     hold_max = 2.0 / fastest_pd_pole(s.kp, s.kd)
     if not (np.isfinite(args.control_step_s) and 0.01 <= args.control_step_s <= hold_max):
         raise InputError(f"--control-step-s {args.control_step_s:g}: give 0.01 s to {hold_max:.3g} s "
