@@ -588,3 +588,14 @@ def test_a_damaged_campaign_part_is_recomputed_not_trusted(tmp_path, capsys):
     assert _run(cases, out, "--batch-size", "1", "--no-figures") == 1
     assert "1 of 2 batches reused" in capsys.readouterr().out
     assert not vv.open_run(out).gate().passed
+
+
+def test_1_another_tools_manifest_makes_no_run(run_dir, tmp_path, capsys):
+    """A web project's manifest.json in a parent folder does not make a run
+    of it: outputs there are not refused."""
+    r, _ = run_dir
+    web = tmp_path / "web"
+    web.mkdir()
+    (web / "manifest.json").write_text('{"name": "an app", "start_url": "/"}\n')
+    assert main(["gate", str(r), "--junit", str(web / "reports" / "j.xml")]) == 1  # the pair's failing case
+    assert (web / "reports" / "j.xml").is_file()

@@ -649,11 +649,20 @@ def run_root(path):
     p = Path(os.path.realpath(path))
     for q in (p, *p.parents):
         try:
-            if (q / MANIFEST).is_file() or (q / PARTS_DIR).is_dir():
+            if (q / PARTS_DIR).is_dir() or _is_our_manifest(q / MANIFEST):
                 return q
         except OSError:  # an unreadable folder on the way up holds no run we could vouch for
             continue
     return None
+
+
+def _is_our_manifest(p):
+    """Whether ``p`` is a manifest.json this harness wrote (a web project's
+    manifest.json in a parent folder makes no run of it)."""
+    if not p.is_file():
+        return False
+    with open(p, "rb") as fh:
+        return b'"tool": "vtxo-validate"' in fh.read(4096)
 
 
 def guard_output(path, flag, owns=(), run_dir=None):
