@@ -21,6 +21,7 @@ reproducible number of examples; ``long`` for a local hunt:
 import hashlib
 import json
 import math
+import os
 import shutil
 import string
 from pathlib import Path
@@ -226,6 +227,9 @@ def _exercise(tmp_path, name, text):
     d.mkdir()
     (d / name).write_text(text, encoding="utf-8", errors="surrogatepass")
     err, outbuf = io.StringIO(), io.StringIO()
+    trace = os.environ.get("VTXO_FUZZ_TRACE")  # a file that holds the input under test (for a hang or a kill)
+    if trace:
+        Path(trace).write_text(f"{name}\n{text}", encoding="utf-8", errors="replace")
     with redirect_stderr(err), redirect_stdout(outbuf):
         code = main(["cases", "--cases", str(d)])
         if code == 0:
@@ -237,6 +241,18 @@ def _exercise(tmp_path, name, text):
                 _count("case files run")
                 code = main(["run", "--cases", str(d), "--out", str(d / "out"), "--no-progress", "--no-figures",
                              "--summary-only", "--jobs", "1", "--max-steps", "4e4"])
+                if code in (0, 1) and n <= 3 and COUNTS["files"] % 3 == 0:  # a third of them: breakdown too
+                    _count("breakdowns run")
+                    code = main(["breakdown", "--cases", str(d), *[c.case_id for c in vv.load_cases(d)][:1],
+                                 "--threshold-percent", "5", "--orbits", "1", "--max-steps", "2e6",
+                                 "--out", str(d / "bd")])
+            try:
+                fams = sorted({c.family for c in vv.load_cases(d, analysis=True)})
+            except vv.UserError:
+                fams = []
+            if fams and code == 0:  # an analysis family: the paper's accel analysis on it
+                _count("analyses run")
+                code = main(["analyze", "accel", "--cases", str(d), "--family", fams[0], "--out", str(d / "an")])
     shutil.rmtree(d, ignore_errors=True)
     return code, err.getvalue()
 

@@ -599,3 +599,39 @@ def test_1_another_tools_manifest_makes_no_run(run_dir, tmp_path, capsys):
     (web / "manifest.json").write_text('{"name": "an app", "start_url": "/"}\n')
     assert main(["gate", str(r), "--junit", str(web / "reports" / "j.xml")]) == 1  # the pair's failing case
     assert (web / "reports" / "j.xml").is_file()
+
+
+# Found by the fuzzer -------------------------------------------------------------
+
+def test_fuzz_an_analysis_grid_that_would_not_fit_is_refused(tmp_path, capsys):
+    """analysis.sample_step_s = 0.01 s over four GTO orbits: 15 million
+    samples a field, which took 21 GB before it was refused."""
+    from vtxo_validate._data import registry_dir
+    text = (Path(registry_dir()) / "analysis-gto.toml").read_text()
+    text = text.replace("sample_step_s = 10.0", "sample_step_s = 0.01", 1)
+    assert "sample_step_s = 0.01" in text
+    cases = write_cases(tmp_path / "c", an=text)
+    capsys.readouterr()
+    assert main(["analyze", "accel", "--cases", str(cases), "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert "analysis.sample_step_s" in err and "more than 200000" in err
+
+
+@pytest.mark.parametrize("edit,key", [
+    ("kp_s2 = 1.0", "kp_s2 = 1.7976931348623157e+308"),             # overflowed the stability check
+    ('gravity_model = "EGM2008"', "gravity_model = []"),              # a TypeError
+])
+def test_fuzz_registry_mutations_that_were_exit_3(tmp_path, capsys, edit, key):
+    from vtxo_validate._data import registry_dir
+    text = (Path(registry_dir()) / "analysis-gto-env.toml").read_text()
+    assert edit in text
+    cases = write_cases(tmp_path / "c", an=text.replace(edit, key, 1))
+    capsys.readouterr()
+    assert main(["cases", "--cases", str(cases)]) == 2
+    _refused_any = capsys.readouterr().err
+    assert "Traceback" not in _refused_any and "problem(s) in the case files" in _refused_any
+
+
+def test_fuzz_a_separation_at_float_max_is_refused(tmp_path, capsys):
+    cases = _case_file(tmp_path, "", **{"[0.1, -0.05, 0.03]": "[1.7976931348623157e+308, 0.0, 0.0]"})
+    _refused(tmp_path, capsys, cases, "formation.separation_km: a component is larger than 100000")

@@ -1032,6 +1032,14 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             chk.bad("run.sample_step_s", f"{duration / step:.0f} samples over {orbits} orbits of "
                     f"{name} is more than {MAX_SAMPLES}", "raise sample_step_s or lower orbits")
             continue
+        if analysis is not None:  # the analyses' own grid: the run, and the window search around an apogee
+            a_step = analysis["sample_step_s"]
+            n_a = max(duration, 2.0 * analysis["search_h"] * 3600.0 + analysis["window_h"] * 3600.0) / a_step
+            if n_a + 2 > MAX_SAMPLES:
+                chk.bad("analysis.sample_step_s", f"{n_a:.3g} samples of the analyses' grid over {orbits:g} orbits "
+                        f"of {name} (or its window search) are more than {MAX_SAMPLES}",
+                        "raise analysis.sample_step_s (default 10 s), or lower run.orbits, search_h or window_h")
+                continue
         error_at = []
         for t_at, o_at, m_at, w_at in at:
             t_at = o_at * per if t_at is None else t_at
