@@ -372,7 +372,8 @@ def test_output_paths_never_change_a_vouched_file(real_run, tmp_path):
     before = _vouched(r)
 
     @settings(**_SETTINGS)
-    @given(output_path(r, evidence), st.sampled_from(["junit", "md", "report", "compare", "budget", "baseline"]))
+    @given(output_path(r, evidence), st.sampled_from(["junit", "md", "report", "compare", "budget", "baseline",
+                                                      "analyze"]))
     def prop(target, command):
         import io
         from contextlib import redirect_stderr, redirect_stdout
@@ -385,7 +386,8 @@ def test_output_paths_never_change_a_vouched_file(real_run, tmp_path):
         argv = {"junit": ["gate", str(r), "--junit", str(p)], "md": ["gate", str(r), "--summary-md", str(p)],
                 "report": ["report", str(r), "--out", str(p)], "compare": ["compare", str(r), str(r), "--out", str(p)],
                 "budget": ["budget", str(r), "--out", str(p)],
-                "baseline": ["compare", "--baseline", str(r), "--baseline-dir", str(p), "--update-baseline"]}[command]
+                "baseline": ["compare", "--baseline", str(r), "--baseline-dir", str(p), "--update-baseline"],
+                "analyze": ["analyze", "accel", "--axis", "normal", "--out", str(p)]}[command]
         err = io.StringIO()
         with redirect_stderr(err), redirect_stdout(io.StringIO()):
             code = main(argv)

@@ -635,3 +635,17 @@ def test_fuzz_registry_mutations_that_were_exit_3(tmp_path, capsys, edit, key):
 def test_fuzz_a_separation_at_float_max_is_refused(tmp_path, capsys):
     cases = _case_file(tmp_path, "", **{"[0.1, -0.05, 0.03]": "[1.7976931348623157e+308, 0.0, 0.0]"})
     _refused(tmp_path, capsys, cases, "formation.separation_km: a component is larger than 100000")
+
+
+def test_fuzz_an_analysis_step_longer_than_its_window_is_refused(tmp_path, capsys):
+    """analysis.sample_step_s = 1e7 s: one sample a run, and a division by
+    zero in accel's report; and a --window-h too short for the family's step."""
+    from vtxo_validate._data import registry_dir
+    text = (Path(registry_dir()) / "analysis-gto.toml").read_text().replace("sample_step_s = 10.0",
+                                                                             "sample_step_s = 1e7", 1)
+    cases = write_cases(tmp_path / "c", an=text)
+    capsys.readouterr()
+    assert main(["analyze", "accel", "--cases", str(cases), "--out", str(tmp_path / "a")]) == 2
+    assert "analysis.sample_step_s" in _one_line(capsys.readouterr().err.split("\n", 1)[1])
+    assert main(["analyze", "lifetime", "--window-h", "0.01", "--out", str(tmp_path / "a")]) == 2
+    assert "--window-h 0.01" in _one_line(capsys.readouterr().err)

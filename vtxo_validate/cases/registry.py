@@ -497,6 +497,10 @@ def _gate_at(chk, gate):
     return out
 
 
+#: Fewest samples of the analyses' grid in an observation window.
+MIN_WINDOW_SAMPLES = 10
+
+
 def _analysis_settings(chk, doc):
     """The [analysis] table with defaults filled in, or None when absent."""
     if "analysis" not in doc:
@@ -509,6 +513,10 @@ def _analysis_settings(chk, doc):
     v = chk.number(a, "search_h", "analysis", required=False, default=ANALYSIS_DEFAULTS["search_h"],
                    nonneg=True)
     out["search_h"] = ANALYSIS_DEFAULTS["search_h"] if v is None else v
+    if out["sample_step_s"] > out["window_h"] * 3600.0 / MIN_WINDOW_SAMPLES:
+        chk.bad("analysis.sample_step_s", f"{out['sample_step_s']:g} s gives fewer than {MIN_WINDOW_SAMPLES} samples "
+                f"in the {out['window_h']:g} h window, too few for its Delta-V integrals",
+                f"give at most {out['window_h'] * 3600.0 / MIN_WINDOW_SAMPLES:g} s (default 10 s)")
     ap = a.get("apogee", ANALYSIS_DEFAULTS["apogee"])
     if isinstance(ap, bool) or not isinstance(ap, int) or ap < 1:
         chk.bad("analysis.apogee", f"expected a whole number >= 1, got {ap!r}",

@@ -48,6 +48,13 @@ def _setup(args, case=None):
             raise RunError(f"--{k.replace('_', '-')} must be a positive number, got {v}")
     s = an.Setup.from_case(cases[0], focal_m=getattr(args, "focal_m", None),
                            window_h=getattr(args, "window_h", None))
+    from vtxo_validate.cases.registry import MIN_WINDOW_SAMPLES
+    for h in [s.window_h] + list(getattr(args, "windows_h", None) or []):
+        if s.sample_step_s > h * 3600.0 / MIN_WINDOW_SAMPLES:
+            raise InputError(f"--window{'s' if getattr(args, 'windows_h', None) else ''}-h {h:g}: a {h:g} h window "
+                             f"holds fewer than {MIN_WINDOW_SAMPLES} samples of the family's analysis.sample_step_s "
+                             f"({s.sample_step_s:g} s); give a window of at least "
+                             f"{MIN_WINDOW_SAMPLES * s.sample_step_s / 3600.0:g} h")
     if args.kp is not None:
         s.kp = args.kp * np.eye(3)
     if args.kd is not None:
