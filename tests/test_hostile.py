@@ -649,3 +649,10 @@ def test_fuzz_an_analysis_step_longer_than_its_window_is_refused(tmp_path, capsy
     assert "analysis.sample_step_s" in _one_line(capsys.readouterr().err.split("\n", 1)[1])
     assert main(["analyze", "lifetime", "--window-h", "0.01", "--out", str(tmp_path / "a")]) == 2
     assert "--window-h 0.01" in _one_line(capsys.readouterr().err)
+
+
+def test_fuzz_a_run_of_no_length_is_refused(tmp_path, capsys, no_engine):
+    """orbits = 4e-18 (1.5e-13 s): satkit raised 'No Dense Output in Solution' (exit 3)."""
+    cases = _case_file(tmp_path, SATKIT.format(epoch="2026-03-20T00:00:00Z", forces=""),
+                       **{"orbits = 1": "orbits = 4e-18"})
+    _refused(tmp_path, capsys, cases, "hostile.toml: run.orbits", "less than 1 s")

@@ -497,6 +497,9 @@ def _gate_at(chk, gate):
     return out
 
 
+#: Shortest run a case may ask for (satkit has no dense output over a run
+#: of 1e-13 s, and no formation question is that short).
+MIN_DURATION_S = 1.0
 #: Fewest samples of the analyses' grid in an observation window.
 MIN_WINDOW_SAMPLES = 10
 
@@ -1030,6 +1033,10 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             continue
         per = float(period_s(leader, mu))
         duration = orbits * per
+        if duration < MIN_DURATION_S:
+            chk.bad("run.orbits", f"{orbits:g} orbits of {name} last {duration:.3g} s, less than "
+                    f"{MIN_DURATION_S:g} s: no truth integrates that", "give a run of at least a second")
+            continue
         if backend != "encke" and epoch is not None:
             span = span_problems(epoch, duration, backend, dict(forces).get("drag"))
             for key, problem, fix in span:
