@@ -795,7 +795,7 @@ def _doc_settings(chk, doc):
     if backend != "encke" and perturbations:
         chk.bad("truth.perturbations", f"is the encke backend's J2; the {backend} backend sets its field with "
                 "gravity_model/gravity_degree/gravity_order", "remove perturbations (e.g. gravity_degree = 2)")
-    model_settings = () if analysis is not None else tuple(_model_settings(chk, doc, any(kp) or any(kd)))
+    model_settings = () if analysis is not None else tuple(_model_settings(chk, doc, any(kp) or any(kd), backend))
     return dict(family=family, desc=desc, analysis=analysis, perturbations=perturbations, sep=sep, relv=relv,
                 kp=kp, kd=kd, orbits=orbits, step=step, mu=mu, thr=thr, final_thr=final_thr, base_tol=base_tol,
                 at=at, backend=backend, epoch=epoch, forces=forces, props=props, model_settings=model_settings)
@@ -842,7 +842,7 @@ _MODEL_GATE_KEYS = {"max_error_percent", "final_error_percent"}
 _VARIANT_RE = re.compile(r"[a-z0-9][a-z0-9._-]*")
 
 
-def _model_settings(chk, doc, controlled):
+def _model_settings(chk, doc, controlled, backend="encke"):
     """((name, options, gate), ...) of the file's [model] names (default: the
     paper's model), each model found and its options and [gate.model.<name>]
     checked; and the names to run."""
@@ -886,6 +886,11 @@ def _model_settings(chk, doc, controlled):
         opts = dict(getattr(m, "options", {}) or {})
         if isinstance(given, dict) and not problems:
             opts.update(given)
+        needs = getattr(m, "requires_epoch", None)
+        if not problems and backend == "encke" and needs is not None and needs(opts):
+            problems = [("axis", "needs the case's epoch")]
+            chk.bad(f"model.{name}", f"model {m.name!r} with these options needs the case's epoch, and an encke "
+                    "case has none", "use the model's defaults, or a satkit or gmat [truth] with epoch_utc")
         if any(m.name == o[0] for o in out):
             chk.bad("model.names", f"{name!r} is model {m.name!r} again", "list each model once")
             continue

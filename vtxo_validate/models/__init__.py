@@ -32,6 +32,7 @@ DEFAULT = "calhoun-shah"
 BUILTINS = {
     "calhoun-shah": "vtxo_validate.models.calhoun_shah:CalhounShah",
     "calhoun-shah-ode45": "vtxo_validate.models.ode45:CalhounShahOde45",
+    "calhoun-shah-j2": "vtxo_validate.models.calhoun_shah_j2:CalhounShahJ2",
     "calhoun-shah-perturbed": "vtxo_validate.models.perturbed:CalhounShahPerturbed",
     "hcw": "vtxo_validate.models.hcw:HCW",
     "second-order": "vtxo_validate.models.second_order:SecondOrder",
@@ -101,7 +102,8 @@ def option_problems(model, options):
     option, a value of another kind than its default's (true/false for a
     boolean default, a number for a numeric one), a number that is not
     finite, or one outside the model's ``option_ranges`` (``{name: (low,
-    high)}``, both bounds excluded)."""
+    high)}``, both bounds excluded), or a text option not among the model's
+    ``option_choices`` (``{name: (choice, ...)}``)."""
     import math
     import numbers
     known = dict(getattr(model, "options", {}) or {})
@@ -113,6 +115,12 @@ def option_problems(model, options):
         if k not in known:
             continue
         d = known[k]
+        choices = dict(getattr(model, "option_choices", {}) or {}).get(k)
+        if isinstance(d, str) or choices:
+            if not isinstance(v, str) or (choices and v not in choices):
+                out.append((k, f"model {model.name!r}: option {k} must be one of "
+                            f"{', '.join(repr(c) for c in choices or ())}, got {v!r}"))
+            continue
         if isinstance(d, bool):
             if not isinstance(v, bool):
                 out.append((k, f"model {model.name!r}: option {k} must be true or false, got {v!r}"))

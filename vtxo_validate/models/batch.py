@@ -16,7 +16,9 @@ class ModelBatch:
     (also R_ref, fixed in ECI, of a controlled case); t (N, T), n (N,);
     mu (N,) km^3/s^2; kp, kd (N, 3, 3) gains (zero for free drift);
     leader_truth (N, T, 6) or None: the truth's own leader on the grid, for
-    models that follow the perturbed leader.
+    models that follow the perturbed leader; epochs: each case's ISO 8601
+    UTC epoch, or None for a case without one (the encke truth), or () when
+    the batch was built without them.
     """
 
     leader0: np.ndarray
@@ -29,6 +31,7 @@ class ModelBatch:
     kd: np.ndarray
     leader_truth: np.ndarray | None = None
     case_ids: tuple = ()
+    epochs: tuple = ()
 
     def __post_init__(self):
         self.leader0 = np.atleast_2d(np.asarray(self.leader0, dtype=float))
@@ -69,4 +72,5 @@ def from_cases(cases, leader_truth=None):
         t=t, n=n, mu=np.array([c.mu_km3_s2 for c in cases]),
         kp=np.array([np.reshape(c.kp_s2, (3, 3)) for c in cases]),
         kd=np.array([np.reshape(c.kd_s, (3, 3)) for c in cases]),
-        leader_truth=leader_truth, case_ids=tuple(c.case_id for c in cases))
+        leader_truth=leader_truth, case_ids=tuple(c.case_id for c in cases),
+        epochs=tuple(c.epoch_utc for c in cases))

@@ -149,6 +149,14 @@ def ode45(fun, y0, t_out, n_out, rel_tol=1e-3, abs_tol=1e-6, max_step=None, comp
             # Output at the samples in (t, tnew], by ode45's ntrp45.
             hi = np.minimum(np.searchsorted(flat, tnew[ok] + good * 2.0 * span, side="right") - good * T,
                             n_out[good])
+            # The offsets round: settle the sample at the step's end by an
+            # exact comparison, so which step outputs it never depends on
+            # the batch (its span sets the offsets).
+            tn = tnew[ok]
+            back = (hi > nxt[good]) & (t_out[good, np.maximum(hi - 1, 0)] > tn)
+            hi = hi - back
+            fwd = (hi < n_out[good]) & (t_out[good, np.minimum(hi, T - 1)] <= tn)
+            hi = hi + fwd
             cnt = np.maximum(hi - nxt[good], 0)
             if cnt.sum():
                 rows = np.repeat(np.arange(len(good)), cnt)
@@ -157,9 +165,15 @@ def ode45(fun, y0, t_out, n_out, rel_tol=1e-3, abs_tol=1e-6, max_step=None, comp
                 tt = t_out[who, cols]
                 hh = hg[rows]
                 sv = (tt - tg[rows]) / hh
-                wts = np.stack([sv, sv * sv, sv ** 3, sv ** 4], axis=1) @ BI.T  # (M, 7)
-                F = np.stack([k[rows][:, comp] for k in kg], axis=1)           # (M, 7, k)
-                yi = yg[rows][:, comp] + hh[:, None] * np.einsum("mj,mjc->mc", wts, F)
+                # Elementwise sums in a fixed order: a matrix product's
+                # summation order may change with the number of rows.
+                pw = (sv, sv * sv, sv ** 3, sv ** 4)
+                acc = 0.0
+                for j in range(7):
+                    if BI[j].any():
+                        wj = ((BI[j, 0] * pw[0] + BI[j, 1] * pw[1]) + BI[j, 2] * pw[2]) + BI[j, 3] * pw[3]
+                        acc = acc + wj[:, None] * kg[j][rows][:, comp]
+                yi = yg[rows][:, comp] + hh[:, None] * acc
                 exact = tt == tnew[ok][rows]
                 yi[exact] = yn[rows][exact][:, comp]
                 out[who, cols] = yi

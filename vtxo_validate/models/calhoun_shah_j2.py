@@ -1,0 +1,147 @@
+"""``calhoun-shah-j2``: the paper's eqs. 1-2 about a leader the model flies
+itself under point mass + J2, with the J2 gradient in Gamma.
+
+    r_L'' = -mu r_L / |r_L|^3 + a_J2(r_L)            the leader, from the case's initial state
+    w''   = [Gamma_GG(r_L) + G_J2(r_L)] w             eqs. 1-2, w = R_ref + delta, w(0) = R_ref
+
+Gamma_GG is eq. 2 (``vtxo_validate.model.linear.gravity_gradient``); G_J2 =
+d a_J2 / d r is the Hessian of the J2 potential, written out analytically
+below (symmetric, tested against finite differences of a_J2). This is the
+paper's own remedy: its Validation Results say the simulation "could be
+used at even further distances, particularly if some of the orbital
+perturbation terms where included". It is self-contained: it reads the
+case's initial states, grid, GM and epoch, never the truth's ephemeris
+(``calhoun-shah-perturbed`` is the one model that does).
+
+a_J2 about a unit pole k (Vallado, *Fundamentals of Astrodynamics*, 4th
+ed., eq. 8-31, written for any axis):
+
+    a_J2 = -(3/2) J2 mu Re^2 / r^5 [ (1 - 5 (r.k)^2 / r^2) r + 2 (r.k) k ]
+
+with J2 and Re of EGM2008 (``vtxo_validate.constants``). The pole
+(option ``axis``):
+
+- ``"auto"`` (default): the inertial z axis on a case without an epoch
+  (the ``encke`` truth's J2 acts about it), the Earth's pole at the case's
+  epoch otherwise (the ``satkit`` and ``gmat`` truths' J2 acts about the
+  Earth-fixed pole): satkit's ITRF-to-GCRF rotation
+  (``satkit.frametransform.qitrf2gcrf``) applied to the ITRF z axis, 0.15
+  deg from GCRF z in 2026. GCRF and the harness's EarthMJ2000Eq axes differ
+  by the 23 mas frame bias, which is left out.
+- ``"z"``: the inertial z axis always; ``"pole"``: the epoch's pole (a case
+  without an epoch is refused).
+
+Integrated by the batched Dormand-Prince 5(4) of
+:mod:`vtxo_validate.models.ode45` (each case steps on its own, so a case's
+numbers do not depend on its batch), in km and s, at ``rel_tol`` (default
+1e-12) on the twelve components [r_L, v_L, w, w']. ``j2 = false`` drops
+both J2 terms: the Keplerian parent, eqs. 1-2 integrated, which equals the
+closed form of ``calhoun-shah`` to the integrator's tolerance (its oracle).
+"""
+
+import numpy as np
+
+from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
+from vtxo_validate.model.linear import gravity_gradient
+
+AXES = ("auto", "z", "pole")
+
+
+def j2_accel(r, k, mu):
+    """a_J2 (N, 3) km/s^2 at r (N, 3) km about unit poles k (N, 3); mu (N,)."""
+    s = np.sum(r * r, axis=-1)
+    u = np.sum(r * k, axis=-1)
+    c = (-1.5 * J2_EARTH * mu * R_EARTH_J2_km ** 2 / (s * s * np.sqrt(s)))[:, None]
+    return c * ((1.0 - 5.0 * u * u / s)[:, None] * r + 2.0 * u[:, None] * k)
+
+
+def j2_gradient(r, k, mu):
+    """G_J2 = d a_J2 / d r (N, 3, 3), the Hessian of the J2 potential:
+
+    C [ (s^-5/2 - 5 u^2 s^-7/2) I + (35 u^2 s^-9/2 - 5 s^-7/2) r r^T
+        - 10 u s^-7/2 (r k^T + k r^T) + 2 s^-5/2 k k^T ],
+
+    s = r.r, u = r.k, C = -(3/2) J2 mu Re^2 (the derivative of a_J2 term by
+    term; symmetric, as a Hessian is)."""
+    s = np.sum(r * r, axis=-1)
+    u = np.sum(r * k, axis=-1)
+    C = -1.5 * J2_EARTH * mu * R_EARTH_J2_km ** 2
+    s52 = s ** -2.5
+    s72 = s52 / s
+    s92 = s72 / s
+    eye = np.eye(3)[None]
+    rr = r[:, :, None] * r[:, None, :]
+    rk = r[:, :, None] * k[:, None, :]
+    kk = k[:, :, None] * k[:, None, :]
+    G = ((s52 - 5.0 * u * u * s72)[:, None, None] * eye + (35.0 * u * u * s92 - 5.0 * s72)[:, None, None] * rr
+         - (10.0 * u * s72)[:, None, None] * (rk + rk.transpose(0, 2, 1)) + (2.0 * s52)[:, None, None] * kk)
+    return C[:, None, None] * G
+
+
+def earth_pole(epoch_utc):
+    """The Earth's rotation pole (ITRF z) in GCRF at an ISO 8601 UTC epoch,
+    by satkit's IERS 2010 frame transformation."""
+    import satkit as sk
+    q = sk.frametransform.qitrf2gcrf(sk.time.from_string(epoch_utc))
+    k = np.asarray(q * np.array([0.0, 0.0, 1.0]), dtype=float)
+    return k / np.linalg.norm(k)
+
+
+def poles(batch, axis):
+    """The J2 pole (N, 3) of each case of a batch for the ``axis`` option."""
+    epochs = list(batch.epochs) if batch.epochs else [None] * len(batch)
+    out = np.zeros((len(batch), 3))
+    for i, ep in enumerate(epochs):
+        if axis == "z" or (axis == "auto" and ep is None):
+            out[i] = (0.0, 0.0, 1.0)
+        elif ep is None:
+            from vtxo_validate.errors import InputError
+            raise InputError(f"model calhoun-shah-j2: axis = \"pole\" needs the case's epoch, and case "
+                             f"{batch.case_ids[i] if batch.case_ids else i} has none; use axis = \"auto\" or \"z\"")
+        else:
+            out[i] = earth_pole(ep)
+    return out
+
+
+class CalhounShahJ2:
+    name = "calhoun-shah-j2"
+    description = ("eqs. 1-2 about a leader the model flies itself under point mass + J2, with the J2 gradient "
+                   "(self-contained)")
+    source = "VTXO paper, eqs. 1-2 and Validation Results; J2 acceleration, Vallado eq. 8-31, and its gradient"
+    supports_control = False
+    options = {"j2": True, "axis": "auto", "rel_tol": 1e-12}
+    option_ranges = {"rel_tol": (0.0, 1e-3)}  # checked when the case file loads
+    option_choices = {"axis": AXES}
+
+    @staticmethod
+    def requires_epoch(options):
+        """Whether these options need the case's epoch (checked when the case file loads)."""
+        return bool(dict(options).get("j2", True)) and dict(options).get("axis") == "pole"
+
+    def propagate(self, batch, j2=True, axis="auto", rel_tol=1e-12):
+        from vtxo_validate.models.ode45 import ode45
+        N = len(batch)
+        if N == 0:
+            return np.zeros((0,) + batch.t.shape[1:] + (3,))
+        k_all = poles(batch, axis) if j2 else np.zeros((N, 3))
+        mu_all = batch.mu
+
+        def fun(t, y, idx):
+            r, w = y[:, 0:3], y[:, 6:9]
+            mu, k = mu_all[idx], k_all[idx]
+            rn2 = np.sum(r * r, axis=1)
+            acc = -(mu / (rn2 * np.sqrt(rn2)))[:, None] * r
+            G = gravity_gradient(r, mu)
+            if j2:
+                acc = acc + j2_accel(r, k, mu)
+                G = G + j2_gradient(r, k, mu)
+            # G w as elementwise sums in a fixed order (a matrix product's
+            # summation order may change with the batch size).
+            gw = G[:, :, 0] * w[:, 0:1] + G[:, :, 1] * w[:, 1:2] + G[:, :, 2] * w[:, 2:3]
+            return np.concatenate([y[:, 3:6], acc, y[:, 9:12], gw], axis=1)
+        y0 = np.concatenate([batch.leader0, batch.sep0, batch.relv0], axis=1)
+        # The error control's floor for w: 1e-9 km (a micrometre) against
+        # |w| of 0.1-1,000 km; the leader's components are thousands of km.
+        rho, _, _ = ode45(fun, y0, batch.t, batch.n, rel_tol=rel_tol, abs_tol=rel_tol * 1e-3,
+                          components=slice(6, 9))
+        return batch.mask_padding(rho)
