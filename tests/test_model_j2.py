@@ -157,7 +157,8 @@ def test_the_pole_on_a_case_without_an_epoch_is_refused_at_load(tmp_path, capsys
     from vtxo_validate.cli import main
 
     from .campaign_cases import PAIR, write_cases
-    text = PAIR.replace("[gate]", '[model]\nnames = ["calhoun-shah-j2"]\n[model.calhoun-shah-j2]\naxis = "pole"\n[gate]')
+    text = PAIR.replace("[gate]", '[model]\nnames = ["calhoun-shah-j2"]\n[model.calhoun-shah-j2]\n'
+                                  'axis = "pole"\n[gate]')
     d = write_cases(tmp_path / "c", pair=text)
     assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o")]) == 2
     assert "model.calhoun-shah-j2: model 'calhoun-shah-j2' with these options needs the case's epoch" in \
