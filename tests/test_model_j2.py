@@ -64,7 +64,7 @@ def test_with_j2_off_it_is_the_papers_closed_form(sma, ecc):
     1e-12; measured below 1e-9 of the separation over four orbits;
     tolerance 1e-8, 10 um at a 1 km offset)."""
     b = batch(sma, ecc, sep=(0.6, -0.5, 0.55))
-    j2 = models.get("calhoun-shah-j2").propagate(b, j2=False)
+    j2 = models.get("calhoun-shah-j2").propagate(b, j2=False, rel_tol=1e-12)
     cs = models.get("calhoun-shah").propagate(b)
     assert np.nanmax(np.linalg.norm(j2 - cs, axis=-1)) < 1e-8 * np.nanmax(np.linalg.norm(cs, axis=-1))
 
@@ -79,7 +79,7 @@ def test_its_own_equations_integrated_otherwise_reproduce_it():
     k = k / np.linalg.norm(k)
     b.epochs = ("2026-03-20T00:00:00Z",)
     m = models.get("calhoun-shah-j2")
-    got = m.propagate(b, axis="pole")
+    got = m.propagate(b, axis="pole", rel_tol=1e-12)
     k = earth_pole("2026-03-20T00:00:00Z")
 
     def grad(r):
@@ -98,6 +98,33 @@ def test_its_own_equations_integrated_otherwise_reproduce_it():
     sol = solve_ivp(f, (0.0, b.t[0, -1]), y0, method="DOP853", t_eval=b.t[0], rtol=1e-13, atol=1e-12)
     ref = sol.y[6:9].T
     assert np.max(np.linalg.norm(got[0] - ref, axis=-1)) < 1e-8 * np.max(np.linalg.norm(ref, axis=-1))
+
+
+def test_the_default_tolerance_leaves_under_1e6_of_the_separation():
+    """rel_tol 1e-9 (the default) against 1e-13 on eccentric, inclined orbits:
+    within 1e-6 of the separation (measured 2.6e-7 over 60 generated cases),
+    far below the model's own error at any separation the harness scans."""
+    m = models.get("calhoun-shah-j2")
+    for b in (batch(24471.0, 0.724, inc=28.5), batch(26600.0, 0.74, inc=63.4, sep=(0.9, 0.4, -0.7))):
+        ref = m.propagate(b, rel_tol=1e-13)
+        got = m.propagate(b)
+        assert np.nanmax(np.linalg.norm(got - ref, axis=-1)) < 1e-6 * np.nanmax(np.linalg.norm(ref, axis=-1))
+
+
+def test_the_right_hand_side_applies_the_gradient():
+    """G_J2 w without forming G equals G @ w (to round-off, 1e-14 of |G| |w|)."""
+    from vtxo_validate.models.calhoun_shah_j2 import j2_gradient_times
+    rng = np.random.default_rng(3)
+    r = rng.normal(size=(20, 3)) * 9000.0
+    k = rng.normal(size=(20, 3))
+    k /= np.linalg.norm(k, axis=1, keepdims=True)
+    w = rng.normal(size=(20, 3))
+    mu = np.full(20, MU)
+    G = j2_gradient(r, k, mu)
+    ref = np.einsum("nij,nj->ni", G, w)
+    got = j2_gradient_times(r, k, mu, w)
+    scale = np.max(np.abs(G), axis=(1, 2)) * np.linalg.norm(w, axis=1)
+    assert np.all(np.linalg.norm(got - ref, axis=1) < 1e-14 * scale)
 
 
 def test_on_a_j2_truth_its_error_is_first_order_in_the_separation():
@@ -170,3 +197,21 @@ def test_its_options_are_checked_when_the_case_file_loads():
     bad = dict(models.option_problems(m, {"axis": "north", "rel_tol": 0.5, "j2": 1}))
     assert set(bad) == {"axis", "rel_tol", "j2"}
     assert "must be one of 'auto', 'z', 'pole'" in bad["axis"]
+
+
+def test_on_the_encke_j2_truth_it_is_the_model_about_the_truths_own_leader():
+    """calhoun-shah-perturbed (j2 = true) linearizes about the truth's
+    leader; calhoun-shah-j2 about its own. On the encke truth with J2 alone
+    (about z) the two leaders are one orbit, so the two rho agree to the
+    integrators' floor: measured 1.5e-7 of the separation on the paper's
+    GTO and 4.4e-7 on an inclined one over four orbits (in a campaign);
+    here over two; tolerance 2e-6."""
+    for inc in (0.0, 28.5):
+        b = batch(24471.0, 0.724, inc=inc, raan=40.0 if inc else 0.0, aop=178.0 if inc else 0.0,
+                  ta=33.0 if inc else 0.0, sep=(0.1, 0.0, 0.0), relv=(0.0, 0.0, 0.0), orbits=2.0)
+        _with_leader_truth(b, True)
+        pert = models.get("calhoun-shah-perturbed").propagate(b, j2=True)
+        b.leader_truth = None
+        own = models.get("calhoun-shah-j2").propagate(b)
+        sep = np.linalg.norm(pert, axis=-1)
+        assert np.nanmax(np.linalg.norm(own - pert, axis=-1) / sep) < 2e-6

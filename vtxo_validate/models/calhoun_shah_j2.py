@@ -4,7 +4,7 @@ itself under point mass + J2, with the J2 gradient in Gamma.
     r_L'' = -mu r_L / |r_L|^3 + a_J2(r_L)            the leader, from the case's initial state
     w''   = [Gamma_GG(r_L) + G_J2(r_L)] w             eqs. 1-2, w = R_ref + delta, w(0) = R_ref
 
-Gamma_GG is eq. 2 (``vtxo_validate.model.linear.gravity_gradient``); G_J2 =
+Gamma_GG is eq. 2, -mu / r^3 (I - 3 r_hat r_hat^T); G_J2 =
 d a_J2 / d r is the Hessian of the J2 potential, written out analytically
 below (symmetric, tested against finite differences of a_J2). This is the
 paper's own remedy: its Validation Results say the simulation "could be
@@ -33,8 +33,12 @@ with J2 and Re of EGM2008 (``vtxo_validate.constants``). The pole
 
 Integrated by the batched Dormand-Prince 5(4) of
 :mod:`vtxo_validate.models.ode45` (each case steps on its own, so a case's
-numbers do not depend on its batch), in km and s, at ``rel_tol`` (default
-1e-12) on the twelve components [r_L, v_L, w, w']. ``j2 = false`` drops
+numbers do not depend on its batch), in km and s, at ``rel_tol`` on the
+twelve components [r_L, v_L, w, w']. The default, 1e-9, leaves 2.6e-7 of
+the separation against rel_tol 1e-13 (measured on 60 generated four-orbit
+cases, eccentric and inclined), four hundred times below the model's own
+error at 1 m (0.01 %); 1e-10 leaves 2e-8 at 1.6x the cost, 1e-12 1.3e-10
+at 3.9x. ``j2 = false`` drops
 both J2 terms: the Keplerian parent, eqs. 1-2 integrated, which equals the
 closed form of ``calhoun-shah`` to the integrator's tolerance (its oracle).
 """
@@ -42,7 +46,6 @@ closed form of ``calhoun-shah`` to the integrator's tolerance (its oracle).
 import numpy as np
 
 from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
-from vtxo_validate.model.linear import gravity_gradient
 
 AXES = ("auto", "z", "pole")
 
@@ -78,6 +81,24 @@ def j2_gradient(r, k, mu):
     return C[:, None, None] * G
 
 
+def j2_gradient_times(r, k, mu, w):
+    """G_J2 w (N, 3) without forming G: :func:`j2_gradient`'s terms applied
+    to w one by one (the model's right-hand side; equal to G @ w to
+    round-off, tested)."""
+    s = np.sum(r * r, axis=-1)
+    u = np.sum(r * k, axis=-1)
+    rw = np.sum(r * w, axis=-1)
+    kw = np.sum(k * w, axis=-1)
+    C = -1.5 * J2_EARTH * mu * R_EARTH_J2_km ** 2
+    s52 = s ** -2.5
+    s72 = s52 / s
+    s92 = s72 / s
+    a = s52 - 5.0 * u * u * s72
+    b = (35.0 * u * u * s92 - 5.0 * s72) * rw - 10.0 * u * s72 * kw
+    c = 2.0 * s52 * kw - 10.0 * u * s72 * rw
+    return C[:, None] * (a[:, None] * w + b[:, None] * r + c[:, None] * k)
+
+
 def earth_pole(epoch_utc):
     """The Earth's rotation pole (ITRF z) in GCRF at an ISO 8601 UTC epoch,
     by satkit's IERS 2010 frame transformation."""
@@ -109,7 +130,7 @@ class CalhounShahJ2:
                    "(self-contained)")
     source = "VTXO paper, eqs. 1-2 and Validation Results; J2 acceleration, Vallado eq. 8-31, and its gradient"
     supports_control = False
-    options = {"j2": True, "axis": "auto", "rel_tol": 1e-12}
+    options = {"j2": True, "axis": "auto", "rel_tol": 1e-9}
     option_ranges = {"rel_tol": (0.0, 1e-3)}  # checked when the case file loads
     option_choices = {"axis": AXES}
 
@@ -118,7 +139,7 @@ class CalhounShahJ2:
         """Whether these options need the case's epoch (checked when the case file loads)."""
         return bool(dict(options).get("j2", True)) and dict(options).get("axis") == "pole"
 
-    def propagate(self, batch, j2=True, axis="auto", rel_tol=1e-12):
+    def propagate(self, batch, j2=True, axis="auto", rel_tol=1e-9):
         from vtxo_validate.models.ode45 import ode45
         N = len(batch)
         if N == 0:
@@ -129,15 +150,14 @@ class CalhounShahJ2:
         def fun(t, y, idx):
             r, w = y[:, 0:3], y[:, 6:9]
             mu, k = mu_all[idx], k_all[idx]
-            rn2 = np.sum(r * r, axis=1)
-            acc = -(mu / (rn2 * np.sqrt(rn2)))[:, None] * r
-            G = gravity_gradient(r, mu)
+            sr = np.sum(r * r, axis=1)
+            rw = np.sum(r * w, axis=1)
+            m3 = mu / (sr * np.sqrt(sr))
+            acc = -m3[:, None] * r
+            gw = -m3[:, None] * (w - (3.0 * rw / sr)[:, None] * r)   # Gamma_GG w, eq. 2
             if j2:
                 acc = acc + j2_accel(r, k, mu)
-                G = G + j2_gradient(r, k, mu)
-            # G w as elementwise sums in a fixed order (a matrix product's
-            # summation order may change with the batch size).
-            gw = G[:, :, 0] * w[:, 0:1] + G[:, :, 1] * w[:, 1:2] + G[:, :, 2] * w[:, 2:3]
+                gw = gw + j2_gradient_times(r, k, mu, w)
             return np.concatenate([y[:, 3:6], acc, y[:, 9:12], gw], axis=1)
         y0 = np.concatenate([batch.leader0, batch.sep0, batch.relv0], axis=1)
         # The error control's floor for w: 1e-9 km (a micrometre) against
