@@ -68,15 +68,16 @@ def main():
 
 def environment():
     """The paper's GTO under J2 and every force (satkit truth): the paper's
-    model, the perturbed-leader model without and with the J2 gradient, and
-    the second-order flow."""
+    model, the self-contained J2 model, the perturbed-leader model without
+    and with the J2 gradient, and the second-order flow."""
     from vtxo_validate.models.batch import from_cases
     from vtxo_validate.pipeline.engine import _truth_and_paper_model
     cases = [c for c in vv.load_cases() if c.family in ("env-gto-2-j2", "env-gto-6-drag")]
     # The truth once for all cases, with the paper's model beside it.
     _, _, lead, rho_t, rho_cs = _truth_and_paper_model(cases, {c.case_id for c in cases})
-    print("\n| case | `calhoun-shah` | `calhoun-shah-perturbed` | `calhoun-shah-perturbed`, j2 | `second-order` |")
-    print("| --- | ---: | ---: | ---: | ---: |")
+    print("\n| case | `calhoun-shah` | `calhoun-shah-j2` (self-contained) | `calhoun-shah-perturbed` | "
+          "`calhoun-shah-perturbed`, j2 | `second-order` |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: |")
     pert = models.get("calhoun-shah-perturbed")
     for i, c in enumerate(cases):
         b = from_cases([c])
@@ -84,7 +85,9 @@ def environment():
         b.leader_truth = lead[i:i + 1, :T]
         ref = rho_t[i:i + 1, :T]
         e = lambda rho, ref=ref: np.nanmax(np.linalg.norm(rho - ref, axis=-1) / np.linalg.norm(ref, axis=-1)) * 100  # noqa: E731,E501
-        row = [e(rho_cs[i:i + 1, :T]), e(pert.propagate(b)), e(pert.propagate(b, j2=True)),
+        own = from_cases([c])  # never the truth's leader
+        row = [e(rho_cs[i:i + 1, :T]), e(models.get("calhoun-shah-j2").propagate(own)), e(pert.propagate(b)),
+               e(pert.propagate(b, j2=True)),
                e(models.get("second-order").propagate(b))]
         print(f"| {c.case_id} | " + " | ".join(f"{v:.4g} %" for v in row) + " |")
 
