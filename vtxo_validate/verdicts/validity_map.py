@@ -1,0 +1,280 @@
+"""``vtxo-validate map``: where each model holds, over eccentricity x
+inclination x separation, as Sullivan, Grimberg and D'Amico compared the
+relative-motion models against a nonlinear truth by hand ("Comprehensive
+Survey and Assessment of Spacecraft Relative Motion Dynamics Models",
+JGCD 40(8), 2017), in one command.
+
+The grid: the leader on an orbit of perigee radius ``perigee_km`` (default
+6,778 km, the paper's GTO: 400 km altitude) for every eccentricity, at
+every inclination, with RAAN, argument of perigee and true anomaly zero
+(it starts at perigee on the ECI x axis); the follower at rest relative to
+it, ``s`` km along ECI x (radially out at the start) for every separation
+s. Each grid point is one case of a generated case file
+(``<out>/cases/map.toml``, kept for provenance), run as one campaign with
+every model (:func:`vtxo_validate.api.run`): the truth once per point,
+resumable (the same command reuses finished batches), on ``jobs`` local
+workers or a Dask ``scheduler``, batch invariant.
+
+From the run (``<out>/run``, a run directory like any other, which
+``gate``, ``compare`` and ``report`` read) it writes:
+
+- ``map.csv``: one row per grid point and model (:data:`COLUMNS`);
+- ``breakdown.csv``: per (eccentricity, inclination, model, threshold), the
+  largest separation whose max error is at or below the threshold, bracketed
+  on the separation grid and bisected to ``REL_TOL`` on the same truth and
+  model as ``breakdown`` does (:data:`BREAKDOWN_COLUMNS`);
+- ``figures/<model>-map.png``: the max error over eccentricity x separation
+  (log axes, log colour), one panel per inclination, the thresholds as
+  contours; ``figures/best-model.png``: which model errs least at each
+  point, and by what factor the second best errs more.
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from vtxo_validate.errors import InputError
+
+COLUMNS = ["case_id", "ecc", "inc_deg", "separation_km", "model", "max_error_percent", "final_error_percent"]
+BREAKDOWN_COLUMNS = ["ecc", "inc_deg", "model", "threshold_percent", "separation_km", "bracket_low_km",
+                     "bracket_high_km", "note"]
+PERIGEE_KM = 6778.0
+TRUTHS = ("two-body", "j2")
+#: Most grid points x models one map may hold.
+MAX_POINTS = 20_000
+
+
+def parse_separations(spec, num=13):
+    """Separations in km from "A..B" (``num`` points, log-spaced) or a comma list."""
+    try:
+        if ".." in spec:
+            a, b = (float(x) for x in spec.split(".."))
+            if not (0 < a < b and math.isfinite(b)):
+                raise ValueError
+            return [float(x) for x in np.logspace(math.log10(a), math.log10(b), num)]
+        v = [float(x) for x in spec.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"--separation {spec!r}: give A..B (0 < A < B, km, {num} log-spaced points) or a comma "
+                         "list of positive km") from None
+    if not v or not all(math.isfinite(x) and x > 0 for x in v):
+        raise InputError(f"--separation {spec!r}: give positive, finite separations in km")
+    return sorted(set(v))
+
+
+def _value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        import json
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    raise InputError(f"a [truth] value {v!r} cannot be carried into the map's case file")
+
+
+def _truth_tables(truth):
+    """TOML text of the map cases' [truth] (and [leader], [follower]) tables."""
+    if truth == "two-body":
+        return ""
+    if truth == "j2":
+        return '[truth]\nperturbations = ["j2"]\n'
+    import tomllib
+    p = Path(truth)
+    if not p.is_file():
+        raise InputError(f"--truth {truth}: give two-body, j2, or a case file whose [truth] table the map uses")
+    try:
+        doc = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise InputError(f"--truth {truth}: not a readable TOML case file ({exc})") from None
+    if not isinstance(doc.get("truth"), dict):
+        raise InputError(f"--truth {truth}: the file has no [truth] table; give a case file with one")
+    out = []
+    for sec in ("truth", "leader", "follower"):
+        if isinstance(doc.get(sec), dict):
+            out.append(f"[{sec}]")
+            out += [f"{k} = {_value(v)}" for k, v in doc[sec].items()]
+    return "\n".join(out) + "\n"
+
+
+def _name(e, i):
+    return f"e{e:g}-i{i:g}".replace("+", "")
+
+
+def case_file(ecc, inc, seps, orbits, truth, perigee_km=PERIGEE_KM, sample_step_s=60.0, threshold=1e3):
+    """The generated case file of a map (text)."""
+    lines = ['family = "map"', 'description = "the validity map\'s grid (vtxo-validate map)"', "[formation]",
+             f"separation_km = [{seps[0]!r}, 0.0, 0.0]", "[run]", f"orbits = {orbits!r}",
+             f"sample_step_s = {sample_step_s!r}", "[gate]", f"max_error_percent = {threshold!r}",
+             _truth_tables(truth).rstrip(), "[sweep]",
+             '"formation.separation_km" = [' + ", ".join(f"[{s!r}, 0.0, 0.0]" for s in seps) + "]"]
+    for e in ecc:
+        for i in inc:
+            lines += ["[[orbit]]", f'name = "{_name(e, i)}"', f"sma_km = {perigee_km / (1.0 - e)!r}",
+                      f"ecc = {e!r}", f"inc_deg = {i!r}", "raan_deg = 0.0", "aop_deg = 0.0", "ta_deg = 0.0"]
+    return "\n".join(x for x in lines if x) + "\n"
+
+
+def _check(models, ecc, inc, seps, orbits, thresholds):
+    def fin(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+    if not ecc or not all(fin(e) and 0 <= e < 1 for e in ecc):
+        raise InputError(f"--ecc {ecc!r}: give eccentricities in [0, 1)")
+    if not inc or not all(fin(i) and 0 <= i <= 180 for i in inc):
+        raise InputError(f"--inc {inc!r}: give inclinations in [0, 180] degrees")
+    if not seps or not all(fin(s) and s > 0 for s in seps):
+        raise InputError(f"--separation {seps!r}: give positive separations in km")
+    if not (fin(orbits) and 0 < orbits <= 100):
+        raise InputError(f"--orbits {orbits!r}: give a number of orbits in (0, 100]")
+    if not thresholds or not all(fin(t) and t > 0 for t in thresholds):
+        raise InputError(f"--threshold-percent {thresholds!r}: give positive thresholds")
+    n = len(ecc) * len(inc) * len(seps) * len(models)
+    if n > MAX_POINTS:
+        raise InputError(f"the map holds {n:,} grid points x models, more than {MAX_POINTS:,}; give fewer "
+                         "eccentricities, inclinations, separations or models")
+
+
+def validity_map(models, out, *, truth="two-body", ecc=(0.0, 0.3, 0.6, 0.724), inc=(0.0, 28.5),
+                 separation_km=(0.001, 0.01, 0.1, 1.0, 10.0), orbits=4.0, thresholds=(1.0, 2.0, 10.0),
+                 perigee_km=PERIGEE_KM, sample_step_s=60.0, jobs=None, scheduler=None, batch_size=None,
+                 progress=False):
+    """Run the map into ``out`` and write its tables and figures; returns
+    (map rows, breakdown rows) as lists of dicts."""
+    from vtxo_validate import api
+    from vtxo_validate import models as zoo
+    from vtxo_validate.store import atomic_write_text, check_output_dir, write_csv
+    models = list(models or [zoo.DEFAULT])
+    names = [zoo.get(m).name for m in models]
+    ecc, inc = [float(e) for e in ecc], [float(i) for i in inc]
+    seps = sorted({float(s) for s in separation_km})
+    thresholds = sorted({float(t) for t in thresholds})
+    _check(models, ecc, inc, seps, orbits, thresholds)
+    out = check_output_dir(out, "--out")
+    cdir = out / "cases"
+    text = case_file(ecc, inc, seps, float(orbits), truth, perigee_km, sample_step_s, threshold=max(thresholds))
+    if not (cdir / "map.toml").is_file() or (cdir / "map.toml").read_text() != text:
+        atomic_write_text(cdir / "map.toml", text)
+    cases = api.load_cases(cdir)
+    run = api.run(cases, out=out / "run", models=models, jobs=jobs, scheduler=scheduler, batch_size=batch_size,
+                  summary_only=True, figures=False, progress=progress, cases_dir=cdir)
+    # The grid's own values, bit for bit, by case.
+    point = {c.base_case_id: (float(c.elements["ecc"]), float(c.elements["inc_deg"]), c.separation_km[0])
+             for c in cases}
+    rows = []
+    for r in run.summary_rows:
+        cid = r["case_id"]
+        base, _, model = cid.partition("@")
+        e, i, s = point[base]
+        rows.append({"case_id": cid, "ecc": e, "inc_deg": i, "separation_km": s,
+                     "model": model or zoo.DEFAULT, "max_error_percent": float(r["max_error_percent"]),
+                     "final_error_percent": float(r["final_error_percent"])})
+    bases = {}
+    for c in cases:
+        bases.setdefault(point[c.base_case_id][:2], c)
+    brk = _breakdowns(rows, bases, models, names, seps, thresholds, float(orbits))
+    write_csv(out / "map.csv", COLUMNS, rows)
+    write_csv(out / "breakdown.csv", BREAKDOWN_COLUMNS, brk)
+    _figures(rows, names, ecc, inc, seps, thresholds, out / "figures")
+    return rows, brk
+
+
+def _breakdowns(rows, bases, specs, names, seps, thresholds, orbits):
+    """Per (ecc, inc, model, threshold): the bracket on the grid, bisected."""
+    from vtxo_validate.verdicts.breakdown import REL_TOL, max_errors
+    err = {(r["ecc"], r["inc_deg"], r["model"], r["separation_km"]): r["max_error_percent"] for r in rows}
+    spec_of = dict(zip(names, specs))
+    items, out = [], []
+    for (e, i), base in bases.items():
+        for m in names:
+            curve = np.array([err[(e, i, m, s)] for s in seps])
+            for p in thresholds:
+                above = ~(curve <= p)
+                row = {"ecc": e, "inc_deg": i, "model": m, "threshold_percent": p, "separation_km": math.nan,
+                       "bracket_low_km": math.nan, "bracket_high_km": math.nan, "note": ""}
+                if not above.any():
+                    row.update(separation_km=seps[-1], bracket_low_km=seps[-1],
+                               note=f"at or below the threshold up to {seps[-1]:g} km, the grid's end")
+                elif above[0]:
+                    row.update(bracket_high_km=seps[0], note=f"above the threshold already at {seps[0]:g} km")
+                else:
+                    k = int(np.argmax(above))
+                    row.update(bracket_low_km=seps[k - 1], bracket_high_km=seps[k])
+                    if np.any(~above[k:]):
+                        row["note"] = "non-monotone: the error comes back below the threshold further out"
+                    items.append((len(out), base, spec_of[m]))
+                out.append(row)
+    d = np.array([1.0, 0.0, 0.0])
+    live = [j for j, _, _ in items]
+    while live:
+        act = [(j, c, m) for j, c, m in items if j in set(live)]
+        mid = [math.sqrt(out[j]["bracket_low_km"] * out[j]["bracket_high_km"]) for j, _, _ in act]
+        e = max_errors([(c, m, d, s) for (_, c, m), s in zip(act, mid)], orbits)
+        for (j, _, _), s, v in zip(act, mid, e):
+            key = "bracket_low_km" if v <= out[j]["threshold_percent"] else "bracket_high_km"
+            out[j][key] = s
+        live = [j for j, _, _ in act if out[j]["bracket_high_km"] / out[j]["bracket_low_km"] - 1.0 > REL_TOL]
+    for j, _, _ in items:
+        out[j]["separation_km"] = out[j]["bracket_low_km"]
+    return out
+
+
+def _figures(rows, names, ecc, inc, seps, thresholds, fdir):
+    from matplotlib.colors import LogNorm
+
+    from vtxo_validate.plots import _save, plt
+    E = {(r["ecc"], r["inc_deg"], r["model"], r["separation_km"]): r["max_error_percent"] for r in rows}
+    ecc_s = sorted(ecc)
+    grid = {m: np.array([[[E[(e, i, m, s)] for s in seps] for e in ecc_s] for i in inc]) for m in names}
+    finite = np.concatenate([g[np.isfinite(g) & (g > 0)] for g in grid.values()] or [np.array([1.0])])
+    norm = LogNorm(vmin=max(float(finite.min()), 1e-6), vmax=max(float(finite.max()), 1e-5))
+    xs = np.array(seps)
+    ys = np.arange(len(ecc_s))
+    # Cell edges: geometric midpoints along the (log) separation axis,
+    # half-way between rows along the eccentricity rows.
+    lx = np.log(xs)
+    mids = (lx[1:] + lx[:-1]) / 2 if len(xs) > 1 else np.array([])
+    half = (lx[1] - lx[0]) / 2 if len(xs) > 1 else math.log(2.0)
+    xe = np.exp(np.concatenate([[lx[0] - half], mids, [lx[-1] + half]]))
+    ye = np.arange(len(ecc_s) + 1) - 0.5
+    for m in names:
+        fig, axes = plt.subplots(1, len(inc), figsize=(4.6 * len(inc) + 1.2, 3.8), squeeze=False, layout="constrained")
+        for ax, i, g in zip(axes[0], inc, grid[m]):
+            pc = ax.pcolormesh(xe, ye, np.where(np.isfinite(g) & (g > 0), g, np.nan), norm=norm, shading="flat",
+                               cmap="viridis")
+            if len(seps) > 1 and len(ecc_s) > 1:
+                cs = ax.contour(xs, ys, np.where(np.isfinite(g), g, 1e9), levels=thresholds, colors="w",
+                                linewidths=0.8)
+                ax.clabel(cs, fmt="%g %%", fontsize=6)
+            ax.set_xscale("log")
+            ax.set_yticks(ys, [f"{e:g}" for e in ecc_s])
+            ax.set_xlabel("separation (km)")
+            ax.set_ylabel("eccentricity" if ax is axes[0][0] else "")
+            ax.set_title(f"{m}, inclination {i:g} deg", fontsize=8)
+        fig.colorbar(pc, ax=axes[0].tolist(), label="max error over the run (% of separation)")
+        _save(fig, fdir / f"{m}-map.png")
+    if len(names) > 1:
+        fig, axes = plt.subplots(1, len(inc), figsize=(4.6 * len(inc), 3.8), squeeze=False)
+        stack = np.stack([np.where(np.isfinite(grid[m]), grid[m], np.inf) for m in names])  # (M, I, E, S)
+        best = np.argmin(stack, axis=0)
+        srt = np.sort(stack, axis=0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            factor = srt[1] / srt[0]
+        cmap = plt.get_cmap("tab10", len(names))
+        for ax, k, i in zip(axes[0], range(len(inc)), inc):
+            ax.pcolormesh(xe, ye, best[k], cmap=cmap, vmin=-0.5, vmax=len(names) - 0.5, shading="flat")
+            for a in range(len(ecc_s)):
+                for b, s in enumerate(seps):
+                    f = factor[k, a, b]
+                    ax.text(s, a, f"x{f:.2g}" if np.isfinite(f) else "-", ha="center", va="center", fontsize=5)
+            ax.set_xscale("log")
+            ax.set_yticks(ys, [f"{e:g}" for e in ecc_s])
+            ax.set_xlabel("separation (km)")
+            ax.set_ylabel("eccentricity")
+            ax.set_title(f"best model, inclination {i:g} deg (x: the second best's error over the best's)",
+                         fontsize=7)
+        handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(j)) for j in range(len(names))]
+        fig.legend(handles, names, fontsize=7, loc="lower center", ncol=min(len(names), 4))
+        fig.tight_layout(rect=(0, 0.08, 1, 1))
+        _save(fig, fdir / "best-model.png")
