@@ -15,7 +15,7 @@ Names are imported on first use, so ``import vtxo_validate`` (and the CLI's
 __version__ = "0.2.0"
 
 __all__ = ["Check", "InputError", "ModelError", "RegistryError", "Run", "RunError", "UserError", "Verdict",
-           "breakdown", "budget", "load_cases", "open_run", "run"]
+           "breakdown", "budget", "load_cases", "open_run", "run", "validity_map"]
 
 _API = {"Check", "Run", "Verdict", "breakdown", "budget", "load_cases", "open_run", "run"}
 _ERRORS = {"InputError", "ModelError", "RegistryError", "RunError", "UserError"}
@@ -25,6 +25,9 @@ def __getattr__(name):
     if name in _API:
         from vtxo_validate import api
         return getattr(api, name)
+    if name == "validity_map":
+        from vtxo_validate.verdicts.validity_map import validity_map
+        return validity_map
     if name in _ERRORS:
         from vtxo_validate import errors
         return getattr(errors, name)
