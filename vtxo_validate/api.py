@@ -243,6 +243,7 @@ def check_work(cases, max_steps=MAX_STEPS_PER_CASE):
     """Refuse, before anything runs, cases whose estimated work exceeds the
     limit; the message gives the estimate, the file and key, and the option
     that raises the limit."""
+    from vtxo_validate import models
     from vtxo_validate.pipeline.engine import work_estimate
     bad = []
     for c in cases:
@@ -252,8 +253,7 @@ def check_work(cases, max_steps=MAX_STEPS_PER_CASE):
                        f"steps ({w['why']}) exceed the limit of {max_steps:.3g} per case; lower run.orbits"
                        + (" or the gains in [control]" if w["controlled"] else "")
                        + ", or raise the limit with --max-steps (API: max_steps=)")
-        if c.model != "calhoun-shah":  # a model that counts its own steps (e.g. ode45's max_step_s)
-            from vtxo_validate import models
+        if c.model != models.DEFAULT:  # a model that counts its own steps (e.g. ode45's max_step_s)
             est = getattr(models.get(c.model_spec or c.model), "steps_estimate", None)
             m_steps = est(c.duration_s, c.model_options) if est else 0.0
             if m_steps > max_steps:
