@@ -108,3 +108,14 @@ def test_a_case_files_truth_table_is_the_maps_truth(tmp_path):
     (c,) = vv.load_cases(tmp_path / "m" / "cases")
     assert c.truth_backend == "satkit" and c.epoch_utc == "2026-03-20T00:00:00Z"
     assert rows[0]["max_error_percent"] < 0.5 and np.isfinite(rows[0]["max_error_percent"])
+
+
+def test_two_workers_give_the_same_map(small_map, tmp_path):
+    """The campaign and the bisections on two workers: the same rows and
+    breakdown separations, bit for bit."""
+    _, rows, brk = small_map
+    two, brk2 = validity_map(["calhoun-shah", "calhoun-shah-j2"], tmp_path / "two", truth="j2", ecc=(0.0, 0.5),
+                             inc=(0.0, 30.0), separation_km=(0.01, 0.1, 1.0, 10.0), orbits=1.0,
+                             thresholds=(1.0, 2.0), jobs=2, batch_size=4)
+    assert two == rows
+    assert [(r["separation_km"], r["note"]) for r in brk2] == [(r["separation_km"], r["note"]) for r in brk]

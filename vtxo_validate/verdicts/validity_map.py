@@ -173,16 +173,48 @@ def validity_map(models, out, *, truth="two-body", ecc=(0.0, 0.3, 0.6, 0.724), i
     bases = {}
     for c in cases:
         bases.setdefault(point[c.base_case_id][:2], c)
-    brk = _breakdowns(rows, bases, models, names, seps, thresholds, float(orbits))
+    errors = _Errors(api._check_jobs(jobs, cases), scheduler)
+    try:
+        brk = _breakdowns(rows, bases, models, names, seps, thresholds, float(orbits), errors)
+    finally:
+        errors.shutdown()
     write_csv(out / "map.csv", COLUMNS, rows)
     write_csv(out / "breakdown.csv", BREAKDOWN_COLUMNS, brk)
     _figures(rows, names, ecc, inc, seps, thresholds, out / "figures")
     return rows, brk
 
 
-def _breakdowns(rows, bases, specs, names, seps, thresholds, orbits):
+class _Errors:
+    """``max_errors(items, orbits)`` in chunks on the map's workers, one pool
+    for every bisection step (a case's numbers do not depend on its chunk)."""
+
+    def __init__(self, jobs, scheduler):
+        self.jobs, self.scheduler = jobs, scheduler
+        self.ex = self.close = None
+
+    def __call__(self, items, orbits):
+        from vtxo_validate.pipeline.engine import BATCH_SIZE
+        from vtxo_validate.verdicts.breakdown import max_errors
+        size = max(1, min(BATCH_SIZE, math.ceil(len(items) / max(1, self.jobs))))  # every worker busy
+        chunks = [items[i:i + size] for i in range(0, len(items), size)]
+        if len(chunks) < 2 or (self.jobs <= 1 and not self.scheduler):
+            return max_errors(items, orbits)
+        if self.ex is None:
+            from vtxo_validate.pipeline.campaign import make_executor
+            self.ex, _, self.close = make_executor(self.jobs, self.scheduler, n_batches=self.jobs)
+        if self.ex is None:
+            return max_errors(items, orbits)
+        return np.concatenate([f.result() for f in [self.ex.submit(max_errors, c, orbits) for c in chunks]])
+
+    def shutdown(self):
+        if self.close is not None:
+            self.close()
+
+
+def _breakdowns(rows, bases, specs, names, seps, thresholds, orbits, errors=None):
     """Per (ecc, inc, model, threshold): the bracket on the grid, bisected."""
     from vtxo_validate.verdicts.breakdown import REL_TOL, max_errors
+    errors = errors or max_errors
     err = {(r["ecc"], r["inc_deg"], r["model"], r["separation_km"]): r["max_error_percent"] for r in rows}
     spec_of = dict(zip(names, specs))
     items, out = [], []
@@ -210,7 +242,7 @@ def _breakdowns(rows, bases, specs, names, seps, thresholds, orbits):
     while live:
         act = [(j, c, m) for j, c, m in items if j in set(live)]
         mid = [math.sqrt(out[j]["bracket_low_km"] * out[j]["bracket_high_km"]) for j, _, _ in act]
-        e = max_errors([(c, m, d, s) for (_, c, m), s in zip(act, mid)], orbits)
+        e = errors([(c, m, d, s) for (_, c, m), s in zip(act, mid)], orbits)
         for (j, _, _), s, v in zip(act, mid, e):
             key = "bracket_low_km" if v <= out[j]["threshold_percent"] else "bracket_high_km"
             out[j][key] = s
