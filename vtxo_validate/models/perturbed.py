@@ -8,7 +8,7 @@ case's grid and, between samples, the Kepler arc from each sample plus a
 cubic blend of the perturbations' drift to the next (exact on a Kepler
 truth; about 1 mm from J2 at a 60 s grid at the GTO perigee); G_J2 the
 gradient of J2's acceleration (about the inertial z axis, as the encke
-truth's J2; by central differences of the analytic acceleration). Integrated
+truth's J2; the analytic Hessian of :mod:`vtxo_validate.model.j2`). Integrated
 by classical Runge-Kutta, eight steps an output interval. The model under
 test then carries the reference orbit's perturbations but not the
 differential ones: what remains is the linearization and the differential
@@ -17,32 +17,13 @@ forces (the error budget's parts).
 
 import numpy as np
 
-from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
+from vtxo_validate.model.j2 import j2_gradient
 from vtxo_validate.model.linear import gravity_gradient
 
 #: Runge-Kutta steps per output interval (60 s at the registry's grid: 7.5 s
 #: steps, a 1e-12 local error at the GTO perigee's 1.6e-3 rad/s).
 SUBSTEPS = 8
-_FD_KM = 1e-3  # central-difference step of the J2 gradient: 1e-12 truncation, 1e-10 round-off (relative)
-
-
-def j2_accel(r, mu):
-    """J2 acceleration (..., 3) km/s^2 at positions r (..., 3), about the z axis; mu (...)."""
-    x, y, z = r[..., 0], r[..., 1], r[..., 2]
-    r2 = np.sum(r * r, axis=-1)
-    k = -1.5 * J2_EARTH * np.asarray(mu) * R_EARTH_J2_km ** 2 / (r2 * r2 * np.sqrt(r2))
-    q = 5.0 * z * z / r2
-    return np.stack([k * x * (1.0 - q), k * y * (1.0 - q), k * z * (3.0 - q)], axis=-1)
-
-
-def j2_gradient(r, mu):
-    """d a_J2 / d r (..., 3, 3) by central differences."""
-    cols = []
-    for j in range(3):
-        e = np.zeros(3)
-        e[j] = _FD_KM
-        cols.append((j2_accel(r + e, mu) - j2_accel(r - e, mu)) / (2.0 * _FD_KM))
-    return np.stack(cols, axis=-1)
+_Z = np.array([0.0, 0.0, 1.0])
 
 
 class CalhounShahPerturbed:
@@ -63,7 +44,7 @@ class CalhounShahPerturbed:
         def f(r, y):
             G = gravity_gradient(r, batch.mu)
             if j2:
-                G = G + j2_gradient(r, batch.mu)
+                G = G + j2_gradient(r, np.broadcast_to(_Z, r.shape), batch.mu)
             return np.concatenate([y[:, 3:], np.einsum("nij,nj->ni", G, y[:, :3])], axis=1)
         y = np.concatenate([batch.sep0, batch.relv0], axis=1)
         out = np.full((N, T, 3), np.nan)
