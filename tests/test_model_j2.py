@@ -76,8 +76,6 @@ def test_its_own_equations_integrated_otherwise_reproduce_it():
     inclined eccentric orbit about a tilted pole: the model's rho within
     1e-8 of the separation (measured 3e-10)."""
     b = batch(24471.0, 0.724, inc=28.5, sep=(0.3, -0.2, 0.25), orbits=2.0)
-    k = np.array([0.0025, 0.0, 1.0])
-    k = k / np.linalg.norm(k)
     b.epochs = ("2026-03-20T00:00:00Z",)
     m = models.get("calhoun-shah-j2")
     got = m.propagate(b, axis="pole", rel_tol=1e-12)

@@ -11,10 +11,10 @@ so ``vtxo-validate --help`` answers at once.
 """
 
 import argparse
-import math
 import sys
 import traceback
 
+from vtxo_validate.argtypes import positive_int, positive_number
 from vtxo_validate.errors import InputError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
@@ -46,26 +46,6 @@ class _Version(argparse.Action):
         parser.exit()
 
 
-def _positive_number(s):
-    try:
-        v = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
-    if not v > 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {s}")
-    return v
-
-
-def _positive_int(s):
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
 def _parser():
     p = _Parser(prog="vtxo-validate",
                 description="Validate the VTXO linear relative-motion model against nonlinear truth.")
@@ -82,16 +62,16 @@ def _parser():
     pr.add_argument("--model", action="append", metavar="NAME", dest="models",
                     help="model under test for every case, in place of the case files' [model] names; repeatable "
                          "(`vtxo-validate models` lists them; module:attribute loads your own)")
-    pr.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
+    pr.add_argument("--jobs", type=positive_int, default=None, metavar="N",
                     help="local worker processes (default: the number of CPUs, or 1 for a campaign too small to repay "
                          "a pool's 1 s start-up; at most the number of CPUs; 1 runs in this process)")
-    pr.add_argument("--max-steps", type=_positive_number, default=2_000_000, metavar="N",
+    pr.add_argument("--max-steps", type=positive_number, default=2_000_000, metavar="N",
                     help="refuse a case whose estimated truth integrator steps exceed N (default 2e6, "
                          "about a minute of one core)")
     pr.add_argument("--scheduler", metavar="ADDRESS",
                     help="run the batches on a Dask distributed cluster, e.g. tcp://host:8786 "
                          "(needs the [dask] extra)")
-    pr.add_argument("--batch-size", type=_positive_int, default=None, metavar="N",
+    pr.add_argument("--batch-size", type=positive_int, default=None, metavar="N",
                     help="cases per batch (default 100); batches are the unit of work and of resume")
     pr.add_argument("--summary-only", action="store_true",
                     help="keep only summary.csv and checks.csv: no per-case files, no figures")
@@ -131,32 +111,11 @@ def _parser():
     pb.add_argument("--model", action="append", metavar="NAME", dest="models",
                     help="model (default: calhoun-shah); repeatable")
     pb.add_argument("--out", metavar="DIR", default="breakdown", help="output directory (default: breakdown)")
-    pb.add_argument("--max-steps", type=_positive_number, default=1e8, metavar="N",
+    pb.add_argument("--max-steps", type=positive_number, default=1e8, metavar="N",
                     help="refuse a breakdown whose estimated truth integrator steps exceed N (default 1e8, "
                          "a few minutes)")
-    pv = sub.add_parser("map", help="where each model holds: max error over eccentricity x inclination x separation, "
-                        "and the breakdown separations (a campaign)")
-    pv.add_argument("--model", action="append", metavar="NAME", dest="models",
-                    help="model (default: calhoun-shah); repeatable")
-    pv.add_argument("--truth", default="two-body", metavar="TRUTH",
-                    help="two-body (default), j2 (the encke truth's J2), or a case file whose [truth] table to use")
-    pv.add_argument("--ecc", default="0,0.3,0.6,0.724", metavar="LIST", help="eccentricities (default 0,0.3,0.6,0.724)")
-    pv.add_argument("--inc", default="0,28.5", metavar="LIST", help="inclinations, deg (default 0,28.5)")
-    pv.add_argument("--separation", default="0.001..10", metavar="A..B|LIST",
-                    help="separations, km: A..B (log-spaced, --separation-num points) or a list (default 0.001..10)")
-    pv.add_argument("--separation-num", type=_positive_int, default=13, metavar="N",
-                    help="points of an A..B separation range (default 13)")
-    pv.add_argument("--orbits", type=_positive_number, default=4.0, metavar="N", help="orbits of each run (default 4)")
-    pv.add_argument("--threshold-percent", default="1,2,10", metavar="LIST",
-                    help="thresholds of the breakdown separations, %% of the separation (default 1,2,10)")
-    pv.add_argument("--perigee-km", type=_positive_number, default=6778.0, metavar="R",
-                    help="perigee radius of every orbit of the grid, km (default 6778, the paper's GTO)")
-    pv.add_argument("--sample-step-s", type=_positive_number, default=60.0, metavar="S",
-                    help="sample step of each run, s (default 60)")
-    pv.add_argument("--out", metavar="DIR", default="map", help="output directory (default: map)")
-    pv.add_argument("--jobs", type=_positive_int, default=None, metavar="N", help="local worker processes")
-    pv.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler address")
-    pv.add_argument("--batch-size", type=_positive_int, default=None, metavar="N", help="cases per batch")
+    from vtxo_validate.verdicts.map_args import add_parser as add_map
+    add_map(sub)
     from vtxo_validate.deltav.args import add_parser as add_analyze
     add_analyze(sub, _Parser)
     return p
@@ -232,37 +191,9 @@ def _cmd_breakdown(args):
     return EXIT_OK
 
 
-def _floats(flag, s):
-    try:
-        v = [float(x) for x in s.split(",") if x.strip()]
-    except ValueError:
-        raise InputError(f"{flag} {s!r}: give comma-separated numbers") from None
-    if not v:
-        raise InputError(f"{flag} {s!r}: give at least one number")
-    return v
-
-
 def _cmd_map(args):
-    import time
-
-    from vtxo_validate.verdicts.validity_map import parse_separations, validity_map
-    tic = time.perf_counter()
-    rows, brk = validity_map(args.models, args.out, truth=args.truth, ecc=_floats("--ecc", args.ecc),
-                             inc=_floats("--inc", args.inc),
-                             separation_km=parse_separations(args.separation, args.separation_num),
-                             orbits=args.orbits, thresholds=_floats("--threshold-percent", args.threshold_percent),
-                             perigee_km=args.perigee_km, sample_step_s=args.sample_step_s, jobs=args.jobs,
-                             scheduler=args.scheduler, batch_size=args.batch_size)
-    print(f"map: {len(rows)} grid points x models in {time.perf_counter() - tic:.1f} s; breakdown separations "
-          "(largest separation within the threshold):")
-    w = max(len(r["model"]) for r in brk)
-    for r in brk:
-        s = r["separation_km"]
-        fig = f"{s * 1000:10.2f} m" if math.isfinite(s) else f"{'-':>12}"
-        print(f"  e {r['ecc']:<6g} i {r['inc_deg']:<6g} {r['model']:<{w}}  {r['threshold_percent']:>5g} %  {fig}  "
-              f"{r['note']}")
-    print(f"map: wrote {args.out}/map.csv, {args.out}/breakdown.csv, {args.out}/figures/; the run is {args.out}/run")
-    return EXIT_OK
+    from vtxo_validate.verdicts.map_args import run
+    return run(args)
 
 
 def _cmd_analyze(args):

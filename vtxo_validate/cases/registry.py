@@ -211,7 +211,7 @@ class _Checker:
         self.problems.append(f"{self.path}: {key}: {what}; {fix}")
 
     def number(self, table, key, where, *, required=True, default=None, positive=False,
-               nonneg=False, most=None):
+               nonneg=False):
         full = f"{where}.{key}" if where else key
         if key not in table:
             if required:
@@ -231,10 +231,9 @@ class _Checker:
         if nonneg and v < 0:
             self.bad(full, f"must be >= 0, got {v}", "give a value >= 0")
             return default
-        most, why = _BOUNDS.get(key, (MAX_ABS, "no quantity of a case file is that large")) if most is None \
-            else (most, "")
+        most, why = _BOUNDS.get(key, (MAX_ABS, "no quantity of a case file is that large"))
         if abs(v) > most:
-            self.bad(full, f"{v:g} is larger than {most:g}" + (f" ({why})" if why else ""), "give a physical value")
+            self.bad(full, f"{v:g} is larger than {most:g} ({why})", "give a physical value")
             return default
         return v
 

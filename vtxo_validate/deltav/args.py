@@ -4,6 +4,8 @@
 import argparse
 import math
 
+from vtxo_validate.argtypes import positive_int
+
 DEFAULT_FAMILY = "analysis-gto"
 #: The family of ``analyze environment``: the same orbit on the satkit truth.
 ENV_FAMILY = "analysis-gto-env"
@@ -42,7 +44,7 @@ def add_parser(sub, parser_class):
     p = common(asub.add_parser("pointing", help="Delta-V sky map over a window centred at apogee"))
     p.add_argument("--window-h", type=float, metavar="H")
     p.add_argument("--step-deg", type=float, default=5.0, metavar="S", help="sky grid step (default 5)")
-    p.add_argument("--max-directions", type=_positive_int, default=100_000, metavar="N",
+    p.add_argument("--max-directions", type=positive_int, default=100_000, metavar="N",
                    help="refuse a sky grid of more directions (default 100,000, about 30 s)")
     p = axis_opt(common(asub.add_parser("window", help="Delta-V per hour against window length")))
     p.add_argument("--windows-h", type=_float_list, default=DEFAULT_WINDOWS_H, metavar="LIST",
@@ -62,16 +64,6 @@ def add_parser(sub, parser_class):
     p.add_argument("--control-step-s", type=float, default=1.0, metavar="S",
                    help="the PD law's sample-and-hold period on the satkit truth (default 1 s)")
     return pa
-
-
-def _positive_int(s):
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive whole number (a limit of at least 1), got {v}")
-    return v
 
 
 def _float_list(s):

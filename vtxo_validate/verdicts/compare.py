@@ -145,7 +145,7 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None):
     tols = {i: read_case_json(run_dir, i, man)["thresholds"].get("baseline_tolerance_percent") for i in ids}
     if update:
         from vtxo_validate.store import check_output_dir
-        check_output_dir(base, "--baseline-dir", owns=("baseline",))
+        check_output_dir(base, "--baseline-dir", guard=False)  # guarded above
     if not update:
         no_tol = [i for i in ids if tols[i] is None]
         if no_tol:

@@ -40,7 +40,6 @@ COLUMNS = ["case_id", "ecc", "inc_deg", "separation_km", "model", "max_error_per
 BREAKDOWN_COLUMNS = ["ecc", "inc_deg", "model", "threshold_percent", "separation_km", "bracket_low_km",
                      "bracket_high_km", "note"]
 PERIGEE_KM = 6778.0
-TRUTHS = ("two-body", "j2")
 #: Most grid points x models one map may hold.
 MAX_POINTS = 20_000
 
@@ -238,15 +237,14 @@ def _breakdowns(rows, bases, specs, names, seps, thresholds, orbits, errors=None
                     items.append((len(out), base, spec_of[m]))
                 out.append(row)
     d = np.array([1.0, 0.0, 0.0])
-    live = [j for j, _, _ in items]
-    while live:
-        act = [(j, c, m) for j, c, m in items if j in set(live)]
+    act = items
+    while act:
         mid = [math.sqrt(out[j]["bracket_low_km"] * out[j]["bracket_high_km"]) for j, _, _ in act]
         e = errors([(c, m, d, s) for (_, c, m), s in zip(act, mid)], orbits)
         for (j, _, _), s, v in zip(act, mid, e):
             key = "bracket_low_km" if v <= out[j]["threshold_percent"] else "bracket_high_km"
             out[j][key] = s
-        live = [j for j, _, _ in act if out[j]["bracket_high_km"] / out[j]["bracket_low_km"] - 1.0 > REL_TOL]
+        act = [(j, c, m) for j, c, m in act if out[j]["bracket_high_km"] / out[j]["bracket_low_km"] - 1.0 > REL_TOL]
     for j, _, _ in items:
         out[j]["separation_km"] = out[j]["bracket_low_km"]
     return out
