@@ -365,9 +365,9 @@ def _file_sha256(path):
 
 def verify_files(run_dir, man=None):
     """Check that every file the manifest lists exists and has its digest:
-    one hash pass over the run, 2.7 s for a 10,000-case run of 2.6 GB in the
-    page cache (threads measured slower: 3.4 s with two, 4.1 with four, on
-    files of 130 kB). RunError naming the first bad file, and how many are
+    one hash pass over the run, 2.5 s for a 10,000-case run of 2.6 GB in the
+    page cache (benchmarks/bench_verify.py; threads measured slower: 3.4 s
+    with two, 4.1 with four, on files of 130 kB). RunError naming the first bad file, and how many are
     bad in all."""
     d = Path(run_dir)
     man = read_manifest(d) if man is None else man
