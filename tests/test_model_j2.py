@@ -12,7 +12,7 @@ from scipy.integrate import solve_ivp
 from vtxo_validate import models
 from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
 from vtxo_validate.model.j2 import j2_accel, j2_gradient
-from vtxo_validate.models.calhoun_shah_j2 import earth_pole
+from vtxo_validate.models._pole import earth_pole
 
 from .test_models import MU, _with_leader_truth, batch, err_percent
 

@@ -42,33 +42,7 @@ closed form of ``calhoun-shah`` to the integrator's tolerance (its oracle).
 import numpy as np
 
 from vtxo_validate.model.j2 import j2_accel, j2_gradient_times
-
-AXES = ("auto", "z", "pole")
-
-
-def earth_pole(epoch_utc):
-    """The Earth's rotation pole (ITRF z) in GCRF at an ISO 8601 UTC epoch,
-    by satkit's IERS 2010 frame transformation."""
-    import satkit as sk
-    q = sk.frametransform.qitrf2gcrf(sk.time.from_string(epoch_utc))
-    k = np.asarray(q * np.array([0.0, 0.0, 1.0]), dtype=float)
-    return k / np.linalg.norm(k)
-
-
-def poles(batch, axis):
-    """The J2 pole (N, 3) of each case of a batch for the ``axis`` option."""
-    epochs = list(batch.epochs) if batch.epochs else [None] * len(batch)
-    out = np.zeros((len(batch), 3))
-    for i, ep in enumerate(epochs):
-        if axis == "z" or (axis == "auto" and ep is None):
-            out[i] = (0.0, 0.0, 1.0)
-        elif ep is None:
-            from vtxo_validate.errors import InputError
-            raise InputError(f"model calhoun-shah-j2: axis = \"pole\" needs the case's epoch, and case "
-                             f"{batch.case_ids[i] if batch.case_ids else i} has none; use axis = \"auto\" or \"z\"")
-        else:
-            out[i] = earth_pole(ep)
-    return out
+from vtxo_validate.models._pole import AXES, poles, requires_epoch
 
 
 class CalhounShahJ2:
@@ -81,17 +55,14 @@ class CalhounShahJ2:
     option_ranges = {"rel_tol": (0.0, 1e-3)}  # checked when the case file loads
     option_choices = {"axis": AXES}
 
-    @staticmethod
-    def requires_epoch(options):
-        """Whether these options need the case's epoch (checked when the case file loads)."""
-        return bool(dict(options).get("j2", True)) and dict(options).get("axis") == "pole"
+    requires_epoch = staticmethod(requires_epoch)  # checked when the case file loads
 
     def propagate(self, batch, j2=True, axis="auto", rel_tol=1e-9):
         from vtxo_validate.models.ode45 import ode45
         N = len(batch)
         if N == 0:
             return np.zeros((0,) + batch.t.shape[1:] + (3,))
-        k_all = poles(batch, axis) if j2 else np.zeros((N, 3))
+        k_all = poles(batch, axis, self.name) if j2 else np.zeros((N, 3))
         mu_all = batch.mu
 
         def fun(t, y, idx):

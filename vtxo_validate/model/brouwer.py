@@ -1,0 +1,258 @@
+"""The first-order theory of the J2 problem shared by the J2 state
+transition matrices (``gim-alfriend``, ``koenig-j2``): Brouwer's mean
+elements, their secular drift, and Lyddane's nonsingular map from mean to
+osculating elements.
+
+Elements are equinoctial, ``(a, lam, ex, ey, ix, iy)``: a in km, the mean
+longitude lam = M + omega + Omega (rad, unwrapped), the eccentricity
+vector ex + i ey = e exp(i (omega + Omega)) and the inclination vector
+ix + i iy = tan(i/2) exp(i Omega), all about the J2 pole (the frame's z
+axis; the models rotate a case into it). They are defined on circular and
+on equatorial orbits, where the classical elements are not.
+
+- **Mean to osculating** (:func:`mean_to_osc`): the first-order
+  Brouwer-Lyddane map with its short- and long-period terms, as restated
+  in Schaub and Junkins, *Analytical Mechanics of Space Systems*
+  (2003), Appendix F, eqs. F.1-F.22 (from Brouwer, AJ 64, 1959, and
+  Lyddane, AJ 68, 1963), the form Gim and Alfriend (JGCD 26(6), 2003)
+  build their D matrix on. Lyddane's recombination (F.14-F.22) is kept and
+  read out straight into equinoctial elements, so no angle is ever taken
+  of a zero vector. Two of F's terms are written without their removable
+  singularities: 1 - 11 c^2 - 40 c^4 / (1 - 5 c^2) = s^2 (1 - 15 c^2) / (1 -
+  5 c^2) (c = cos i, s = sin i), and with it F.10's e delta_e1 / tan i.
+  The long-period terms carry 1 / (1 - 5 c^2): the theory fails at the
+  critical inclination, 63.43 deg (``long_period = false`` drops them).
+- **Osculating to mean** (:func:`osc_to_mean`): the map inverted by fixed
+  point iteration (each step shrinks the residual by a factor of order
+  J2), to 1e-13 of each element.
+- **Secular drift** (:func:`secular_rates`, :func:`propagate_mean`):
+  Brouwer's first-order rates, with kappa = (3/4) J2 Re^2 sqrt(mu) /
+  (a^(7/2) eta^4) (Koenig, Guffanti and D'Amico, JGCD 40(7), 2017, eq.
+  14), P = 3 c^2 - 1, Q = 5 c^2 - 1:
+
+      dOmega/dt = -2 kappa c,  domega/dt = kappa Q,  dM/dt = n + kappa eta P.
+
+J2 and Re are EGM2008's (:mod:`vtxo_validate.constants`); every array
+has any leading shape and its elements on the last axis.
+"""
+
+import numpy as np
+
+from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
+
+#: |1 - 5 cos^2 i| below which the long-period terms are refused (within
+#: 1.3 deg of 63.43 deg, where they are amplified more than twentyfold).
+CRITICAL_MARGIN = 0.05
+TWO_PI = 2.0 * np.pi
+
+
+def wrap(x):
+    """Angles into [-pi, pi)."""
+    return (x + np.pi) % TWO_PI - np.pi
+
+
+def eccentric_anomaly(M, e):
+    """E of Kepler's equation M = E - e sin E, by Newton's method from E =
+    M + e sin M (pi for e > 0.8), to 1e-15 rad; M in [-pi, pi)."""
+    E = np.where(e > 0.8, np.pi * np.sign(M + 1e-300), M + e * np.sin(M))
+    live = np.ones(np.shape(E), dtype=bool)
+    for _ in range(60):  # each element stops on its own: its value never depends on its batch
+        dE = (E - e * np.sin(E) - M) / (1.0 - e * np.cos(E))
+        E = np.where(live, E - dE, E)
+        live &= np.abs(dE) >= 1e-15
+        if not live.any():
+            break
+    return E
+
+
+def true_from_mean(M, e):
+    """The true anomaly of mean anomaly M (wrapped first), in [-pi, pi)."""
+    E = eccentric_anomaly(wrap(M), e)
+    return np.arctan2(np.sqrt(1.0 - e * e) * np.sin(E), np.cos(E) - e)
+
+
+def mean_from_true(f, e):
+    E = np.arctan2(np.sqrt(1.0 - e * e) * np.sin(f), e + np.cos(f))
+    return E - e * np.sin(E)
+
+
+def _basis(ix, iy):
+    """The equinoctial frame's in-plane axes f^ (towards Omega's origin,
+    turned by the inclination) and g^, (..., 3) each."""
+    d = 1.0 + ix * ix + iy * iy
+    f = np.stack([1.0 - iy * iy + ix * ix, 2.0 * ix * iy, -2.0 * iy], axis=-1) / d[..., None]
+    g = np.stack([2.0 * ix * iy, 1.0 + iy * iy - ix * ix, 2.0 * ix], axis=-1) / d[..., None]
+    return f, g
+
+
+def to_equinoctial(r, v, mu):
+    """Equinoctial elements (..., 6) of Cartesian r, v (..., 3) km, km/s;
+    mu km^3/s^2 broadcast against the leading shape. Prograde orbits."""
+    mu = np.asarray(mu, dtype=float)
+    h = np.cross(r, v)
+    w = h / np.linalg.norm(h, axis=-1, keepdims=True)
+    ix = -w[..., 1] / (1.0 + w[..., 2])
+    iy = w[..., 0] / (1.0 + w[..., 2])
+    fh, gh = _basis(ix, iy)
+    rn = np.linalg.norm(r, axis=-1)
+    evec = np.cross(v, h) / mu[..., None] - r / rn[..., None]
+    ex, ey = np.sum(evec * fh, axis=-1), np.sum(evec * gh, axis=-1)
+    a = 1.0 / (2.0 / rn - np.sum(v * v, axis=-1) / mu)
+    L = np.arctan2(np.sum(r * gh, axis=-1), np.sum(r * fh, axis=-1))
+    e = np.hypot(ex, ey)
+    varpi = np.arctan2(ey, ex)
+    lam = mean_from_true(wrap(L - varpi), e) + varpi
+    return np.stack([a, lam, ex, ey, ix, iy], axis=-1)
+
+
+def from_equinoctial(el, mu):
+    """Cartesian r, v (..., 3) of equinoctial elements (..., 6)."""
+    mu = np.asarray(mu, dtype=float)
+    a, lam, ex, ey, ix, iy = np.moveaxis(el, -1, 0)
+    e = np.hypot(ex, ey)
+    varpi = np.arctan2(ey, ex)
+    L = true_from_mean(lam - varpi, e) + varpi
+    p = a * (1.0 - e * e)
+    cL, sL = np.cos(L), np.sin(L)
+    rr = p / (1.0 + ex * cL + ey * sL)
+    fh, gh = _basis(ix, iy)
+    r = (rr * cL)[..., None] * fh + (rr * sL)[..., None] * gh
+    k = np.sqrt(mu / p)
+    v = (-k * (ey + sL))[..., None] * fh + (k * (ex + cL))[..., None] * gh
+    return r, v
+
+
+def classical(el):
+    """(a, e, i, Omega, omega, M) of equinoctial elements; Omega = 0 on an
+    equatorial orbit, omega = -Omega on a circular one."""
+    a, lam, ex, ey, ix, iy = np.moveaxis(el, -1, 0)
+    e = np.hypot(ex, ey)
+    varpi = np.arctan2(ey, ex)
+    Om = np.arctan2(iy, ix)
+    inc = 2.0 * np.arctan(np.hypot(ix, iy))
+    return a, e, inc, Om, varpi - Om, lam - varpi
+
+
+def critical(el):
+    """(...,) bool: within :data:`CRITICAL_MARGIN` of the critical inclination."""
+    t2 = el[..., 4] ** 2 + el[..., 5] ** 2
+    c = (1.0 - t2) / (1.0 + t2)
+    return np.abs(1.0 - 5.0 * c * c) < CRITICAL_MARGIN
+
+
+def mean_to_osc(el, mu, long_period=True, j2=J2_EARTH, re=R_EARTH_J2_km):
+    """Osculating equinoctial elements of mean ones (Schaub and Junkins,
+    App. F, eqs. F.1-F.22, first order in J2); ``j2 = 0`` is the identity."""
+    a, lam, ex, ey, ix, iy = np.moveaxis(np.asarray(el, dtype=float), -1, 0)
+    e = np.hypot(ex, ey)
+    varpi = np.arctan2(ey, ex)
+    t2 = ix * ix + iy * iy
+    Om = np.arctan2(iy, ix)
+    c = (1.0 - t2) / (1.0 + t2)
+    s = 2.0 * np.sqrt(t2) / (1.0 + t2)
+    c2, s2 = c * c, s * s
+    w = varpi - Om
+    M = wrap(lam - varpi)
+    f = true_from_mean(M, e)
+    g2 = 0.5 * j2 * (re / a) ** 2                                    # F.1
+    eta2 = 1.0 - e * e
+    eta = np.sqrt(eta2)
+    eta3, eta6 = eta2 * eta, eta2 ** 3
+    g2p = g2 / (eta2 * eta2)                                           # F.3
+    cf, sf = np.cos(f), np.sin(f)
+    aor = (1.0 + e * cf) / eta2                                        # F.6
+    eoc = wrap(f - M) + e * sf                                         # f - M + e sin f
+    c2f, s2f = np.cos(2 * w + 2 * f), np.sin(2 * w + 2 * f)
+    c1f, s1f = np.cos(2 * w + f), np.sin(2 * w + f)
+    c3f, s3f = np.cos(2 * w + 3 * f), np.sin(2 * w + 3 * f)
+    P = 3.0 * c2 - 1.0
+
+    a_o = a + a * g2 * (P * (aor ** 3 - 1.0 / eta3) + 3.0 * s2 * aor ** 3 * c2f)            # F.7
+    cube = 3.0 * cf + 3.0 * e * cf * cf + e * e * cf ** 3
+    de = 0.5 * eta2 * (g2 * (P / eta6 * (e * eta + e / (1.0 + eta) + cube)
+                             + 3.0 * s2 / eta6 * (e + cube) * c2f)
+                       - g2p * s2 * (3.0 * c1f + c3f))                                   # F.9
+    di = 0.5 * g2p * c * s * (3.0 * c2f + 3.0 * e * c1f + e * c3f)                        # F.10
+    edM = -0.25 * g2p * eta3 * (2.0 * P * (aor * aor * eta2 + aor + 1.0) * sf
+                                + 3.0 * s2 * ((-aor * aor * eta2 - aor + 1.0) * s1f
+                                              + (aor * aor * eta2 + aor + 1.0 / 3.0) * s3f))  # F.12
+    sp = 3.0 * s2f + 3.0 * e * s1f + e * s3f
+    dlam = (0.25 * g2p * (-6.0 * (1.0 - 5.0 * c2) * eoc + (3.0 - 5.0 * c2) * sp)
+            - 0.5 * g2p * c * (6.0 * eoc - sp))                                           # F.11, short period
+    dOm = -0.5 * g2p * c * (6.0 * eoc - sp)                                               # F.13, short period
+    if long_period:
+        k = 1.0 - 5.0 * c2
+        B = s2 * (1.0 - 15.0 * c2) / k                     # 1 - 11 c^2 - 40 c^4 / k
+        c2w, s2w = np.cos(2 * w), np.sin(2 * w)
+        de1 = g2p / 8.0 * e * eta2 * B * c2w                                              # F.8
+        de = de + de1
+        di = di - g2p / 8.0 * e * e * s * c * (1.0 - 15.0 * c2) / k * c2w                 # F.10: -e de1 / (eta^2 tan i)
+        lp_Om = -g2p / 8.0 * e * e * c * (11.0 + 80.0 * c2 / k + 200.0 * c2 * c2 / (k * k)) * s2w
+        dlam = dlam + (g2p / 8.0 * eta3 * B * s2w
+                       - g2p / 16.0 * (2.0 + e * e - 11.0 * (2.0 + 3.0 * e * e) * c2
+                                       - 40.0 * (2.0 + 5.0 * e * e) * c2 * c2 / k
+                                       - 400.0 * e * e * c2 ** 3 / (k * k)) * s2w
+                       + lp_Om)                                                            # F.11, long period
+        edM = edM + g2p / 8.0 * e * eta3 * B * s2w                                        # F.12, long period
+        dOm = dOm + lp_Om                                                                  # F.13, long period
+    sM, cM = np.sin(M), np.cos(M)
+    d1 = (e + de) * sM + edM * cM                                                          # F.14
+    d2 = (e + de) * cM - edM * sM                                                          # F.15
+    ch = 1.0 / np.sqrt(1.0 + t2)                                                           # cos(i/2)
+    sh = np.sqrt(t2) * ch                                                                  # sin(i/2)
+    sO, cO = np.sin(Om), np.cos(Om)
+    d3 = (sh + 0.5 * ch * di) * sO + sh * dOm * cO                                         # F.18
+    d4 = (sh + 0.5 * ch * di) * cO - sh * dOm * sO                                         # F.19
+    lam_o = lam + dlam
+    # e' exp(i M') = d2 + i d1 (F.16-F.17) and varpi' = lam' - M' (F.22);
+    # sin(i'/2) exp(i Omega') = d4 + i d3 (F.20-F.21).
+    cl, sl = np.cos(lam_o), np.sin(lam_o)
+    ch_o = np.sqrt(1.0 - d3 * d3 - d4 * d4)
+    return np.stack([a_o, lam_o, d2 * cl + d1 * sl, d2 * sl - d1 * cl, d4 / ch_o, d3 / ch_o], axis=-1)
+
+
+def osc_to_mean(el, mu, long_period=True, j2=J2_EARTH, re=R_EARTH_J2_km, tol=1e-13):
+    """Mean equinoctial elements whose :func:`mean_to_osc` is ``el``."""
+    el = np.asarray(el, dtype=float)
+    mean = el.copy()
+    live = np.ones(el.shape[:-1], dtype=bool)
+    for _ in range(40):  # each set of elements stops on its own, as in eccentric_anomaly
+        r = el - mean_to_osc(mean, mu, long_period, j2, re)
+        r[..., 1] = wrap(r[..., 1])
+        mean = np.where(live[..., None], mean + r, mean)
+        live &= (np.abs(r[..., 0] / el[..., 0]) >= tol) | np.any(np.abs(r[..., 1:]) >= tol, axis=-1)
+        if not live.any():
+            return mean
+    raise ArithmeticError("the osculating-to-mean iteration did not converge")
+
+
+def factors(el, mu, j2=J2_EARTH, re=R_EARTH_J2_km):
+    """n, kappa, eta and c = cos i of mean elements (KGD eqs. 9, 14)."""
+    a = el[..., 0]
+    e2 = el[..., 2] ** 2 + el[..., 3] ** 2
+    t2 = el[..., 4] ** 2 + el[..., 5] ** 2
+    eta = np.sqrt(1.0 - e2)
+    n = np.sqrt(mu / a ** 3)
+    kappa = 0.75 * j2 * re * re * n / (a * a * eta ** 4)
+    return n, kappa, eta, (1.0 - t2) / (1.0 + t2)
+
+
+def secular_rates(el, mu, j2=J2_EARTH, re=R_EARTH_J2_km):
+    """d lam/dt, d varpi/dt, d Omega/dt (rad/s) of mean elements."""
+    n, kappa, eta, c = factors(el, mu, j2, re)
+    P, Q = 3.0 * c * c - 1.0, 5.0 * c * c - 1.0
+    return n + kappa * (eta * P + Q - 2.0 * c), kappa * (Q - 2.0 * c), -2.0 * kappa * c
+
+
+def rotate(x, y, ang):
+    ca, sa = np.cos(ang), np.sin(ang)
+    return x * ca - y * sa, x * sa + y * ca
+
+
+def propagate_mean(el0, mu, tau, j2=J2_EARTH, re=R_EARTH_J2_km):
+    """Mean elements (N, T, 6) at times tau (N, T) s from el0 (N, 6)."""
+    dl, dw, dO = (r[:, None] for r in secular_rates(el0, mu, j2, re))
+    ex, ey = rotate(el0[:, None, 2], el0[:, None, 3], dw * tau)
+    ix, iy = rotate(el0[:, None, 4], el0[:, None, 5], dO * tau)
+    return np.stack([np.broadcast_to(el0[:, None, 0], tau.shape), el0[:, None, 1] + dl * tau, ex, ey, ix, iy],
+                    axis=-1)

@@ -1,0 +1,135 @@
+"""What the J2 state transition matrices (``koenig-j2``, ``gim-alfriend``)
+share: a batch in its J2 pole's frame, both craft's mean elements there,
+and the mean secular state transition matrix in nonsingular relative
+elements.
+
+The relative state is d alpha = (da / a, d lam, d ex, d ey, d ix, d iy),
+deputy minus chief equinoctial elements (:mod:`vtxo_validate.model.brouwer`),
+a's difference scaled by the chief's a: Koenig, Guffanti and D'Amico's
+nonsingular relative orbital elements (JGCD 40(7), 2017, Sec. II), defined
+on circular and on equatorial orbits. Its matrix (their Appendix A, the
+nonsingular J2 STM) is the linearization of Brouwer's secular drift
+(:func:`vtxo_validate.model.brouwer.secular_rates`), written out below:
+each rate Z (of lam, varpi = omega + Omega, Omega) depends on a, eta and c
+= cos i, whose variations in this state are
+
+    d a / a,   d eta = -(ex d ex + ey d ey) / eta,   d c = -4 W^2 (ix d ix + iy d iy),
+
+W = cos^2(i/2); lam moves by tau dZ, and the two vectors turn by the
+chief's rate and by tau dZ across: d ex(t) = cos d ex0 - sin d ey0 -
+ey(t) tau d varpi_dot, and likewise. Its oracle (tests/test_model_stm.py)
+is the finite-difference Jacobian of the exact secular drift.
+"""
+
+import numpy as np
+
+from vtxo_validate.errors import InputError
+from vtxo_validate.model import brouwer
+from vtxo_validate.models._pole import pole_frames, poles
+
+
+class MeanStart:
+    """A batch's chief and deputy in the pole frame: ``R`` (N, 3, 3),
+    ``chief``/``deputy`` (N, 6) Cartesian, their mean equinoctial elements
+    ``mc``/``md`` (N, 6), the time since the start ``tau`` (N, T) and the
+    map's settings."""
+
+    def __init__(self, batch, model, axis, j2, long_period):
+        self.mu = batch.mu
+        self.j2 = brouwer.J2_EARTH if j2 else 0.0
+        self.long_period = bool(long_period) and bool(j2)
+        k = poles(batch, axis, model) if j2 else np.tile([0.0, 0.0, 1.0], (len(batch), 1))
+        self.R = pole_frames(k)
+        rot = self.rotate
+        x0 = batch.leader0
+        self.chief = np.concatenate([rot(x0[:, :3]), rot(x0[:, 3:])], axis=1)
+        self.deputy = self.chief + np.concatenate([rot(batch.sep0), rot(batch.relv0)], axis=1)
+        oc = brouwer.to_equinoctial(self.chief[:, :3], self.chief[:, 3:], self.mu)
+        od = brouwer.to_equinoctial(self.deputy[:, :3], self.deputy[:, 3:], self.mu)
+        for el, who in ((oc, "leader"), (od, "follower")):
+            if np.any(el[:, 0] <= 0) or np.any(np.hypot(el[:, 2], el[:, 3]) >= 1.0):
+                raise InputError(f"model {model}: the {who}'s orbit is not elliptic")
+        if self.long_period and np.any(brouwer.critical(oc)):
+            bad = [batch.case_ids[i] if batch.case_ids else str(i) for i in np.flatnonzero(brouwer.critical(oc))]
+            raise InputError(f"model {model}: case {bad[0]} is within 1.3 deg of the critical inclination "
+                             "(63.43 deg), where Brouwer's long-period terms diverge; set long_period = false "
+                             f"in [model.{model}]")
+        self.mc = brouwer.osc_to_mean(oc, self.mu, self.long_period, self.j2)
+        self.md = brouwer.osc_to_mean(od, self.mu, self.long_period, self.j2)
+        self.tau = batch.t - batch.t[:, :1]
+
+    def rotate(self, x):
+        """Inertial (N, ..., 3) into the pole frame."""
+        R = self.R.reshape(self.R.shape[:1] + (1,) * (x.ndim - 2) + (3, 3))
+        return np.einsum("...ij,...j->...i", R, x)
+
+    def unrotate(self, x):
+        R = self.R.reshape(self.R.shape[:1] + (1,) * (x.ndim - 2) + (3, 3))
+        return np.einsum("...ji,...j->...i", R, x)
+
+    def position(self, mean):
+        """Osculating positions (..., 3) of mean elements (N, ..., 6)."""
+        mu = self.mu.reshape((-1,) + (1,) * (mean.ndim - 2))
+        osc = brouwer.mean_to_osc(mean, mu, self.long_period, self.j2)
+        return brouwer.from_equinoctial(osc, mu)
+
+
+def relative(md, mc):
+    """Nonsingular relative elements of deputy md about chief mc (..., 6)."""
+    d = md - mc
+    d[..., 0] = d[..., 0] / mc[..., 0]
+    d[..., 1] = brouwer.wrap(d[..., 1])
+    return d
+
+
+def absolute(d, mc):
+    """The deputy's elements of relative elements d about chief mc."""
+    md = mc + d
+    md[..., 0] = mc[..., 0] * (1.0 + d[..., 0])
+    return md
+
+
+def _rate_partials(mc, mu, j2):
+    """Each secular rate (lam, varpi, Omega) and its partials in a / a, eta
+    and c: arrays (N, 3) of value, d/d(da/a), d/d eta, d/dc."""
+    n, kap, eta, c = brouwer.factors(mc, mu, j2)
+    P, Q = 3.0 * c * c - 1.0, 5.0 * c * c - 1.0
+    L, V, Om = eta * P + Q - 2.0 * c, Q - 2.0 * c, -2.0 * c     # rate / kappa (lam without n)
+    val = np.stack([n + kap * L, kap * V, kap * Om], axis=1)
+    d_a = np.stack([-1.5 * n - 3.5 * kap * L, -3.5 * kap * V, -3.5 * kap * Om], axis=1)
+    d_eta = np.stack([kap * P - 4.0 * kap * L / eta, -4.0 * kap * V / eta, -4.0 * kap * Om / eta], axis=1)
+    d_c = np.stack([kap * (6.0 * eta * c + 10.0 * c - 2.0), kap * (10.0 * c - 2.0), -2.0 * kap * np.ones_like(c)],
+                   axis=1)
+    return val, d_a, d_eta, d_c, eta, c
+
+
+def nonsingular_stm(mc, mu, tau, j2=brouwer.J2_EARTH):
+    """The mean secular STM (N, T, 6, 6) of the nonsingular relative
+    elements about chief mean elements mc (N, 6), at times tau (N, T)."""
+    val, d_a, d_eta, d_c, eta, c = _rate_partials(mc, mu, j2)
+    ex, ey, ix, iy = (mc[:, j] for j in (2, 3, 4, 5))
+    W2 = ((1.0 + c) / 2.0) ** 2
+    # The gradient (N, 3, 6) of each rate in the relative state.
+    grad = np.zeros(val.shape + (6,))
+    grad[..., 0] = d_a
+    grad[..., 2] = d_eta * (-ex / eta)[:, None]
+    grad[..., 3] = d_eta * (-ey / eta)[:, None]
+    grad[..., 4] = d_c * (-4.0 * W2 * ix)[:, None]
+    grad[..., 5] = d_c * (-4.0 * W2 * iy)[:, None]
+    N, T = tau.shape
+    phi = np.zeros((N, T, 6, 6))
+    phi[..., 0, 0] = 1.0
+    phi[..., 1, :] = tau[..., None] * grad[:, None, 0]
+    phi[..., 1, 1] += 1.0
+    for row, rate, (x, y) in ((2, 1, (ex, ey)), (4, 2, (ix, iy))):
+        ang = val[:, None, rate] * tau
+        ca, sa = np.cos(ang), np.sin(ang)
+        xf, yf = brouwer.rotate(x[:, None], y[:, None], ang)
+        g = tau[..., None] * grad[:, None, rate]
+        phi[..., row, :] = -yf[..., None] * g
+        phi[..., row + 1, :] = xf[..., None] * g
+        phi[..., row, row] += ca
+        phi[..., row, row + 1] -= sa
+        phi[..., row + 1, row] += sa
+        phi[..., row + 1, row + 1] += ca
+    return phi

@@ -1,0 +1,142 @@
+"""``koenig-j2``: Koenig, Guffanti and D'Amico's J2 state transition
+matrix in relative orbital elements for eccentric orbits ("New State
+Transition Matrices for Spacecraft Relative Motion in Perturbed Orbits",
+JGCD 40(7), 2017), with first-order Brouwer-Lyddane mean elements.
+
+The model, from the case's initial states alone:
+
+1. both craft's osculating states, in the frame of the case's J2 pole
+   (option ``axis``, as ``calhoun-shah-j2``'s), become mean elements by the
+   inverse of the first-order Brouwer-Lyddane map (Schaub and Junkins,
+   App. F; :mod:`vtxo_validate.model.brouwer`);
+2. their mean relative orbital elements d alpha(0) are propagated by the
+   J2 STM: d alpha(t) = Phi(t) d alpha(0);
+3. the chief's mean elements drift secularly; the deputy's are the chief's
+   plus d alpha(t), each craft's become osculating again by the map, and
+   the output is the difference of their positions.
+
+Steps 1 and 3 are nonlinear (each craft's own elements); the one
+linearization is step 2's, in elements, which holds farther out than a
+Cartesian one. The state (option ``state``):
+
+- ``"quasi-nonsingular"``: d alpha = (da / a, du + dOmega cos i, d ex, d
+  ey, d i, dOmega sin i), u = M + omega, (ex, ey) = e (cos omega, sin
+  omega) (KGD eq. 2), propagated by the paper's eq. A6 with its factors
+  (eqs. 14-16) eta = sqrt(1 - e^2), kappa = 3/4 J2 Re^2 sqrt(mu) /
+  (a^(7/2) eta^4), E = 1 + eta, F = 4 + 3 eta, G = 1 / eta^2, P = 3 cos^2
+  i - 1, Q = 5 cos^2 i - 1, S = sin 2i, T = sin^2 i. It is singular on an
+  equatorial orbit (dOmega is undefined there), and refused on one;
+- ``"nonsingular"``: KGD's nonsingular relative elements, differences of
+  equinoctial elements (:mod:`vtxo_validate.models._mean_elements`, their
+  App. A's nonsingular STM), defined on equatorial and circular orbits;
+- ``"auto"`` (default): quasi-nonsingular where the chief's mean
+  inclination is 1 deg or more, nonsingular below (the paper's GTO is
+  equatorial).
+
+``j2 = false`` is the Keplerian parent (mean = osculating, only the
+Keplerian drift -3/2 n tau da / a), which equals Yamanaka-Ankersen to first
+order in the separation; ``long_period = false`` drops Brouwer's
+long-period terms (needed within 1.3 deg of the critical inclination).
+"""
+
+import numpy as np
+
+from vtxo_validate.errors import InputError
+from vtxo_validate.model import brouwer
+from vtxo_validate.models._mean_elements import MeanStart, absolute, nonsingular_stm, relative
+from vtxo_validate.models._pole import AXES, requires_epoch
+
+STATES = ("auto", "quasi-nonsingular", "nonsingular")
+#: Below this mean inclination ``state = "auto"`` takes the nonsingular state.
+AUTO_MIN_INC_DEG = 1.0
+
+
+def qns_relative(md, mc):
+    """Quasi-nonsingular relative elements (KGD eq. 2) from equinoctial ones."""
+    a_c, e_c, i_c, O_c, w_c, M_c = brouwer.classical(mc)
+    a_d, e_d, i_d, O_d, w_d, M_d = brouwer.classical(md)
+    dO = brouwer.wrap(O_d - O_c)
+    return np.stack([(a_d - a_c) / a_c,
+                     brouwer.wrap(M_d + w_d - M_c - w_c) + dO * np.cos(i_c),
+                     e_d * np.cos(w_d) - e_c * np.cos(w_c), e_d * np.sin(w_d) - e_c * np.sin(w_c),
+                     i_d - i_c, dO * np.sin(i_c)], axis=-1)
+
+
+def qns_absolute(d, mc):
+    """The deputy's equinoctial elements of quasi-nonsingular d about chief mc."""
+    a_c, e_c, i_c, O_c, w_c, M_c = brouwer.classical(mc)
+    O_d = O_c + d[..., 5] / np.sin(i_c)
+    i_d = i_c + d[..., 4]
+    exd, eyd = e_c * np.cos(w_c) + d[..., 2], e_c * np.sin(w_c) + d[..., 3]
+    u_d = M_c + w_c + d[..., 1] - (O_d - O_c) * np.cos(i_c)
+    e_d = np.hypot(exd, eyd)
+    varpi = np.arctan2(eyd, exd) + O_d
+    t = np.tan(i_d / 2.0)
+    return np.stack([a_c * (1.0 + d[..., 0]), u_d + O_d, e_d * np.cos(varpi), e_d * np.sin(varpi),
+                     t * np.cos(O_d), t * np.sin(O_d)], axis=-1)
+
+
+def qns_stm(mc, mu, tau, j2=brouwer.J2_EARTH):
+    """KGD eq. A6: the quasi-nonsingular J2 STM (N, T, 6, 6) about chief mean
+    elements mc (N, 6) at times tau (N, T)."""
+    n, kap, eta, c = brouwer.factors(mc, mu, j2)
+    _, e, inc, _, w, _ = brouwer.classical(mc)
+    E, F, G = 1.0 + eta, 4.0 + 3.0 * eta, 1.0 / eta ** 2
+    P, Q = 3.0 * c * c - 1.0, 5.0 * c * c - 1.0
+    S, T = np.sin(2.0 * inc), np.sin(inc) ** 2
+    wdot = kap * Q
+    col = (lambda x: x[:, None])
+    k, t = col(kap), tau
+    exi, eyi = col(e * np.cos(w)), col(e * np.sin(w))
+    ang = col(wdot) * t
+    exf, eyf = brouwer.rotate(exi, eyi, ang)
+    ca, sa = np.cos(ang), np.sin(ang)
+    E, F, G, P, Q, S, T, n = (col(x) for x in (E, F, G, P, Q, S, T, n))
+    z, one = np.zeros_like(t), np.ones_like(t)
+    rows = [
+        [one, z, z, z, z, z],
+        [-(1.5 * n + 3.5 * k * E * P) * t, one, k * exi * F * G * P * t, k * eyi * F * G * P * t, -k * F * S * t, z],
+        [3.5 * k * eyf * Q * t, z, ca - 4.0 * k * exi * eyf * G * Q * t, -sa - 4.0 * k * eyi * eyf * G * Q * t,
+         5.0 * k * eyf * S * t, z],
+        [-3.5 * k * exf * Q * t, z, sa + 4.0 * k * exi * exf * G * Q * t, ca + 4.0 * k * eyi * exf * G * Q * t,
+         -5.0 * k * exf * S * t, z],
+        [z, z, z, z, one, z],
+        [3.5 * k * S * t, z, -4.0 * k * exi * G * S * t, -4.0 * k * eyi * G * S * t, 2.0 * k * T * t, one],
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+class KoenigJ2:
+    name = "koenig-j2"
+    description = ("Koenig-Guffanti-D'Amico J2 STM in relative orbital elements, Brouwer-Lyddane mean elements "
+                   "(self-contained)")
+    source = ("Koenig, Guffanti and D'Amico, JGCD 40(7), 2017, eqs. 2, 14-16, A6; Schaub and Junkins, "
+              "Analytical Mechanics of Space Systems, App. F")
+    supports_control = False
+    options = {"j2": True, "axis": "auto", "state": "auto", "long_period": True}
+    option_choices = {"axis": AXES, "state": STATES}
+    requires_epoch = staticmethod(requires_epoch)
+
+    def propagate(self, batch, j2=True, axis="auto", state="auto", long_period=True):
+        N = len(batch)
+        if N == 0:
+            return np.zeros((0,) + batch.t.shape[1:] + (3,))
+        st = MeanStart(batch, self.name, axis, j2, long_period)
+        mc_t = brouwer.propagate_mean(st.mc, st.mu, st.tau, st.j2)
+        inc = 2.0 * np.degrees(np.arctan(np.hypot(st.mc[:, 4], st.mc[:, 5])))
+        qns = np.full(N, state == "quasi-nonsingular") | ((state == "auto") & (inc >= AUTO_MIN_INC_DEG))
+        if state == "quasi-nonsingular" and np.any(np.sin(np.radians(inc)) < 1e-9):
+            i = int(np.flatnonzero(np.sin(np.radians(inc)) < 1e-9)[0])
+            raise InputError(f"model {self.name}: case {batch.case_ids[i] if batch.case_ids else i} is equatorial, "
+                             "where the quasi-nonsingular state is singular; use state = \"nonsingular\" or \"auto\"")
+        md_t = np.empty_like(mc_t)
+        for use_qns, rel, ab, stm in ((True, qns_relative, qns_absolute, qns_stm),
+                                      (False, relative, absolute, nonsingular_stm)):
+            sel = qns == use_qns
+            if not np.any(sel):
+                continue
+            d0 = rel(st.md[sel], st.mc[sel])
+            d = np.einsum("ntij,nj->nti", stm(st.mc[sel], st.mu[sel], st.tau[sel], st.j2), d0)
+            md_t[sel] = ab(d, mc_t[sel])
+        rho = st.position(md_t)[0] - st.position(mc_t)[0]
+        return batch.mask_padding(st.unrotate(rho))
