@@ -37,6 +37,7 @@ BUILTINS = {
     "gim-alfriend": "vtxo_validate.models.gim_alfriend:GimAlfriend",
     "hcw": "vtxo_validate.models.hcw:HCW",
     "koenig-j2": "vtxo_validate.models.koenig_j2:KoenigJ2",
+    "schweighart-sedwick": "vtxo_validate.models.schweighart_sedwick:SchweighartSedwick",
     "second-order": "vtxo_validate.models.second_order:SecondOrder",
     "second-order-truncated": "vtxo_validate.models.second_order:SecondOrderTruncated",
     "yamanaka-ankersen": "vtxo_validate.models.yamanaka_ankersen:YamanakaAnkersen",
