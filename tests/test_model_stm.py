@@ -115,12 +115,29 @@ def test_mean_elements_of_an_integrated_j2_orbit_drift_secularly(name, a_tol_m, 
     assert np.max(np.abs(d[:, 1:])) < lam_tol
 
 
-def test_the_critical_inclination_is_refused_unless_long_period_terms_are_off():
+def test_the_critical_inclination_is_refused_with_long_period_terms():
+    """Their 1 / (1 - 5 cos^2 i) diverges at 63.43 deg; without them (the
+    default) the models fly there."""
     b = batch(26600.0, 0.74, inc=63.4, orbits=0.5)
     for name in STMS:
         with pytest.raises(InputError, match="critical inclination.*long_period = false"):
-            models.get(name).propagate(b)
-        assert np.all(np.isfinite(models.get(name).propagate(b, long_period=False)))
+            models.get(name).propagate(b, long_period=True)
+        assert np.all(np.isfinite(models.get(name).propagate(b)))
+
+
+@pytest.mark.parametrize("name", STMS)
+def test_long_period_terms_change_little_over_a_few_orbits(name):
+    """Four orbits on the J2 truth, a skew 78 m offset: with and without the
+    long-period terms the error differs by under 0.05 of a percentage point
+    (measured at most 0.02 on the inclined GTO, a 60 deg HEO, LEO at 45 and
+    97 deg), which is why they are off by default."""
+    for sma, ecc, inc in ((24471.0, 0.724, 28.5), (26600.0, 0.74, 60.0)):
+        b = batch(sma, ecc, inc=inc, sep=(0.06, -0.05, 0.055), relv=(0.0, 0.0, 0.0))
+        ref = _with_leader_truth(b, True)
+        b.leader_truth = None
+        m = models.get(name)
+        on, off = (err_percent(m.propagate(b, long_period=lp), ref) for lp in (True, False))
+        assert abs(on - off) < 0.05, (on, off)
 
 
 # --- the matrices against the drift they linearize ---------------------------
@@ -240,14 +257,15 @@ def test_on_a_j2_truth_the_stms_hold_where_the_keplerian_models_fail():
 
 def _theory_nonlinear(b):
     """The first-order theory without its linearization: each craft's mean
-    elements drift on their own and map back, rho their difference."""
+    elements drift on their own and map back, rho their difference (the
+    models' default map: short-period terms)."""
     lead = b.leader0
     fol = lead + np.concatenate([b.sep0, b.relv0], axis=1)
     r = []
     for x in (lead, fol):
-        m = brouwer.osc_to_mean(brouwer.to_equinoctial(x[:, :3], x[:, 3:], b.mu), b.mu)
+        m = brouwer.osc_to_mean(brouwer.to_equinoctial(x[:, :3], x[:, 3:], b.mu), b.mu, long_period=False)
         m_t = brouwer.propagate_mean(m, b.mu, b.t)
-        r.append(brouwer.from_equinoctial(brouwer.mean_to_osc(m_t, b.mu[:, None]), b.mu[:, None])[0])
+        r.append(brouwer.from_equinoctial(brouwer.mean_to_osc(m_t, b.mu[:, None], long_period=False), b.mu[:, None])[0])
     return r[1] - r[0]
 
 

@@ -51,24 +51,49 @@ def wrap(x):
     return (x + np.pi) % TWO_PI - np.pi
 
 
-def eccentric_anomaly(M, e):
-    """E of Kepler's equation M = E - e sin E, by Newton's method from E =
-    M + e sin M (pi for e > 0.8), to 1e-15 rad; M in [-pi, pi)."""
-    E = np.where(e > 0.8, np.pi * np.sign(M + 1e-300), M + e * np.sin(M))
+def eccentric_anomaly(M, e, start=None, trig=False):
+    """E of Kepler's equation M = E - e sin E by Newton's method, until the
+    residual is at its round-off, 1e-15 (4 + |E| + |M|) rad, from ``start``
+    (any branch: M is moved by whole turns to the start's, so E lands on
+    it) or from M + e sin M (pi for e > 0.8). ``trig``: also sin E and cos
+    E, of the E returned."""
+    M = np.asarray(M, dtype=float)
+    if start is None:
+        M = wrap(M)
+        E = np.where(e > 0.8, np.pi * np.sign(M + 1e-300), M + e * np.sin(M))
+    else:
+        E = np.array(start, dtype=float)
     live = np.ones(np.shape(E), dtype=bool)
-    for _ in range(60):  # each element stops on its own: its value never depends on its batch
-        dE = (E - e * np.sin(E) - M) / (1.0 - e * np.cos(E))
-        E = np.where(live, E - dE, E)
-        live &= np.abs(dE) >= 1e-15
+    for k in range(60):  # each element stops on its own: its value never depends on its batch
+        sE, cE = np.sin(E), np.cos(E)
+        res = E - e * sE - M
+        if k == 0:
+            turns = np.round(res / TWO_PI) * TWO_PI
+            M = M + turns
+            res = res - turns
+        live &= np.abs(res) >= 1e-15 * (4.0 + np.abs(E) + np.abs(M))    # not yet at its round-off
         if not live.any():
             break
-    return E
+        E = np.where(live, E - res / (1.0 - e * cE), E)
+    # A last step, at round-off size d, with sin and cos carried to first order (d^2 ~ 1e-30).
+    d = res / (1.0 - e * cE)
+    E = E - d
+    return (E, sE - cE * d, cE + sE * d) if trig else E
 
 
 def true_from_mean(M, e):
     """The true anomaly of mean anomaly M (wrapped first), in [-pi, pi)."""
     E = eccentric_anomaly(wrap(M), e)
     return np.arctan2(np.sqrt(1.0 - e * e) * np.sin(E), np.cos(E) - e)
+
+
+def center(E, e, sE=None, cE=None):
+    """f - E, branch-free: 2 atan(beta sin E / (1 - beta cos E)), beta = e /
+    (1 + sqrt(1 - e^2))."""
+    sE = np.sin(E) if sE is None else sE
+    cE = np.cos(E) if cE is None else cE
+    beta = e / (1.0 + np.sqrt(1.0 - e * e))
+    return 2.0 * np.arctan2(beta * sE, 1.0 - beta * cE)
 
 
 def mean_from_true(f, e):
@@ -140,75 +165,137 @@ def critical(el):
     return np.abs(1.0 - 5.0 * c * c) < CRITICAL_MARGIN
 
 
-def mean_to_osc(el, mu, long_period=True, j2=J2_EARTH, re=R_EARTH_J2_km):
-    """Osculating equinoctial elements of mean ones (Schaub and Junkins,
-    App. F, eqs. F.1-F.22, first order in J2); ``j2 = 0`` is the identity."""
+def _short_period(el, E, trig, long_period, j2, re):
+    """The map's pieces at mean elements el (..., 6) whose eccentric anomaly
+    is E, with (sin E, cos E) ``trig``: a', lam' and Lyddane's d1..d4
+    (Schaub and Junkins, F.1-F.19)."""
     a, lam, ex, ey, ix, iy = np.moveaxis(np.asarray(el, dtype=float), -1, 0)
-    e = np.hypot(ex, ey)
-    varpi = np.arctan2(ey, ex)
+    e2 = ex * ex + ey * ey
+    e = np.sqrt(e2)
+    pos = e > 0
+    cv, sv = np.where(pos, ex / np.where(pos, e, 1.0), 1.0), np.where(pos, ey / np.where(pos, e, 1.0), 0.0)
     t2 = ix * ix + iy * iy
-    Om = np.arctan2(iy, ix)
+    tn = np.sqrt(t2)
+    inc = tn > 0
+    cO, sO = np.where(inc, ix / np.where(inc, tn, 1.0), 1.0), np.where(inc, iy / np.where(inc, tn, 1.0), 0.0)
     c = (1.0 - t2) / (1.0 + t2)
-    s = 2.0 * np.sqrt(t2) / (1.0 + t2)
+    s = 2.0 * tn / (1.0 + t2)
     c2, s2 = c * c, s * s
-    w = varpi - Om
-    M = wrap(lam - varpi)
-    f = true_from_mean(M, e)
-    g2 = 0.5 * j2 * (re / a) ** 2                                    # F.1
-    eta2 = 1.0 - e * e
+    cw, sw = cv * cO + sv * sO, sv * cO - cv * sO                     # omega = varpi - Omega
+    c2w, s2w = cw * cw - sw * sw, 2.0 * sw * cw
+    sE, cE = trig
+    eta2 = 1.0 - e2
     eta = np.sqrt(eta2)
+    den = 1.0 - e * cE
+    cf, sf = (cE - e) / den, eta * sE / den
+    g2 = 0.5 * j2 * (re / a) ** 2                                                          # F.1
     eta3, eta6 = eta2 * eta, eta2 ** 3
-    g2p = g2 / (eta2 * eta2)                                           # F.3
-    cf, sf = np.cos(f), np.sin(f)
-    aor = (1.0 + e * cf) / eta2                                        # F.6
-    eoc = wrap(f - M) + e * sf                                         # f - M + e sin f
-    c2f, s2f = np.cos(2 * w + 2 * f), np.sin(2 * w + 2 * f)
-    c1f, s1f = np.cos(2 * w + f), np.sin(2 * w + f)
-    c3f, s3f = np.cos(2 * w + 3 * f), np.sin(2 * w + 3 * f)
+    g2p = g2 / (eta2 * eta2)                                                               # F.3
+    aor = (1.0 + e * cf) / eta2                                                            # F.6
+    eoc = center(E, e, sE, cE) + e * sE + e * sf                                          # f - M + e sin f
+    cf2, sf2 = cf * cf - sf * sf, 2.0 * sf * cf
+    cf3, sf3 = cf * (4.0 * cf * cf - 3.0), sf * (3.0 - 4.0 * sf * sf)
+    c1f, s1f = c2w * cf - s2w * sf, s2w * cf + c2w * sf                                    # 2 omega + f
+    c2f, s2f = c2w * cf2 - s2w * sf2, s2w * cf2 + c2w * sf2                                # 2 omega + 2 f
+    c3f, s3f = c2w * cf3 - s2w * sf3, s2w * cf3 + c2w * sf3                                # 2 omega + 3 f
     P = 3.0 * c2 - 1.0
-
-    a_o = a + a * g2 * (P * (aor ** 3 - 1.0 / eta3) + 3.0 * s2 * aor ** 3 * c2f)            # F.7
-    cube = 3.0 * cf + 3.0 * e * cf * cf + e * e * cf ** 3
+    aor3 = aor * aor * aor
+    a_o = a + a * g2 * (P * (aor3 - 1.0 / eta3) + 3.0 * s2 * aor3 * c2f)                   # F.7
+    cube = 3.0 * cf + 3.0 * e * cf * cf + e2 * cf * cf * cf
     de = 0.5 * eta2 * (g2 * (P / eta6 * (e * eta + e / (1.0 + eta) + cube)
                              + 3.0 * s2 / eta6 * (e + cube) * c2f)
                        - g2p * s2 * (3.0 * c1f + c3f))                                   # F.9
     di = 0.5 * g2p * c * s * (3.0 * c2f + 3.0 * e * c1f + e * c3f)                        # F.10
-    edM = -0.25 * g2p * eta3 * (2.0 * P * (aor * aor * eta2 + aor + 1.0) * sf
-                                + 3.0 * s2 * ((-aor * aor * eta2 - aor + 1.0) * s1f
-                                              + (aor * aor * eta2 + aor + 1.0 / 3.0) * s3f))  # F.12
+    q = aor * aor * eta2 + aor
+    edM = -0.25 * g2p * eta3 * (2.0 * P * (q + 1.0) * sf
+                                + 3.0 * s2 * ((1.0 - q) * s1f + (q + 1.0 / 3.0) * s3f))  # F.12
     sp = 3.0 * s2f + 3.0 * e * s1f + e * s3f
-    dlam = (0.25 * g2p * (-6.0 * (1.0 - 5.0 * c2) * eoc + (3.0 - 5.0 * c2) * sp)
-            - 0.5 * g2p * c * (6.0 * eoc - sp))                                           # F.11, short period
     dOm = -0.5 * g2p * c * (6.0 * eoc - sp)                                               # F.13, short period
+    dlam = 0.25 * g2p * (-6.0 * (1.0 - 5.0 * c2) * eoc + (3.0 - 5.0 * c2) * sp) + dOm    # F.11, short period
     if long_period:
         k = 1.0 - 5.0 * c2
         B = s2 * (1.0 - 15.0 * c2) / k                     # 1 - 11 c^2 - 40 c^4 / k
-        c2w, s2w = np.cos(2 * w), np.sin(2 * w)
         de1 = g2p / 8.0 * e * eta2 * B * c2w                                              # F.8
         de = de + de1
-        di = di - g2p / 8.0 * e * e * s * c * (1.0 - 15.0 * c2) / k * c2w                 # F.10: -e de1 / (eta^2 tan i)
-        lp_Om = -g2p / 8.0 * e * e * c * (11.0 + 80.0 * c2 / k + 200.0 * c2 * c2 / (k * k)) * s2w
+        di = di - g2p / 8.0 * e2 * s * c * (1.0 - 15.0 * c2) / k * c2w                   # F.10: -e de1 / (eta^2 tan i)
+        lp_Om = -g2p / 8.0 * e2 * c * (11.0 + 80.0 * c2 / k + 200.0 * c2 * c2 / (k * k)) * s2w
         dlam = dlam + (g2p / 8.0 * eta3 * B * s2w
-                       - g2p / 16.0 * (2.0 + e * e - 11.0 * (2.0 + 3.0 * e * e) * c2
-                                       - 40.0 * (2.0 + 5.0 * e * e) * c2 * c2 / k
-                                       - 400.0 * e * e * c2 ** 3 / (k * k)) * s2w
+                       - g2p / 16.0 * (2.0 + e2 - 11.0 * (2.0 + 3.0 * e2) * c2
+                                       - 40.0 * (2.0 + 5.0 * e2) * c2 * c2 / k
+                                       - 400.0 * e2 * c2 ** 3 / (k * k)) * s2w
                        + lp_Om)                                                            # F.11, long period
         edM = edM + g2p / 8.0 * e * eta3 * B * s2w                                        # F.12, long period
         dOm = dOm + lp_Om                                                                  # F.13, long period
-    sM, cM = np.sin(M), np.cos(M)
+    # sin M, cos M of M = varpi-relative mean anomaly: M = E - e sin E.
+    Mv = E - e * sE
+    sM, cM = np.sin(Mv), np.cos(Mv)
     d1 = (e + de) * sM + edM * cM                                                          # F.14
     d2 = (e + de) * cM - edM * sM                                                          # F.15
     ch = 1.0 / np.sqrt(1.0 + t2)                                                           # cos(i/2)
-    sh = np.sqrt(t2) * ch                                                                  # sin(i/2)
-    sO, cO = np.sin(Om), np.cos(Om)
+    sh = tn * ch                                                                           # sin(i/2)
     d3 = (sh + 0.5 * ch * di) * sO + sh * dOm * cO                                         # F.18
     d4 = (sh + 0.5 * ch * di) * cO - sh * dOm * sO                                         # F.19
-    lam_o = lam + dlam
+    return a_o, lam + dlam, d1, d2, d3, d4
+
+
+def _mean_anomaly(el):
+    """M = lam - varpi of equinoctial elements (varpi = 0 on a circle)."""
+    return el[..., 1] - np.arctan2(el[..., 3], el[..., 2])
+
+
+def mean_to_osc(el, mu, long_period=True, j2=J2_EARTH, re=R_EARTH_J2_km, E=None):
+    """Osculating equinoctial elements of mean ones (Schaub and Junkins,
+    App. F, eqs. F.1-F.22, first order in J2); ``j2 = 0`` is the identity.
+    ``E``: a start for the mean eccentric anomaly (any branch)."""
+    el = np.asarray(el, dtype=float)
+    e = np.hypot(el[..., 2], el[..., 3])
+    E, sE, cE = eccentric_anomaly(_mean_anomaly(el), e, start=E, trig=True)
+    a_o, lam_o, d1, d2, d3, d4 = _short_period(el, E, (sE, cE), long_period, j2, re)
     # e' exp(i M') = d2 + i d1 (F.16-F.17) and varpi' = lam' - M' (F.22);
     # sin(i'/2) exp(i Omega') = d4 + i d3 (F.20-F.21).
     cl, sl = np.cos(lam_o), np.sin(lam_o)
     ch_o = np.sqrt(1.0 - d3 * d3 - d4 * d4)
     return np.stack([a_o, lam_o, d2 * cl + d1 * sl, d2 * sl - d1 * cl, d4 / ch_o, d3 / ch_o], axis=-1)
+
+
+#: Elements per block in :func:`osc_position`: its ~200 elementwise steps
+#: then work in cache (measured 2.2x faster than on 566,000 at once).
+BLOCK = 4096
+
+
+def osc_position(el, long_period=True, j2=J2_EARTH, re=R_EARTH_J2_km, E=None):
+    """The osculating position (..., 3) km of mean elements el (..., 6): the
+    map and the Cartesian position in one pass, each Kepler solve started
+    from the last (``E``: a start for the mean eccentric anomaly), in blocks
+    of :data:`BLOCK` elements (each element's numbers do not depend on its
+    block). The same as ``from_equinoctial(mean_to_osc(el))[0]`` to
+    round-off, at a fifth of its cost."""
+    el = np.asarray(el, dtype=float)
+    shape = el.shape[:-1]
+    flat = el.reshape(-1, 6)
+    Ef = None if E is None else np.broadcast_to(E, shape).reshape(-1)
+    out = np.empty((flat.shape[0], 3))
+    for i in range(0, flat.shape[0], BLOCK):
+        out[i:i + BLOCK] = _osc_position(flat[i:i + BLOCK], long_period, j2, re,
+                                         None if Ef is None else Ef[i:i + BLOCK])
+    return out.reshape(shape + (3,))
+
+
+def _osc_position(el, long_period, j2, re, E):
+    e = np.hypot(el[..., 2], el[..., 3])
+    E, sE, cE = eccentric_anomaly(_mean_anomaly(el), e, start=E, trig=True)
+    a_o, lam_o, d1, d2, d3, d4 = _short_period(el, E, (sE, cE), long_period, j2, re)
+    e_o = np.hypot(d1, d2)
+    M_o = np.arctan2(d1, d2)                          # e' exp(i M') = d2 + i d1 (F.16-F.17)
+    # E' from E: dM = dE (1 - e cos E) - de sin E, then Newton.
+    E_o, sEo, cEo = eccentric_anomaly(M_o, e_o, start=E + (wrap(M_o - (E - e * sE)) + (e_o - e) * sE)
+                                      / (1.0 - e * cE), trig=True)
+    # The true longitude L' = lam' - M' + f' = lam' + (f' - E') + e' sin E'.
+    L = lam_o + center(E_o, e_o, sEo, cEo) + e_o * sEo
+    ch_o = np.sqrt(1.0 - d3 * d3 - d4 * d4)
+    fh, gh = _basis(d4 / ch_o, d3 / ch_o)
+    rr = a_o * (1.0 - e_o * cEo)
+    return (rr * np.cos(L))[..., None] * fh + (rr * np.sin(L))[..., None] * gh
 
 
 def osc_to_mean(el, mu, long_period=True, j2=J2_EARTH, re=R_EARTH_J2_km, tol=1e-13):

@@ -67,11 +67,34 @@ class MeanStart:
         R = self.R.reshape(self.R.shape[:1] + (1,) * (x.ndim - 2) + (3, 3))
         return np.einsum("...ji,...j->...i", R, x)
 
-    def position(self, mean):
-        """Osculating positions (..., 3) of mean elements (N, ..., 6)."""
-        mu = self.mu.reshape((-1,) + (1,) * (mean.ndim - 2))
-        osc = brouwer.mean_to_osc(mean, mu, self.long_period, self.j2)
-        return brouwer.from_equinoctial(osc, mu)
+    def chief_track(self):
+        """The chief's mean elements (N, T, 6) on the grid and their
+        eccentric anomaly (N, T): Kepler's equation on the secular mean
+        anomaly M0 + (dlam/dt - dvarpi/dt) tau, solved from the harness's
+        quintic start for dense grids (:func:`vtxo_validate.model.kepler.anomaly_guess`)."""
+        from vtxo_validate.model.kepler import anomaly_guess, kepler_increment
+        mc = self.mc
+        mc_t = brouwer.propagate_mean(mc, self.mu, self.tau, self.j2)
+        e = np.hypot(mc[:, 2], mc[:, 3])
+        E0 = brouwer.eccentric_anomaly(mc[:, 1] - np.arctan2(mc[:, 3], mc[:, 2]), e)
+        dl, dw, _ = brouwer.secular_rates(mc, self.mu, self.j2)
+        dM = (dl - dw)[:, None] * self.tau
+        es, ec = e * np.sin(E0), e * np.cos(E0)
+        dE = kepler_increment(dM, es[:, None], ec[:, None], start=anomaly_guess(dM, es, ec))
+        return mc_t, E0[:, None] + dE
+
+    def position(self, mean, E):
+        """Osculating positions (N, T, 3) of mean elements (N, T, 6) whose
+        eccentric anomaly is near E."""
+        return brouwer.osc_position(mean, self.long_period, self.j2, E=E)
+
+
+def time_blocks(N, T):
+    """Slices of the time axis holding about :data:`brouwer.BLOCK` of the
+    batch's N x T samples each: the models' elementwise work then stays in
+    cache, and a sample's numbers do not depend on its block."""
+    w = max(1, brouwer.BLOCK // max(N, 1))
+    return [slice(j, min(j + w, T)) for j in range(0, T, w)]
 
 
 def relative(md, mc):
@@ -103,19 +126,42 @@ def _rate_partials(mc, mu, j2):
     return val, d_a, d_eta, d_c, eta, c
 
 
-def nonsingular_stm(mc, mu, tau, j2=brouwer.J2_EARTH):
-    """The mean secular STM (N, T, 6, 6) of the nonsingular relative
-    elements about chief mean elements mc (N, 6), at times tau (N, T)."""
+def nonsingular_apply(mc, mu, tau, d0, j2=brouwer.J2_EARTH):
+    """nonsingular_stm(mc, mu, tau) @ d0 (N, T, 6) without the matrices: each
+    rate's change (the gradient times d0, per case), then the drift."""
+    val, grad = _rate_gradient(mc, mu, j2)
+    dz = np.einsum("nkj,nj->nk", grad, d0)                           # (N, 3) changes of the rates
+    out = np.empty(tau.shape + (6,))
+    out[..., 0] = d0[:, None, 0]
+    out[..., 1] = d0[:, None, 1] + tau * dz[:, None, 0]
+    for row, rate, (x, y) in ((2, 1, (mc[:, 2], mc[:, 3])), (4, 2, (mc[:, 4], mc[:, 5]))):
+        ang = val[:, None, rate] * tau
+        xf, yf = brouwer.rotate(x[:, None], y[:, None], ang)
+        dx, dy = brouwer.rotate(d0[:, None, row], d0[:, None, row + 1], ang)
+        out[..., row] = dx - yf * tau * dz[:, None, rate]
+        out[..., row + 1] = dy + xf * tau * dz[:, None, rate]
+    return out
+
+
+def _rate_gradient(mc, mu, j2):
+    """Each secular rate (N, 3) and its gradient (N, 3, 6) in the relative state."""
     val, d_a, d_eta, d_c, eta, c = _rate_partials(mc, mu, j2)
     ex, ey, ix, iy = (mc[:, j] for j in (2, 3, 4, 5))
     W2 = ((1.0 + c) / 2.0) ** 2
-    # The gradient (N, 3, 6) of each rate in the relative state.
     grad = np.zeros(val.shape + (6,))
     grad[..., 0] = d_a
     grad[..., 2] = d_eta * (-ex / eta)[:, None]
     grad[..., 3] = d_eta * (-ey / eta)[:, None]
     grad[..., 4] = d_c * (-4.0 * W2 * ix)[:, None]
     grad[..., 5] = d_c * (-4.0 * W2 * iy)[:, None]
+    return val, grad
+
+
+def nonsingular_stm(mc, mu, tau, j2=brouwer.J2_EARTH):
+    """The mean secular STM (N, T, 6, 6) of the nonsingular relative
+    elements about chief mean elements mc (N, 6), at times tau (N, T)."""
+    val, grad = _rate_gradient(mc, mu, j2)
+    ex, ey, ix, iy = (mc[:, j] for j in (2, 3, 4, 5))
     N, T = tau.shape
     phi = np.zeros((N, T, 6, 6))
     phi[..., 0, 0] = 1.0

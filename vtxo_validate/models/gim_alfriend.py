@@ -31,13 +31,14 @@ Sigma = d(Cartesian state) / d(osculating elements). Here:
 Everything is linear in dx(t0): the model is the linearization of the
 first-order J2 theory about the leader, and ``j2 = false`` leaves the
 linearized Kepler problem, Yamanaka-Ankersen's (its oracle).
-Options as ``koenig-j2``'s: ``axis``, ``j2``, ``long_period``.
+Options as ``koenig-j2``'s: ``axis``, ``j2``, ``long_period`` (default
+false, the long-period terms left out, as there).
 """
 
 import numpy as np
 
 from vtxo_validate.model import brouwer
-from vtxo_validate.models._mean_elements import MeanStart, absolute, nonsingular_stm
+from vtxo_validate.models._mean_elements import MeanStart, absolute, nonsingular_apply, time_blocks
 from vtxo_validate.models._pole import AXES, requires_epoch
 
 #: Central-difference step in the scaled elements (da / a, d lam, ...).
@@ -56,11 +57,11 @@ class GimAlfriend:
     source = ("Gim and Alfriend, JGCD 26(6), 2003; Alfriend et al., Spacecraft Formation Flying, 2010, sec. 7.3; "
               "Schaub and Junkins, App. F")
     supports_control = False
-    options = {"j2": True, "axis": "auto", "long_period": True}
+    options = {"j2": True, "axis": "auto", "long_period": False}
     option_choices = {"axis": AXES}
     requires_epoch = staticmethod(requires_epoch)
 
-    def propagate(self, batch, j2=True, axis="auto", long_period=True):
+    def propagate(self, batch, j2=True, axis="auto", long_period=False):
         N = len(batch)
         if N == 0:
             return np.zeros((0,) + batch.t.shape[1:] + (3,))
@@ -72,10 +73,13 @@ class GimAlfriend:
         J0 = np.swapaxes((_state(st, plus) - _state(st, minus)) / (2.0 * STEP), 1, 2)
         dx0 = st.deputy - st.chief
         dm0 = np.linalg.solve(J0, dx0[..., None])[..., 0]
-        dm = np.einsum("ntij,nj->nti", nonsingular_stm(st.mc, st.mu, st.tau, st.j2), dm0)
-        mc_t = brouwer.propagate_mean(st.mc, st.mu, st.tau, st.j2)
-        size = np.linalg.norm(dm, axis=-1, keepdims=True)
-        u = dm / np.where(size > 0, size, 1.0)
-        rho = (_state(st, absolute(STEP * u, mc_t), False) - _state(st, absolute(-STEP * u, mc_t), False)) \
-            * (size / (2.0 * STEP))
+        mc_t, E = st.chief_track()
+        rho = np.empty(mc_t.shape[:2] + (3,))
+        for ts in time_blocks(N, mc_t.shape[1]):
+            dm = nonsingular_apply(st.mc, st.mu, st.tau[:, ts], dm0, st.j2)
+            size = np.linalg.norm(dm, axis=-1, keepdims=True)
+            u = dm / np.where(size > 0, size, 1.0)
+            mct, Et = mc_t[:, ts], E[:, ts]
+            rho[:, ts] = (st.position(absolute(STEP * u, mct), Et) - st.position(absolute(-STEP * u, mct), Et)) \
+                * (size / (2.0 * STEP))
         return batch.mask_padding(st.unrotate(rho))

@@ -35,15 +35,20 @@ Cartesian one. The state (option ``state``):
 
 ``j2 = false`` is the Keplerian parent (mean = osculating, only the
 Keplerian drift -3/2 n tau da / a), which equals Yamanaka-Ankersen to first
-order in the separation; ``long_period = false`` drops Brouwer's
-long-period terms (needed within 1.3 deg of the critical inclination).
+order in the separation.
+
+``long_period`` (default false) adds Brouwer's long-period terms to the
+map. Over a few orbits they move both craft alike: on six orbits from LEO
+to HEO (tests/test_model_stm.py's) they changed either STM's error by at
+most 0.02 of a percentage point, and they diverge at the critical
+inclination (63.43 deg), where a case with them is refused.
 """
 
 import numpy as np
 
 from vtxo_validate.errors import InputError
 from vtxo_validate.model import brouwer
-from vtxo_validate.models._mean_elements import MeanStart, absolute, nonsingular_stm, relative
+from vtxo_validate.models._mean_elements import MeanStart, absolute, nonsingular_apply, relative, time_blocks
 from vtxo_validate.models._pole import AXES, requires_epoch
 
 STATES = ("auto", "quasi-nonsingular", "nonsingular")
@@ -106,6 +111,35 @@ def qns_stm(mc, mu, tau, j2=brouwer.J2_EARTH):
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
+def qns_apply(mc, mu, tau, d0, j2=brouwer.J2_EARTH):
+    """qns_stm(mc, mu, tau) @ d0 (N, T, 6) without the matrices: eq. A6's
+    rows as the change of each rate (lam, omega, and Omega sin i) per case,
+    then the drift."""
+    n, kap, eta, c = brouwer.factors(mc, mu, j2)
+    _, e, inc, _, w, _ = brouwer.classical(mc)
+    E, F, G = 1.0 + eta, 4.0 + 3.0 * eta, 1.0 / eta ** 2
+    P, Q = 3.0 * c * c - 1.0, 5.0 * c * c - 1.0
+    S, T = np.sin(2.0 * inc), np.sin(inc) ** 2
+    exi, eyi = e * np.cos(w), e * np.sin(w)
+    z = np.zeros_like(n)
+    g_lam = np.stack([-(1.5 * n + 3.5 * kap * E * P), z, kap * exi * F * G * P, kap * eyi * F * G * P,
+                      -kap * F * S, z], axis=1)
+    g_w = np.stack([-3.5 * kap * Q, z, 4.0 * kap * exi * G * Q, 4.0 * kap * eyi * G * Q, -5.0 * kap * S, z], axis=1)
+    g_iy = np.stack([3.5 * kap * S, z, -4.0 * kap * exi * G * S, -4.0 * kap * eyi * G * S, 2.0 * kap * T, z], axis=1)
+    d_lam, d_w, d_iy = (np.sum(g * d0, axis=1)[:, None] for g in (g_lam, g_w, g_iy))
+    ang = (kap * Q)[:, None] * tau
+    exf, eyf = brouwer.rotate(exi[:, None], eyi[:, None], ang)
+    dx, dy = brouwer.rotate(d0[:, None, 2], d0[:, None, 3], ang)
+    out = np.empty(tau.shape + (6,))
+    out[..., 0] = d0[:, None, 0]
+    out[..., 1] = d0[:, None, 1] + tau * d_lam
+    out[..., 2] = dx - eyf * tau * d_w
+    out[..., 3] = dy + exf * tau * d_w
+    out[..., 4] = d0[:, None, 4]
+    out[..., 5] = d0[:, None, 5] + tau * d_iy
+    return out
+
+
 class KoenigJ2:
     name = "koenig-j2"
     description = ("Koenig-Guffanti-D'Amico J2 STM in relative orbital elements, Brouwer-Lyddane mean elements "
@@ -113,30 +147,31 @@ class KoenigJ2:
     source = ("Koenig, Guffanti and D'Amico, JGCD 40(7), 2017, eqs. 2, 14-16, A6; Schaub and Junkins, "
               "Analytical Mechanics of Space Systems, App. F")
     supports_control = False
-    options = {"j2": True, "axis": "auto", "state": "auto", "long_period": True}
+    options = {"j2": True, "axis": "auto", "state": "auto", "long_period": False}
     option_choices = {"axis": AXES, "state": STATES}
     requires_epoch = staticmethod(requires_epoch)
 
-    def propagate(self, batch, j2=True, axis="auto", state="auto", long_period=True):
+    def propagate(self, batch, j2=True, axis="auto", state="auto", long_period=False):
         N = len(batch)
         if N == 0:
             return np.zeros((0,) + batch.t.shape[1:] + (3,))
         st = MeanStart(batch, self.name, axis, j2, long_period)
-        mc_t = brouwer.propagate_mean(st.mc, st.mu, st.tau, st.j2)
+        mc_t, E = st.chief_track()
         inc = 2.0 * np.degrees(np.arctan(np.hypot(st.mc[:, 4], st.mc[:, 5])))
         qns = np.full(N, state == "quasi-nonsingular") | ((state == "auto") & (inc >= AUTO_MIN_INC_DEG))
         if state == "quasi-nonsingular" and np.any(np.sin(np.radians(inc)) < 1e-9):
             i = int(np.flatnonzero(np.sin(np.radians(inc)) < 1e-9)[0])
             raise InputError(f"model {self.name}: case {batch.case_ids[i] if batch.case_ids else i} is equatorial, "
                              "where the quasi-nonsingular state is singular; use state = \"nonsingular\" or \"auto\"")
-        md_t = np.empty_like(mc_t)
-        for use_qns, rel, ab, stm in ((True, qns_relative, qns_absolute, qns_stm),
-                                      (False, relative, absolute, nonsingular_stm)):
-            sel = qns == use_qns
-            if not np.any(sel):
+        rho = np.empty(mc_t.shape[:2] + (3,))
+        for use_qns, rel, ab, apply in ((True, qns_relative, qns_absolute, qns_apply),
+                                        (False, relative, absolute, nonsingular_apply)):
+            sel = np.flatnonzero(qns == use_qns)
+            if not len(sel):
                 continue
-            d0 = rel(st.md[sel], st.mc[sel])
-            d = np.einsum("ntij,nj->nti", stm(st.mc[sel], st.mu[sel], st.tau[sel], st.j2), d0)
-            md_t[sel] = ab(d, mc_t[sel])
-        rho = st.position(md_t)[0] - st.position(mc_t)[0]
+            mc, d0 = st.mc[sel], rel(st.md[sel], st.mc[sel])
+            for ts in time_blocks(len(sel), mc_t.shape[1]):
+                mct, Et = mc_t[sel, ts], E[sel, ts]
+                md_t = ab(apply(mc, st.mu[sel], st.tau[sel, ts], d0, st.j2), mct)
+                rho[sel, ts] = st.position(md_t, Et) - st.position(mct, Et)
         return batch.mask_padding(st.unrotate(rho))
