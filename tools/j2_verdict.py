@@ -29,6 +29,8 @@ MAP_MODELS = ["calhoun-shah", "yamanaka-ankersen", "schweighart-sedwick", "calho
 #: The paper's GTO (perigee 6,778 km, apogee 42,164 km).
 GTO_ECC = (42164.0 - 6778.0) / (42164.0 + 6778.0)
 SEPARATIONS = tuple(float(s) for s in np.logspace(-3, 1, 13))
+#: The GTO's breakdowns: out to 100 km (koenig-j2 holds to 10 % near 10 km).
+GTO_SEPARATIONS = tuple(float(s) for s in np.logspace(-3, 2, 16))
 
 
 def environment():
@@ -66,7 +68,7 @@ def breakdowns(work, jobs):
     """The breakdown separations on the paper's GTO under J2 (encke)."""
     tic = time.perf_counter()
     _, brk = vv.validity_map(SELF_CONTAINED, work / "gto-j2", truth="j2", ecc=(GTO_ECC,), inc=(0.0,),
-                             separation_km=SEPARATIONS, thresholds=(1.0, 2.0, 10.0), jobs=jobs)
+                             separation_km=GTO_SEPARATIONS, thresholds=(1.0, 2.0, 10.0), jobs=jobs)
     print(f"\nbreakdowns under J2 in {time.perf_counter() - tic:.1f} s\n")
     print("| model | 1 % | 2 % | 10 % |")
     print("| --- | ---: | ---: | ---: |")
@@ -77,10 +79,34 @@ def breakdowns(work, jobs):
         cells = []
         for th in (1.0, 2.0, 10.0):
             r = table[m][th]
-            s = r["separation_km"]
-            cells.append(r["note"] if not np.isfinite(s) else (f"{s * 1e3:,.0f} m" if s < 10 else f"{s:,.1f} km"))
+            cells.append(_cell(r, max(GTO_SEPARATIONS)))
         print(f"| `{m}` | " + " | ".join(cells) + " |")
     return brk
+
+
+def _cell(r, end):
+    """A breakdown row as the docs print it."""
+    s, note = r["separation_km"], str(r["note"] or "")
+    if note.startswith("at or below"):
+        return f"beyond {end:g} km"
+    if note.startswith("above"):
+        return "none (above it at 1 m)"
+    return f"{s * 1e3:,.0f} m" if s < 10 else f"{s:,.1f} km"
+
+
+def map_table(work, tag="j2", inc=28.5):
+    """The J2 map's breakdowns at one inclination, by eccentricity."""
+    import pandas as pd
+    b = pd.read_csv(work / f"map-{tag}" / "breakdown.csv")
+    b["note"] = b["note"].fillna("")
+    b = b[b.inc_deg == inc]
+    ms = ["calhoun-shah-j2", "gim-alfriend", "koenig-j2"]
+    print("\n| e | " + " | ".join(f"`{m}` {t:g} %" for m in ms for t in (1.0, 10.0)) + " |")
+    print("| ---: |" + " ---: |" * 6)
+    for e in sorted(b.ecc.unique()):
+        cells = [_cell(b[(b.ecc == e) & (b.model == m) & (b.threshold_percent == t)].iloc[0].to_dict(),
+                       max(SEPARATIONS)) for m in ms for t in (1.0, 10.0)]
+        print(f"| {e:g} | " + " | ".join(cells) + " |")
 
 
 def maps(work, jobs):
@@ -105,6 +131,7 @@ def main():
     breakdowns(work, a.jobs)
     if not a.skip_maps:
         maps(work, a.jobs)
+        map_table(work)
     print(f"\nwork in {work}")
 
 
