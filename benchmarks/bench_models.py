@@ -30,20 +30,29 @@ def main():
                                                                                for c in cases]), b.t, b.mu,
                                                           n_eval=b.n), a.repeat)
     b.leader_truth = lt
-    print(f"{a.n} generated four-orbit cases; ms per case (best of {a.repeat})")
+    print(f"{a.n} generated four-orbit cases; ms per case (best of {a.repeat} interleaved rounds)")
     print(f"  {'truth (encke, taylor)':<26} {t_truth / a.n * 1e3:8.2f}   (baseline)")
-    base = None
+    # Rounds interleave the models (each timed once a round, best of the
+    # rounds kept), so a slow phase of the machine lands on all of them.
+    plan = []
     for name in models.BUILTINS:
         m = models.get(name)
         k = min(a.n, SLOW.get(name, a.n))
         bb = b if k == a.n else from_cases(cases[:k])
         if getattr(m, "needs_leader_truth", False) and bb is not b:
             bb.leader_truth = lt[:k, :bb.t.shape[1]]
-        _, t = best_of(lambda m=m, bb=bb: m.propagate(bb), 1 if k < a.n else a.repeat)
-        ms = t / k * 1e3
-        base = ms if name == models.DEFAULT else base
+        plan.append((name, m, bb, k))
+    best = {}
+    for r in range(a.repeat):
+        for name, m, bb, k in plan:
+            if k < a.n and r > 0:
+                continue
+            _, t = best_of(lambda m=m, bb=bb: m.propagate(bb), 1)
+            best[name] = min(best.get(name, t), t)
+    base = best[models.DEFAULT] / a.n * 1e3
+    for name, _, _, k in plan:
+        ms = best[name] / k * 1e3
         print(f"  {name:<26} {ms:8.2f}   ({ms / base:6.1f}x calhoun-shah{'' if k == a.n else f', {k} cases'})")
-
 
 if __name__ == "__main__":
     main()

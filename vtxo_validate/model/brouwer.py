@@ -52,8 +52,8 @@ def wrap(x):
 
 
 def eccentric_anomaly(M, e, start=None, trig=False):
-    """E of Kepler's equation M = E - e sin E by Newton's method, until the
-    residual is at its round-off, 1e-15 (4 + |E| + |M|) rad, from ``start``
+    """E of Kepler's equation M = E - e sin E by Newton's method, to
+    round-off (the residual below 1e-8 (1 - e), then one last step), from ``start``
     (any branch: M is moved by whole turns to the start's, so E lands on
     it) or from M + e sin M (pi for e > 0.8). ``trig``: also sin E and cos
     E, of the E returned."""
@@ -71,14 +71,17 @@ def eccentric_anomaly(M, e, start=None, trig=False):
             turns = np.round(res / TWO_PI) * TWO_PI
             M = M + turns
             res = res - turns
-        live &= np.abs(res) >= 1e-15 * (4.0 + np.abs(E) + np.abs(M))    # not yet at its round-off
+        # Below 1e-8 one more step, taken without new sines, lands at round-off.
+        live &= np.abs(res) >= 1e-8 * (1.0 - e)
         if not live.any():
             break
         E = np.where(live, E - res / (1.0 - e * cE), E)
-    # A last step, at round-off size d, with sin and cos carried to first order (d^2 ~ 1e-30).
+    # The last step d (|d| < 1e-8: Newton leaves e |d|^2 / 2 ~ 1e-17), with
+    # sin and cos carried to second order in d (|d|^3 ~ 1e-24).
     d = res / (1.0 - e * cE)
     E = E - d
-    return (E, sE - cE * d, cE + sE * d) if trig else E
+    h = 1.0 - 0.5 * d * d
+    return (E, sE * h - cE * d, cE * h + sE * d) if trig else E
 
 
 def true_from_mean(M, e):

@@ -67,21 +67,24 @@ class MeanStart:
         R = self.R.reshape(self.R.shape[:1] + (1,) * (x.ndim - 2) + (3, 3))
         return np.einsum("...ji,...j->...i", R, x)
 
-    def chief_track(self):
-        """The chief's mean elements (N, T, 6) on the grid and their
-        eccentric anomaly (N, T): Kepler's equation on the secular mean
-        anomaly M0 + (dlam/dt - dvarpi/dt) tau, solved from the harness's
-        quintic start for dense grids (:func:`vtxo_validate.model.kepler.anomaly_guess`)."""
+    def chief_anomaly(self):
+        """The chief's mean eccentric anomaly (N, T) on the grid: Kepler's
+        equation on the secular mean anomaly M0 + (dlam/dt - dvarpi/dt) tau,
+        solved from the harness's quintic start for dense grids
+        (:func:`vtxo_validate.model.kepler.anomaly_guess`)."""
         from vtxo_validate.model.kepler import anomaly_guess, kepler_increment
         mc = self.mc
-        mc_t = brouwer.propagate_mean(mc, self.mu, self.tau, self.j2)
         e = np.hypot(mc[:, 2], mc[:, 3])
         E0 = brouwer.eccentric_anomaly(mc[:, 1] - np.arctan2(mc[:, 3], mc[:, 2]), e)
         dl, dw, _ = brouwer.secular_rates(mc, self.mu, self.j2)
         dM = (dl - dw)[:, None] * self.tau
         es, ec = e * np.sin(E0), e * np.cos(E0)
-        dE = kepler_increment(dM, es[:, None], ec[:, None], start=anomaly_guess(dM, es, ec))
-        return mc_t, E0[:, None] + dE
+        return E0[:, None] + kepler_increment(dM, es[:, None], ec[:, None], start=anomaly_guess(dM, es, ec))
+
+    def chief_mean(self, rows, ts):
+        """The chief's mean elements (n, w, 6) of cases ``rows`` at the
+        samples ``ts``, drifting secularly."""
+        return brouwer.propagate_mean(self.mc[rows], self.mu[rows], self.tau[rows, ts], self.j2)
 
     def position(self, mean, E):
         """Osculating positions (N, T, 3) of mean elements (N, T, 6) whose

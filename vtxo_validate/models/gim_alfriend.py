@@ -73,13 +73,14 @@ class GimAlfriend:
         J0 = np.swapaxes((_state(st, plus) - _state(st, minus)) / (2.0 * STEP), 1, 2)
         dx0 = st.deputy - st.chief
         dm0 = np.linalg.solve(J0, dx0[..., None])[..., 0]
-        mc_t, E = st.chief_track()
-        rho = np.empty(mc_t.shape[:2] + (3,))
-        for ts in time_blocks(N, mc_t.shape[1]):
+        E = st.chief_anomaly()
+        rho = np.empty(E.shape + (3,))
+        every = np.arange(N)
+        for ts in time_blocks(N, E.shape[1]):
             dm = nonsingular_apply(st.mc, st.mu, st.tau[:, ts], dm0, st.j2)
             size = np.linalg.norm(dm, axis=-1, keepdims=True)
             u = dm / np.where(size > 0, size, 1.0)
-            mct, Et = mc_t[:, ts], E[:, ts]
+            mct, Et = st.chief_mean(every, ts), E[:, ts]
             rho[:, ts] = (st.position(absolute(STEP * u, mct), Et) - st.position(absolute(-STEP * u, mct), Et)) \
                 * (size / (2.0 * STEP))
         return batch.mask_padding(st.unrotate(rho))

@@ -156,22 +156,22 @@ class KoenigJ2:
         if N == 0:
             return np.zeros((0,) + batch.t.shape[1:] + (3,))
         st = MeanStart(batch, self.name, axis, j2, long_period)
-        mc_t, E = st.chief_track()
+        E = st.chief_anomaly()
         inc = 2.0 * np.degrees(np.arctan(np.hypot(st.mc[:, 4], st.mc[:, 5])))
         qns = np.full(N, state == "quasi-nonsingular") | ((state == "auto") & (inc >= AUTO_MIN_INC_DEG))
         if state == "quasi-nonsingular" and np.any(np.sin(np.radians(inc)) < 1e-9):
             i = int(np.flatnonzero(np.sin(np.radians(inc)) < 1e-9)[0])
             raise InputError(f"model {self.name}: case {batch.case_ids[i] if batch.case_ids else i} is equatorial, "
                              "where the quasi-nonsingular state is singular; use state = \"nonsingular\" or \"auto\"")
-        rho = np.empty(mc_t.shape[:2] + (3,))
+        rho = np.empty(E.shape + (3,))
         for use_qns, rel, ab, apply in ((True, qns_relative, qns_absolute, qns_apply),
                                         (False, relative, absolute, nonsingular_apply)):
             sel = np.flatnonzero(qns == use_qns)
             if not len(sel):
                 continue
             mc, d0 = st.mc[sel], rel(st.md[sel], st.mc[sel])
-            for ts in time_blocks(len(sel), mc_t.shape[1]):
-                mct, Et = mc_t[sel, ts], E[sel, ts]
+            for ts in time_blocks(len(sel), E.shape[1]):
+                mct, Et = st.chief_mean(sel, ts), E[sel, ts]
                 md_t = ab(apply(mc, st.mu[sel], st.tau[sel, ts], d0, st.j2), mct)
                 rho[sel, ts] = st.position(md_t, Et) - st.position(mct, Et)
         return batch.mask_padding(st.unrotate(rho))
