@@ -21,7 +21,7 @@ from vtxo_validate.constants import MU_EARTH_km3_s2, R_EARTH_EQ_km
 from vtxo_validate.model.kepler import elements_to_state, period_s, semi_major_axis
 
 _TOP_KEYS = {"family", "description", "formation", "control", "run", "gate", "orbit", "sweep", "analysis",
-             "truth", "leader", "follower", "model"}
+             "truth", "leader", "follower", "model", "dispersion"}
 _SECTION_KEYS = {
     "formation": {"separation_km", "relative_velocity_km_s"},
     "control": {"kp_s2", "kd_s"},
@@ -144,6 +144,8 @@ class Case:
     base_id: str | None = None                   # the case id shared by its model variants (None: case_id)
     model_settings: tuple = ()                   # ((name, options, gate), ...) of every [model.*] of the file
     file_gate: tuple = ()                        # (max_error_percent, final_error_percent) before [gate.model.*]
+    dispersion: tuple = ()                       # ((key, value), ...) drawn for this case ([dispersion])
+    mc: tuple = ()                               # (index, samples, seed, rejected draws) of a dispersed case
 
     @property
     def base_case_id(self):
@@ -172,6 +174,11 @@ class Case:
                            "error_at": [{"t_s": t, "max_error_percent": m} for t, m in d.pop("error_at")],
                            "baseline_tolerance_percent": d.pop("baseline_tolerance_percent")}
         d["sweep"] = {k: v for k, v in d["sweep"]}
+        drawn = d.pop("dispersion")
+        mc = d.pop("mc")
+        d["dispersion"] = None if not mc else {
+            "index": mc[0], "samples": mc[1], "seed": mc[2], "rejected_draws": mc[3],
+            "values": {k: list(v) if isinstance(v, tuple) else v for k, v in drawn}}
         d["model"] = {"name": d.pop("model"), "options": {k: v for k, v in d.pop("model_options")},
                       "case": self.base_case_id}
         spec = d.pop("model_spec")
@@ -329,6 +336,18 @@ def _value_label(v, i):
     return str(i)
 
 
+def _apply(d, sec, leaf, v):
+    """Set one swept or drawn key in a document (an orbit key on every orbit)."""
+    if sec == "orbit":
+        for ot in d.get("orbit", []) if isinstance(d.get("orbit"), list) else []:
+            if isinstance(ot, dict):
+                ot[leaf] = v
+    else:
+        d.setdefault(sec, {})
+        if isinstance(d[sec], dict):
+            d[sec][leaf] = v
+
+
 def _expand_sweep(chk, doc):
     """[(doc_variant, suffix, ((key, value), ...))]: the sweep's Cartesian
     product, keys in the order the file gives them; one item without a sweep."""
@@ -364,14 +383,7 @@ def _expand_sweep(chk, doc):
         d = copy.deepcopy(doc)
         parts, given = [], []
         for (key, sec, leaf, _), (i, v) in zip(axes, combo):
-            if sec == "orbit":
-                for ot in d.get("orbit", []) if isinstance(d.get("orbit"), list) else []:
-                    if isinstance(ot, dict):
-                        ot[leaf] = v
-            else:
-                d.setdefault(sec, {})
-                if isinstance(d[sec], dict):
-                    d[sec][leaf] = v
+            _apply(d, sec, leaf, v)
             parts.append(f"{leaf}{_value_label(v, i)}")
             given.append((key, v))
         out.append((d, "-".join(parts), tuple(given)))
@@ -446,13 +458,70 @@ def _file_cases(path):
         return [], [f"{path}: {deep}: nested more than {MAX_DEPTH} levels deep; a case file nests at most "
                     f"{MAX_DEPTH} (a 3x3 gain is 2, a sweep of vectors 3): flatten it"]
     chk = _Checker(path)
+    disp_spec = doc.pop("dispersion", None) if isinstance(doc, dict) else None
     variants = _expand_sweep(chk, doc)
+    disp = None
+    if disp_spec is not None:
+        from vtxo_validate.cases import dispersion
+        allowed = {k: set(v) for k, v in _SWEEPABLE.items()}
+        for sec, ks in dispersion.SPACECRAFT_KEYS.items():
+            allowed.setdefault(sec, set()).update(ks)
+        disp = dispersion.parse(chk, disp_spec, allowed)
+        orbits_ = doc.get("orbit")
+        total = len(variants) * (len(orbits_) if isinstance(orbits_, list) else 1) * (disp.samples if disp else 0)
+        if disp is not None and total > MAX_SWEEP_CASES:
+            chk.bad("dispersion.samples", f"the file draws {total:,} cases ({disp.samples:,} samples x "
+                    f"{len(variants)} sweep points x its orbits)", f"keep it to {MAX_SWEEP_CASES:,} per file")
+            disp = None
+        if disp is None:
+            return [], list(chk.problems)
     cases, problems = [], list(chk.problems)
     for d, suffix, given in variants:
-        c, p = _doc_cases(path, sha, d, suffix, given)
-        cases += c
+        if disp is None:
+            c, p = _doc_cases(path, sha, d, suffix, given)
+            cases += c
+        else:
+            # The file with every key at its distribution's median first: its
+            # problems are the file's; then each draw on its own.
+            import copy
+            mid = copy.deepcopy(d)
+            for key, v in disp.centre():
+                sec, _, leaf = key.partition(".")
+                _apply(mid, sec, leaf, list(v) if isinstance(v, tuple) else v)
+            _, p = _doc_cases(path, sha, mid, suffix, given)
+            if not p:
+                c, p = _dispersed_cases(path, sha, d, suffix, given, disp)
+                cases += c
         problems += [x for x in p if x not in problems]
     return cases, problems
+
+
+def _dispersed_cases(path, sha, doc, suffix, given, disp):
+    """The cases of every draw of ``disp`` on one (sweep-expanded) document,
+    ``<family>-<orbit>[-<sweep>]-mc<index>``. A draw that makes any of its
+    cases invalid (a negative mass, a follower inside the Earth, ...) is
+    rejected, counted on every case of the family's draws, and never
+    clipped; a dispersion whose every draw is rejected is a problem."""
+    import copy
+    import dataclasses
+    draws = disp.draw(range(disp.samples))
+    kept, rejected = [], []
+    for i, vals in enumerate(draws):
+        d = copy.deepcopy(doc)
+        for key, v in vals:
+            sec, _, leaf = key.partition(".")
+            _apply(d, sec, leaf, list(v) if isinstance(v, tuple) else v)
+        c, p = _doc_cases(path, sha, d, f"{suffix}-mc{i}" if suffix else f"mc{i}", given)
+        if p:
+            rejected.append((i, p[0]))
+        else:
+            kept.append((i, vals, c))
+    if not kept:
+        i, why = rejected[0]
+        return [], [f"{path}: dispersion: every one of its {disp.samples:,} draws gives an invalid case (draw {i}: "
+                    f"{why}); narrow the distributions or bound them (truncnorm)"]
+    return [dataclasses.replace(x, dispersion=vals, mc=(i, disp.samples, disp.seed, len(rejected)))
+            for i, vals, c in kept for x in c], []
 
 
 def _follower_problem(state, mu):

@@ -1,0 +1,177 @@
+"""``[dispersion]``: Monte Carlo draws of a case file's keys.
+
+    [dispersion]
+    samples = 10000                 # cases drawn per orbit (and per sweep point) of the file
+    seed = 1
+    [dispersion.keys]
+    "orbit.inc_deg" = { normal = [0.0, 0.5] }                                       # mean, standard deviation
+    "orbit.ta_deg" = { uniform = [0.0, 360.0] }                                     # low, high
+    "formation.separation_km" = { uniform = [[0.05, 0.0, 0.0], [0.5, 0.0, 0.0]] }  # per component
+    "follower.cr" = { normal = [1.3, 0.05] }
+
+Distributions (scipy.stats, each drawn by its inverse CDF from a uniform):
+``normal = [mean, sd]``, ``uniform = [low, high]``, ``lognormal = [mu,
+sigma]`` (of the logarithm: scipy's ``lognorm(s=sigma, scale=exp(mu))``)
+and ``truncnorm = [mean, sd, low, high]``. A vector key takes a vector per
+parameter, component by component (a zero-width ``uniform`` or a zero
+``sd`` holds a component fixed).
+
+The draws are counter-based: sample i's uniforms are the first of numpy's
+Philox stream keyed by ``seed`` at counter (0, i, 0, 0), one per component
+of every key in the file's order. A sample's values depend on (seed, i)
+only, never on which samples are drawn with it: any worker can build case
+i alone, and a resumed run draws what the first one drew.
+"""
+
+import math
+
+import numpy as np
+
+#: Each distribution's parameters, in the order a file gives them.
+DISTRIBUTIONS = {"normal": ("mean", "sd"), "uniform": ("low", "high"), "lognormal": ("mu", "sigma"),
+                 "truncnorm": ("mean", "sd", "low", "high")}
+#: Most samples one [dispersion] may draw (per orbit and sweep point; the
+#: registry's own cap on a file's cases applies on top).
+MAX_SAMPLES = 200_000
+#: Keys a dispersion may draw, besides the sweepable ones.
+SPACECRAFT_KEYS = {"leader": {"mass_kg", "srp_area_m2", "cr", "drag_area_m2", "cd"},
+                   "follower": {"mass_kg", "srp_area_m2", "cr", "drag_area_m2", "cd"}}
+#: Keys whose value is a 3-vector.
+VECTOR_KEYS = {"formation.separation_km", "formation.relative_velocity_km_s"}
+
+
+class Dispersion:
+    """A parsed [dispersion]: ``samples``, ``seed`` and ``keys``, a list of
+    (key, distribution name, parameters (n_params, n_components))."""
+
+    def __init__(self, samples, seed, keys):
+        self.samples, self.seed, self.keys = samples, seed, keys
+        self.width = sum(p.shape[1] for _, _, p in keys)
+
+    def uniforms(self, index):
+        """Sample ``index``'s uniforms (width,), in [0, 1)."""
+        bg = np.random.Philox(key=self.seed, counter=[0, int(index), 0, 0])
+        return np.random.Generator(bg).random(self.width)
+
+    def centre(self):
+        """Every key at its distribution's median (each uniform at 0.5): the
+        file as a whole is checked there first, so a key that cannot be
+        drawn in this file at all is the file's problem, not a rejection."""
+        return self._values(np.full((1, self.width), 0.5))[0]
+
+    def draw(self, indices):
+        """The drawn values of samples ``indices``: [((key, value), ...)]
+        per sample, a value a float or a tuple of three."""
+        idx = np.asarray(indices, dtype=np.int64)
+        return self._values(np.stack([self.uniforms(i) for i in idx]) if len(idx) else np.zeros((0, self.width)))
+
+    def _values(self, U):
+        """The values of uniforms U (n, width), by each inverse CDF."""
+        from scipy import stats
+        cols, j = [], 0
+        for key, name, p in self.keys:
+            n = p.shape[1]
+            u = U[:, j:j + n]
+            j += n
+            if name == "normal":
+                v = stats.norm(loc=p[0], scale=p[1]).ppf(u) if np.all(p[1] > 0) else \
+                    np.where(p[1] > 0, stats.norm(loc=p[0], scale=np.where(p[1] > 0, p[1], 1.0)).ppf(u), p[0])
+            elif name == "uniform":
+                v = stats.uniform(loc=p[0], scale=p[1] - p[0]).ppf(u) if np.all(p[1] > p[0]) else \
+                    p[0] + (p[1] - p[0]) * u
+            elif name == "lognormal":
+                v = stats.lognorm(s=np.where(p[1] > 0, p[1], 1.0), scale=np.exp(p[0])).ppf(u)
+                v = np.where(p[1] > 0, v, np.exp(p[0]))
+            else:  # truncnorm
+                sd = np.where(p[1] > 0, p[1], 1.0)
+                v = stats.truncnorm((p[2] - p[0]) / sd, (p[3] - p[0]) / sd, loc=p[0], scale=sd).ppf(u)
+                v = np.where(p[1] > 0, v, p[0])
+            cols.append((key, v))
+        out = []
+        for r in range(len(U)):
+            out.append(tuple((key, float(v[r, 0]) if key not in VECTOR_KEYS else tuple(float(x) for x in v[r]))
+                             for key, v in cols))
+        return out
+
+
+def parse(chk, spec, allowed):
+    """The file's [dispersion] (a :class:`Dispersion`), or None with every
+    problem reported to ``chk``; ``allowed`` is {section: {key}} of the keys
+    it may draw."""
+    import difflib
+    if not isinstance(spec, dict):
+        chk.bad("dispersion", "must be a table", "write `[dispersion]` with `samples`, `seed` and "
+                "`[dispersion.keys]`")
+        return None
+    ok = True
+    for k in sorted(set(spec) - {"samples", "seed", "keys"}, key=str):
+        chk.bad(f"dispersion.{k}", "unknown key", "[dispersion] takes samples, seed and keys")
+        ok = False
+    samples, seed = spec.get("samples"), spec.get("seed")
+    if isinstance(samples, bool) or not isinstance(samples, int) or not 1 <= samples <= MAX_SAMPLES:
+        chk.bad("dispersion.samples", f"expected a whole number of samples from 1 to {MAX_SAMPLES:,}, got "
+                f"{samples!r}", "write e.g. `samples = 1000`")
+        ok = False
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2 ** 63:
+        chk.bad("dispersion.seed", f"expected a whole number from 0 to 2^63 - 1, got {seed!r}",
+                "write e.g. `seed = 1`")
+        ok = False
+    keys_spec = spec.get("keys")
+    if not isinstance(keys_spec, dict) or not keys_spec:
+        chk.bad("dispersion.keys", "missing or empty", 'add `[dispersion.keys]` with e.g. '
+                '`"orbit.inc_deg" = { normal = [0.0, 0.5] }`')
+        return None
+    names = sorted(f"{s}.{k}" for s, ks in allowed.items() for k in ks)
+    keys = []
+    for key, d in keys_spec.items():
+        where = f'dispersion.keys."{key}"'
+        sec, _, leaf = key.partition(".")
+        if sec not in allowed or leaf not in allowed[sec]:
+            near = difflib.get_close_matches(key, names, n=1)
+            chk.bad(where, "not a key a dispersion can draw",
+                    f"use one of {', '.join(names)}" + (f" (did you mean `{near[0]}`?)" if near else ""))
+            ok = False
+            continue
+        p = _params(chk, where, d, key in VECTOR_KEYS)
+        if p is None:
+            ok = False
+        else:
+            keys.append((key, p[0], p[1]))
+    return Dispersion(samples, seed, keys) if ok else None
+
+
+def _params(chk, where, d, vector):
+    """(name, parameters (n_params, n_components)) of one key's
+    distribution, or None."""
+    form = "{ normal = [mean, sd] }, { uniform = [low, high] }, { lognormal = [mu, sigma] } or " \
+           "{ truncnorm = [mean, sd, low, high] }"
+    if not isinstance(d, dict) or len(d) != 1 or next(iter(d)) not in DISTRIBUTIONS:
+        chk.bad(where, f"expected one distribution, got {d!r}", f"write {form}")
+        return None
+    name, raw = next(iter(d.items()))
+    want = DISTRIBUTIONS[name]
+    if not isinstance(raw, list) or len(raw) != len(want):
+        chk.bad(where, f"{name} takes [{', '.join(want)}], got {raw!r}", f"write {{ {name} = [{', '.join(want)}] }}")
+        return None
+    rows = []
+    for label, x in zip(want, raw):
+        vals = x if vector else [x]
+        if vector and (not isinstance(x, list) or len(x) != 3):
+            chk.bad(where, f"{name}'s {label} must be a 3-vector for this key, got {x!r}",
+                    f"give each parameter as [x, y, z], e.g. {{ {name} = [[0.1, 0.0, 0.0], [0.01, 0.0, 0.0]] }}")
+            return None
+        if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in vals):
+            chk.bad(where, f"{name}'s {label} must be finite numbers, got {x!r}", "give finite numbers")
+            return None
+        rows.append([float(v) for v in vals])
+    p = np.array(rows)
+    if name in ("normal", "lognormal", "truncnorm") and np.any(p[1] < 0):
+        chk.bad(where, f"{name}'s {want[1]} must be >= 0, got {raw[1]!r}", "give a non-negative spread")
+        return None
+    if name == "uniform" and np.any(p[1] < p[0]):
+        chk.bad(where, f"uniform's high is below its low ({raw!r})", "write { uniform = [low, high] } with low <= high")
+        return None
+    if name == "truncnorm" and np.any(p[3] <= p[2]):
+        chk.bad(where, f"truncnorm's high must be above its low ({raw!r})", "give low < high")
+        return None
+    return name, p
