@@ -351,6 +351,15 @@ def test_their_options_are_checked_when_the_case_file_loads():
     assert set(dict(models.option_problems(models.get("gim-alfriend"), {"state": "auto"}))) == {"state"}
 
 
+@pytest.mark.parametrize("name", J2_MODELS)
+def test_a_leader_near_the_retrograde_equator_is_refused_naming_the_fix(name):
+    """Past 176 deg tan(i/2) grows without bound (the models hold at 175,
+    measured); a retrograde orbit short of it flies."""
+    with pytest.raises(InputError, match="near the retrograde equator.*use calhoun-shah-j2 there"):
+        models.get(name).propagate(batch(24471.0, 0.724, inc=179.0, orbits=0.5))
+    assert np.all(np.isfinite(models.get(name).propagate(batch(24471.0, 0.724, inc=150.0, orbits=0.5))))
+
+
 def test_the_quasi_nonsingular_state_on_an_equatorial_orbit_is_refused():
     with pytest.raises(InputError, match="equatorial.*state = \"nonsingular\" or \"auto\""):
         models.get("koenig-j2").propagate(_gto(0.1), state="quasi-nonsingular")

@@ -27,6 +27,11 @@ from vtxo_validate.errors import InputError
 from vtxo_validate.model import brouwer
 from vtxo_validate.models._pole import pole_frames, poles
 
+#: Most inclination (deg) the equinoctial elements take: tan(i/2) grows
+#: without bound towards the retrograde equator (measured: the models hold at
+#: 175 deg, the mean-element iteration fails at 179).
+MAX_INC_DEG = 176.0
+
 
 class MeanStart:
     """A batch's chief and deputy in the pole frame: ``R`` (N, 3, 3),
@@ -49,6 +54,12 @@ class MeanStart:
         for el, who in ((oc, "leader"), (od, "follower")):
             if np.any(el[:, 0] <= 0) or np.any(np.hypot(el[:, 2], el[:, 3]) >= 1.0):
                 raise InputError(f"model {model}: the {who}'s orbit is not elliptic")
+            retro = 2.0 * np.degrees(np.arctan(np.hypot(el[:, 4], el[:, 5]))) > MAX_INC_DEG
+            if np.any(retro):
+                i = int(np.flatnonzero(retro)[0])
+                raise InputError(f"model {model}: case {batch.case_ids[i] if batch.case_ids else i}: the {who} "
+                                 f"is inclined more than {MAX_INC_DEG:g} deg, near the retrograde equator, where "
+                                 "the model's equinoctial elements are singular; use calhoun-shah-j2 there")
         if self.long_period and np.any(brouwer.critical(oc)):
             bad = [batch.case_ids[i] if batch.case_ids else str(i) for i in np.flatnonzero(brouwer.critical(oc))]
             raise InputError(f"model {model}: case {bad[0]} is within 1.3 deg of the critical inclination "

@@ -48,6 +48,7 @@ orbit (its oracle).
 import numpy as np
 
 from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
+from vtxo_validate.models._mean_elements import MAX_INC_DEG
 from vtxo_validate.models._pole import AXES, pole_frames, poles, requires_epoch
 
 
@@ -100,8 +101,14 @@ class SchweighartSedwick:
         J = J2_EARTH if j2 else 0.0
         hv = np.cross(r0, v0)
         hn = hv / np.linalg.norm(hv, axis=1, keepdims=True)
-        r_ref = reference_radius(r0, v0, mu, J)
         inc = np.arccos(np.clip(hn[:, 2], -1.0, 1.0))
+        if np.any(np.degrees(inc) > MAX_INC_DEG):
+            from vtxo_validate.errors import InputError
+            i = int(np.flatnonzero(np.degrees(inc) > MAX_INC_DEG)[0])
+            raise InputError(f"model {self.name}: case {batch.case_ids[i] if batch.case_ids else i}: the leader is "
+                             f"inclined more than {MAX_INC_DEG:g} deg, near the retrograde equator, where its "
+                             "reference's mean elements are singular; use calhoun-shah-j2 there")
+        r_ref = reference_radius(r0, v0, mu, J)
         n = np.sqrt(mu / r_ref ** 3)
         g = 1.5 * n * J * R_EARTH_J2_km ** 2 / r_ref ** 2            # 3 n J2 Re^2 / (2 r_ref^2)
         s = 3.0 * J * R_EARTH_J2_km ** 2 / (8.0 * r_ref ** 2) * (1.0 + 3.0 * np.cos(2.0 * inc))
