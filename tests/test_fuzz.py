@@ -214,6 +214,34 @@ def random_case_file(draw):
     return "random.toml", dump_toml(doc)
 
 
+_DISPERSABLE = ["orbit.inc_deg", "orbit.ta_deg", "orbit.ecc", "orbit.perigee_radius_km", "run.orbits",
+                "run.sample_step_s", "formation.separation_km", "formation.relative_velocity_km_s",
+                "gate.max_error_percent", "follower.mass_kg", "leader.cr", "orbit.colour"]
+
+
+@st.composite
+def dispersed_file(draw):
+    """drift-100m.toml with a random [dispersion]: sample counts, seeds, keys
+    (some not drawable) and distributions with any parameters, extremes
+    included."""
+    text = REGISTRY["drift-100m.toml"][0]
+    keys = draw(st.lists(st.sampled_from(_DISPERSABLE[:-1] * 5 + _DISPERSABLE[-1:]), min_size=1, max_size=4,
+                         unique=True))
+    # Mostly sound, so that many reach a run; sometimes hostile.
+    lines = ["[dispersion]", f"samples = {draw(st.sampled_from([1, 2, 3] * 6 + [0, -1, 2.5, 10 ** 9]))}",
+             f"seed = {draw(st.sampled_from([0, 1, 7] * 4 + [-3, 2 ** 63, 2 ** 62]))}", "[dispersion.keys]"]
+    num = st.one_of(st.sampled_from([0.0, 0.001, 0.01, 0.1, 0.5, 1.0, 2.0] * 3 + [-1.0, 1e-9, 1e9, 360.0, 6778.0]),
+                    _FLOATS)
+    for k in keys:
+        name = draw(st.sampled_from(["normal", "uniform", "lognormal", "truncnorm"] * 4 + ["gaussian"]))
+        n = {"truncnorm": 4}.get(name, 2) + draw(st.sampled_from([0] * 8 + [1, -1]))
+        vec = k.startswith("formation.")
+        params = [draw(st.lists(num, min_size=3, max_size=3)) if vec and draw(st.booleans()) or vec and
+                  draw(st.booleans()) else draw(num) for _ in range(max(n, 0))]
+        lines.append(f'"{k}" = {{ {name} = {dump_toml({"x": params}).split("=", 1)[1].strip()} }}')
+    return "dispersed.toml", text + "\n" + "\n".join(lines) + "\n"
+
+
 #: Runs of a generated file are bounded by the harness's own limits: at most
 #: this many cases, and --max-steps of 4e4 truth steps a case (100 orbits).
 _MAX_FUZZ_CASES = 30
@@ -282,6 +310,14 @@ def test_mutated_registry_files_never_exit_3(tmp_path, case):
 def test_random_case_files_never_exit_3(tmp_path, case):
     _count("files")
     _count("random case files")
+    _check_exit(*_exercise(tmp_path, *case))
+
+
+@settings(**_SETTINGS)
+@given(dispersed_file())
+def test_dispersed_case_files_never_exit_3(tmp_path, case):
+    _count("files")
+    _count("dispersed case files")
     _check_exit(*_exercise(tmp_path, *case))
 
 
@@ -401,6 +437,7 @@ def test_the_fuzzer_ran(request):
     """A fuzzer that generated nothing has not passed (run last in this file)."""
     if request.config.option.keyword:
         pytest.skip("a selection (-k) of the fuzzer ran; the counts cover the whole file only")
-    for n in ("mutated case files", "random case files", "damaged run directories", "output paths"):
+    for n in ("mutated case files", "random case files", "dispersed case files", "damaged run directories",
+              "output paths"):
         assert COUNTS.get(n, 0) > 0, f"the fuzzer generated no {n}: {COUNTS}"
     print(f"\nfuzzer: generated inputs {COUNTS}")

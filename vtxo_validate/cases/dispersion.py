@@ -66,7 +66,15 @@ class Dispersion:
         return self._values(np.stack([self.uniforms(i) for i in idx]) if len(idx) else np.zeros((0, self.width)))
 
     def _values(self, U):
-        """The values of uniforms U (n, width), by each inverse CDF."""
+        """The values of uniforms U (n, width), by each inverse CDF. A value
+        that overflows is inf and is refused where the registry checks the
+        drawn case (a non-finite number), never clipped."""
+        import warnings
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return self._inverse_cdfs(U)
+
+    def _inverse_cdfs(self, U):
         from scipy import stats
         cols, j = [], 0
         for key, name, p in self.keys:
