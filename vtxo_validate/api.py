@@ -64,46 +64,78 @@ class Check:
 @dataclasses.dataclass(frozen=True)
 class Verdict:
     """The gate's verdict on a run: ``passed`` when every check of every case
-    holds. A verdict over zero cases or zero checks cannot be built."""
+    of an ordinary family holds and every statistical family (``[gate]
+    percentile``, :mod:`vtxo_validate.verdicts.statistics`) passes on its
+    statistics. A verdict over zero cases or zero checks cannot be built."""
 
     run_id: str
     checks: tuple         # every Check, in run order
     case_ids: tuple
+    families: tuple = ()  # FamilyStatistics of each statistical family
 
     def __post_init__(self):
         if not self.case_ids or not self.checks:
             raise RunError("a gate over zero cases or zero checks never passes; run at least one case")
 
     @property
+    def statistical(self):
+        """The names of the families judged on their statistics."""
+        return {f.family for f in self.families}
+
+    @property
     def passed(self):
-        return all(c.passed for c in self.checks)
+        return not self.failing and all(f.passed for f in self.families)
 
     @property
     def failing(self):
-        """The checks that fail."""
-        return [c for c in self.checks if not c.passed]
+        """The failing checks of cases judged one by one."""
+        stat = self.statistical
+        return [c for c in self.checks if not c.passed and c.family not in stat]
 
     @property
     def failed_cases(self):
         bad = {c.case_id for c in self.failing}
         return [i for i in self.case_ids if i in bad]
 
+    @property
+    def failed_families(self):
+        return [f.family for f in self.families if not f.passed]
+
     def __bool__(self):
         return self.passed
 
     def __repr__(self):
         n, f = len(self.case_ids), len(self.failed_cases)
-        return f"<Verdict {'PASSED' if not f else 'FAILED'}: {n - f} of {n} cases pass>"
+        fam = f", {len(self.failed_families)} of {len(self.families)} statistical families fail" \
+            if self.families else ""
+        return f"<Verdict {'PASSED' if self.passed else 'FAILED'}: {n - f} of {n} cases pass{fam}>"
 
 
-def _verdict(run_id, case_ids, checks_by_case, families):
+def _verdict(run_id, case_ids, checks_by_case, families, thresholds=None, max_errors=None):
     from vtxo_validate.pipeline.comparator import passes
     out = []
     for cid in case_ids:
         for ch in checks_by_case[cid]:
             v, thr = float(ch["value"]), float(ch["threshold"])
             out.append(Check(cid, families[cid], ch["check"], float(ch["t"]), v, thr, passes(v, thr)))
-    return Verdict(run_id, tuple(out), tuple(case_ids))
+    return Verdict(run_id, tuple(out), tuple(case_ids),
+                   _family_statistics(case_ids, out, families, thresholds or {}, max_errors or {}))
+
+
+def _family_statistics(case_ids, checks, families, thresholds, max_errors):
+    """FamilyStatistics of every family whose cases carry a percentile."""
+    from vtxo_validate.verdicts.statistics import family_statistics
+    ok = {}
+    for c in checks:
+        ok[c.case_id] = ok.get(c.case_id, True) and c.passed
+    by_fam = {}
+    for cid in case_ids:
+        t = thresholds.get(cid) or {}
+        if t.get("percentile") is not None:
+            by_fam.setdefault(families[cid], (t["percentile"], t.get("confidence"), []))[2].append(cid)
+    return tuple(family_statistics(fam, pct, conf, ids, [ok.get(i, False) for i in ids],
+                                   [max_errors.get(i, float("nan")) for i in ids])
+                 for fam, (pct, conf, ids) in by_fam.items())
 
 
 class Run:
@@ -182,7 +214,8 @@ class Run:
         """The :class:`Verdict`: every check recomputed from the summary and
         the resolved thresholds."""
         fams = {r["case_id"]: r["family"] for r in self._rows}
-        return _verdict(self.run_id, self.case_ids, self._checks, fams)
+        errs = {r["case_id"]: float(r["max_error_percent"]) for r in self._rows}
+        return _verdict(self.run_id, self.case_ids, self._checks, fams, self.manifest.get("thresholds"), errs)
 
 
 def open_run(path):

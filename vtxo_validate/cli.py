@@ -301,6 +301,12 @@ def _cmd_run(args):
     reuse = f", {stats['reused_batches']} of {stats['batches']} batches reused" if stats["reused_batches"] else ""
     print(f"{n} cases, {n - n_fail} passed, {n_fail} failed "
           f"({stats['compute_s']:.2f} s compute{reuse}); results in {args.out}/")
+    if any(c.gate_percentile is not None for c in cases):  # statistical families: the verdict decides
+        v = r.gate()
+        for f in v.families:
+            print(f"family {f.family} ({f.percentile:g}th percentile): {'pass' if f.passed else 'FAIL'}: "
+                  f"{f.description}")
+        return EXIT_OK if v.passed else EXIT_FAILED
     return EXIT_FAILED if n_fail else EXIT_OK
 
 

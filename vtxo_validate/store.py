@@ -139,8 +139,12 @@ def _libraries():
 
 def case_thresholds(c):
     """A case's resolved thresholds, as the manifest records them."""
-    return {"max_error_percent": c.max_error_percent, "final_error_percent": c.final_error_percent,
-            "error_at": [[t, m] for t, m in c.error_at]}
+    out = {"max_error_percent": c.max_error_percent, "final_error_percent": c.final_error_percent,
+           "error_at": [[t, m] for t, m in c.error_at]}
+    if getattr(c, "gate_percentile", None) is not None:  # a statistical family ([gate] percentile)
+        out["percentile"] = c.gate_percentile
+        out["confidence"] = c.gate_confidence
+    return out
 
 
 def now_utc():

@@ -26,7 +26,8 @@ _SECTION_KEYS = {
     "formation": {"separation_km", "relative_velocity_km_s"},
     "control": {"kp_s2", "kd_s"},
     "run": {"orbits", "sample_step_s", "mu_km3_s2"},
-    "gate": {"max_error_percent", "final_error_percent", "at", "baseline_tolerance_percent", "model"},
+    "gate": {"max_error_percent", "final_error_percent", "at", "baseline_tolerance_percent", "model", "percentile",
+             "confidence"},
     "analysis": {"focal_m", "window_h", "sample_step_s", "apogee", "search_h"},
     "truth": {"perturbations", "backend", "epoch_utc", "gravity_model", "gravity_degree", "gravity_order",
               "sun", "moon", "srp", "drag"},
@@ -146,6 +147,8 @@ class Case:
     file_gate: tuple = ()                        # (max_error_percent, final_error_percent) before [gate.model.*]
     dispersion: tuple = ()                       # ((key, value), ...) drawn for this case ([dispersion])
     mc: tuple = ()                               # (index, samples, seed, rejected draws) of a dispersed case
+    gate_percentile: float | None = None         # [gate] percentile: the family is gated on its statistics
+    gate_confidence: float | None = None         # [gate] confidence: ... and on the pass fraction's lower bound
 
     @property
     def base_case_id(self):
@@ -172,7 +175,8 @@ class Case:
         d["thresholds"] = {"max_error_percent": d.pop("max_error_percent"),
                            "final_error_percent": d.pop("final_error_percent"),
                            "error_at": [{"t_s": t, "max_error_percent": m} for t, m in d.pop("error_at")],
-                           "baseline_tolerance_percent": d.pop("baseline_tolerance_percent")}
+                           "baseline_tolerance_percent": d.pop("baseline_tolerance_percent"),
+                           "percentile": d.pop("gate_percentile"), "confidence": d.pop("gate_confidence")}
         d["sweep"] = {k: v for k, v in d["sweep"]}
         drawn = d.pop("dispersion")
         mc = d.pop("mc")
@@ -853,6 +857,7 @@ def _doc_settings(chk, doc):
     final_thr = chk.number(gate, "final_error_percent", "gate", required=False, positive=True)
     base_tol = chk.number(gate, "baseline_tolerance_percent", "gate", required=False, positive=True)
     at = _gate_at(chk, gate)
+    pct, conf = _gate_statistics(chk, gate)
     if backend == "gmat" and (any(kp) or any(kd)):
         chk.bad("control", "the gmat backend cannot fly the PD loop (GMAT's thrust is fixed arcs or "
                 "impulses, not feedback)", 'remove [control], or use backend = "satkit" or "encke"')
@@ -866,7 +871,25 @@ def _doc_settings(chk, doc):
     model_settings = () if analysis is not None else tuple(_model_settings(chk, doc, any(kp) or any(kd), backend))
     return dict(family=family, desc=desc, analysis=analysis, perturbations=perturbations, sep=sep, relv=relv,
                 kp=kp, kd=kd, orbits=orbits, step=step, mu=mu, thr=thr, final_thr=final_thr, base_tol=base_tol,
-                at=at, backend=backend, epoch=epoch, forces=forces, props=props, model_settings=model_settings)
+                at=at, backend=backend, epoch=epoch, forces=forces, props=props, model_settings=model_settings,
+                percentile=pct, confidence=conf)
+
+
+def _gate_statistics(chk, gate):
+    """[gate] percentile (0 < p <= 100) and confidence (0 < c < 1, with a
+    percentile): the family's statistical gate, or (None, None)."""
+    pct = chk.number(gate, "percentile", "gate", required=False, positive=True) if isinstance(gate, dict) else None
+    conf = chk.number(gate, "confidence", "gate", required=False, positive=True) if isinstance(gate, dict) else None
+    if pct is not None and pct > 100.0:
+        chk.bad("gate.percentile", f"must be at most 100, got {pct:g}", "give e.g. `percentile = 99`")
+        pct = None
+    if conf is not None and conf >= 1.0:
+        chk.bad("gate.confidence", f"must be below 1, got {conf:g}", "give e.g. `confidence = 0.95`")
+        conf = None
+    if conf is not None and pct is None and "percentile" not in gate:
+        chk.bad("gate.confidence", "a confidence needs a percentile", "add e.g. `percentile = 99` to [gate]")
+        conf = None
+    return pct, conf
 
 def _orbit_size(chk, ot, where):
     """(sma_km, ecc) of an orbit table, checked: either pair of keys, a bound
@@ -1152,7 +1175,8 @@ def _doc_cases(path, sha, doc, suffix="", given=()):
             forces=tuple(sorted(dict(forces).items())),
             leader_props=tuple(sorted(props.get("leader", {}).items())),
             follower_props=tuple(sorted(props.get("follower", {}).items())),
-            model_settings=st["model_settings"], file_gate=(case_thr, final_thr)))
+            model_settings=st["model_settings"], file_gate=(case_thr, final_thr),
+            gate_percentile=st["percentile"], gate_confidence=st["confidence"]))
     if st["model_settings"] and analysis is None:
         cases = [model_variant(c, name, opts, gate, spec) for c in cases
                  for name, opts, gate, spec in st["model_settings"]]

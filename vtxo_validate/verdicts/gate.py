@@ -23,15 +23,25 @@ def evaluate(verdict, summary):
              float(r["max_error_percent"])) for r in summary]
 
 
-def junit_xml(verdicts, run_id):
-    n_fail = sum(not v[2] for v in verdicts)
-    suites = ET.Element("testsuites", name="vtxo-validate", tests=str(len(verdicts)),
-                        failures=str(n_fail), errors="0")
+def junit_xml(verdicts, run_id, families=()):
+    """One testcase per case id, and one per statistical family (whose cases
+    then report without failing: the family's testcase is the verdict)."""
+    stat = {f.family for f in families}
+    n_fail = sum(not v[2] for v in verdicts if v[1] not in stat) + sum(not f.passed for f in families)
+    n = len(verdicts) + len(families)
+    suites = ET.Element("testsuites", name="vtxo-validate", tests=str(n), failures=str(n_fail), errors="0")
     suite = ET.SubElement(suites, "testsuite", name=f"vtxo-validate gate {run_id}",
-                          tests=str(len(verdicts)), failures=str(n_fail), errors="0", skipped="0")
+                          tests=str(n), failures=str(n_fail), errors="0", skipped="0")
+    for f in families:
+        tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{f.family}",
+                           name=f"{f.family} (percentile {f.percentile:g})", time="0")
+        if not f.passed:
+            ET.SubElement(tc, "failure", message=f"{f.family}: {f.description}", type="PercentileGate")
+        else:
+            ET.SubElement(tc, "system-out").text = f.description
     for case_id, family, passed, cs, _ in verdicts:
         tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{family}", name=case_id, time="0")
-        if not passed:
+        if not passed and family not in stat:
             bad = [d for p, d in cs if not p]
             f = ET.SubElement(tc, "failure", message=f"{case_id}: " + "; ".join(bad), type="ThresholdExceeded")
             f.text = "\n".join(("FAIL " if not p else "ok   ") + d for p, d in cs)
@@ -42,12 +52,19 @@ def junit_xml(verdicts, run_id):
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
 
 
-def markdown(verdicts, run_id):
-    n_fail = sum(not v[2] for v in verdicts)
+def markdown(verdicts, run_id, families=()):
+    stat = {f.family for f in families}
+    n_fail = sum(not v[2] for v in verdicts if v[1] not in stat) + sum(not f.passed for f in families)
     lines = [f"### vtxo-validate gate: {'PASSED' if not n_fail else 'FAILED'} "
-             f"({len(verdicts) - n_fail}/{len(verdicts)} cases pass)", "",
-             f"Run `{run_id}`", "",
-             "| case | result | max error (%) | checks |", "| --- | --- | ---: | --- |"]
+             f"({sum(v[2] for v in verdicts)}/{len(verdicts)} cases pass)", "",
+             f"Run `{run_id}`", ""]
+    if families:
+        lines += ["| family | gate | result | statistics |", "| --- | --- | --- | --- |"]
+        lines += [f"| `{f.family}` | {f.percentile:g}th percentile"
+                  + (f", {100 * f.confidence:g} % confidence" if f.confidence is not None else "")
+                  + f" | {'pass' if f.passed else '**FAIL**'} | {f.description} |" for f in families]
+        lines.append("")
+    lines += ["| case | result | max error (%) | checks |", "| --- | --- | ---: | --- |"]
     for case_id, _, passed, cs, mx in verdicts:
         lines.append(f"| `{case_id}` | {'pass' if passed else '**FAIL**'} | {mx:.4f} | "
                      + "<br>".join(d for _, d in cs) + " |")
@@ -68,16 +85,29 @@ def gate(run_dir, junit=None, summary_md=None, stream=None):
     for path, flag in ((junit, "--junit"), (summary_md, "--summary-md")):
         if path:
             guard_case_files(path, flag, run.manifest)
-    verdicts = evaluate(run.gate(), run.summary_rows)
+    verdict = run.gate()
+    verdicts = evaluate(verdict, run.summary_rows)
     run_id = run.run_id
     if junit:
-        atomic_write_text(junit, junit_xml(verdicts, run_id))
+        atomic_write_text(junit, junit_xml(verdicts, run_id, verdict.families))
     if summary_md:
-        atomic_write_text(summary_md, markdown(verdicts, run_id))
+        atomic_write_text(summary_md, markdown(verdicts, run_id, verdict.families))
     w = max(len(v[0]) for v in verdicts)
-    for case_id, _, passed, cs, _ in verdicts:
-        print(f"{'pass' if passed else 'FAIL'}  {case_id:<{w}}  " + "; ".join(d for _, d in cs), file=stream)
-    n_fail = sum(not v[2] for v in verdicts)
-    print(f"gate: {len(verdicts) - n_fail} of {len(verdicts)} cases pass"
-          + (f", {n_fail} fail" if n_fail else ""), file=stream)
-    return n_fail
+    stat = verdict.statistical
+    for case_id, family, passed, cs, _ in verdicts:
+        mark = ("pass" if passed else "fail") if family in stat else ("pass" if passed else "FAIL")
+        print(f"{mark}  {case_id:<{w}}  " + "; ".join(d for _, d in cs), file=stream)
+    for f in verdict.families:
+        print(f"{'pass' if f.passed else 'FAIL'}  family {f.family}, gated at the {f.percentile:g}th percentile"
+              + (f" with {100 * f.confidence:g} % confidence" if f.confidence is not None else "")
+              + f": {f.description}", file=stream)
+    ordinary = [v for v in verdicts if v[1] not in stat]
+    n_fail = sum(not v[2] for v in ordinary)
+    n_fam = len(verdict.failed_families)
+    parts = []
+    if ordinary:
+        parts.append(f"{len(ordinary) - n_fail} of {len(ordinary)} cases pass" + (f", {n_fail} fail" if n_fail else ""))
+    if verdict.families:
+        parts.append(f"{len(verdict.families) - n_fam} of {len(verdict.families)} statistical families pass")
+    print("gate: " + "; ".join(parts), file=stream)
+    return n_fail + n_fam

@@ -1,0 +1,92 @@
+"""Statistical gates: a family with ``[gate] percentile = P`` is judged on
+its cases together, not case by case.
+
+- The **pass fraction** is the share of the family's cases whose every
+  threshold check holds (the one pass rule,
+  :func:`vtxo_validate.pipeline.comparator.passes`; a NaN never passes).
+- The family passes when the fraction is at least P / 100: its P-th
+  percentile case is within its thresholds.
+- With ``confidence = C`` it must also pass on the one-sided
+  Clopper-Pearson lower bound of the fraction at level C, the exact
+  binomial bound (scipy.stats.beta), so that "99 % of cases pass, with 95 %
+  confidence" is what a pass says. The two-sided interval at C (or 95 %
+  without a confidence) is printed beside it (scipy.stats.binomtest's
+  ``exact`` interval).
+- The percentiles 50, 90 and 99 (empirical: the smallest value with that
+  share of the cases at or below it) and the maximum of the cases' max
+  errors, and the worst cases by id, are reported with it; a NaN error
+  counts as the worst.
+
+A family of zero cases has no statistics: its gate fails.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+PERCENTILES = (50.0, 90.0, 99.0)
+WORST = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class FamilyStatistics:
+    family: str
+    percentile: float
+    confidence: float | None
+    cases: int
+    passing: int
+    fraction: float
+    interval: tuple          # (low, high), two-sided at the confidence (95 % without one)
+    lower_bound: float | None  # one-sided at the confidence, or None
+    max_error_percentiles: tuple  # ((50, value), (90, value), (99, value), (100, max))
+    worst: tuple             # ((case_id, max_error), ...) worst first
+    passed: bool
+
+    @property
+    def description(self):
+        lo, hi = self.interval
+        level = self.confidence if self.confidence is not None else 0.95
+        need = self.percentile / 100.0
+        parts = [f"{self.passing} of {self.cases} cases pass ({100 * self.fraction:.2f} %, {100 * level:g} % interval "
+                 f"{100 * lo:.2f}-{100 * hi:.2f} %)"]
+        if self.lower_bound is not None:
+            parts.append(f"lower bound {100 * self.lower_bound:.2f} % {'>=' if self.lower_bound >= need else '<'} "
+                         f"{self.percentile:g} %")
+        else:
+            parts.append(f"{'>=' if self.fraction >= need else '<'} {self.percentile:g} %")
+        pcts = ", ".join(("max" if p == 100 else f"p{p:g}") + f" {v:.4g} %" for p, v in self.max_error_percentiles)
+        worst = ", ".join(f"{c} ({v:.4g} %)" for c, v in self.worst)
+        return f"{'; '.join(parts)}; max error {pcts}; worst {worst}"
+
+
+def clopper_pearson(k, n, confidence):
+    """(two-sided interval at ``confidence``, one-sided lower bound at it)
+    of k successes in n trials, exact (Clopper and Pearson, 1934)."""
+    from scipy import stats
+    ci = stats.binomtest(k, n).proportion_ci(confidence_level=confidence, method="exact")
+    lower = 0.0 if k == 0 else float(stats.beta.ppf(1.0 - confidence, k, n - k + 1))
+    return (float(ci.low), float(ci.high)), lower
+
+
+def family_statistics(family, percentile, confidence, case_ids, passed, max_errors):
+    """The :class:`FamilyStatistics` of one family: its cases' ids, whether
+    each passes, and each one's max error (%)."""
+    n = len(case_ids)
+    if n == 0:
+        return FamilyStatistics(family, percentile, confidence, 0, 0, math.nan, (math.nan, math.nan), None, (), (),
+                                False)
+    k = int(sum(bool(p) for p in passed))
+    interval, lower = clopper_pearson(k, n, confidence if confidence is not None else 0.95)
+    err = np.asarray(max_errors, dtype=float)
+    bad = np.where(np.isfinite(err), err, np.inf)          # a NaN error counts as the worst
+    # The empirical quantile (the smallest value with at least p % of the
+    # cases at or below it): no interpolation, so an inf stays an inf.
+    pcts = tuple((p, float(np.percentile(bad, p, method="inverted_cdf"))) for p in PERCENTILES) \
+        + ((100, float(np.max(bad))),)
+    order = np.argsort(-bad, kind="stable")[:WORST]
+    worst = tuple((case_ids[i], float(err[i])) for i in order)
+    need = percentile / 100.0
+    ok = k / n >= need and (confidence is None or lower >= need)
+    return FamilyStatistics(family, percentile, confidence, n, k, k / n, interval,
+                            lower if confidence is not None else None, pcts, worst, bool(ok))
