@@ -47,3 +47,19 @@ def test_a_malformed_case_file_is_a_collection_error_not_skipped(tmp_path):
     r = _pytest(str(cases), "-q", cwd=tmp_path)
     assert r.returncode == 2, r.stdout + r.stderr
     assert "bad case file" in r.stdout and "broken.toml: orbit: no [[orbit]] table" in r.stdout
+
+
+def test_a_statistical_family_is_one_item_judged_on_its_statistics(tmp_path):
+    """A dispersed family with [gate] percentile: one item, which passes at
+    the 10th percentile and fails at the 99th, naming the fraction."""
+    from .test_dispersion import DISP, _file
+    for pct, code in ((10, 0), (99, 1)):
+        d = _file(tmp_path / f"p{pct}", DISP.replace("samples = 12", "samples = 20"))
+        text = (d / "mc.toml").read_text().replace("max_error_percent = 50.0",
+                                                   f"max_error_percent = 0.6\npercentile = {pct}")
+        (d / "mc.toml").write_text(text)
+        r = _pytest(str(d), "-v", cwd=tmp_path)
+        assert r.returncode == code, r.stdout + r.stderr
+        assert f"mc.toml::mc-gto (percentile {pct})" in r.stdout and "mc-gto-gto-mc0" not in r.stdout
+        if code:
+            assert "of 20 cases pass" in r.stdout

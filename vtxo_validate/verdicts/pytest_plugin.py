@@ -79,8 +79,15 @@ class CaseFile(pytest.File):
         cases = [c for c in cases if c.analysis is None]  # analysis families are not gated
         self._cases = cases
         self._results = None
+        families = {}
         for c in cases:
-            yield CaseItem.from_parent(self, name=c.case_id, case=c)
+            if c.gate_percentile is None:
+                yield CaseItem.from_parent(self, name=c.case_id, case=c)
+            else:  # a statistical family ([gate] percentile) is one item: its statistics are the verdict
+                families.setdefault(c.family, []).append(c)
+        for fam, members in families.items():
+            yield FamilyItem.from_parent(self, name=f"{fam} (percentile {members[0].gate_percentile:g})",
+                                         cases=members)
 
     def results(self):
         if self._results is None:
@@ -114,3 +121,33 @@ class CaseItem(pytest.Item):
 
     def reportinfo(self):
         return self.path, None, f"vtxo case {self.case.case_id}"
+
+
+class FamilyItem(pytest.Item):
+    """A statistical family: its cases judged together
+    (:mod:`vtxo_validate.verdicts.statistics`)."""
+
+    def __init__(self, *, cases, **kw):
+        super().__init__(**kw)
+        self.cases = cases
+
+    def runtest(self):
+        from vtxo_validate.pipeline.comparator import passes
+        from vtxo_validate.verdicts.statistics import family_statistics
+        res = self.parent.results()
+        c0 = self.cases[0]
+        rs = [res[c.case_id] for c in self.cases]
+        st = family_statistics(c0.family, c0.gate_percentile, c0.gate_confidence, [c.case_id for c in self.cases],
+                               [all(passes(v, thr) for _, _, v, thr in r["checks"]) for r in rs],
+                               [float(r["summary"]["max_error_percent"]) for r in rs])
+        self.user_properties.append(("pass_fraction", st.fraction))
+        if not st.passed:
+            raise ThresholdFailure(f"{c0.family}: {st.description}")
+
+    def repr_failure(self, excinfo):
+        if excinfo.errisinstance(ThresholdFailure):
+            return str(excinfo.value)
+        return super().repr_failure(excinfo)
+
+    def reportinfo(self):
+        return self.path, None, f"vtxo family {self.cases[0].family}"
