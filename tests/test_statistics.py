@@ -85,3 +85,23 @@ def test_bad_statistical_gates_name_the_key(tmp_path, capsys, gate, expect):
     (d / "mc.toml").write_text(text)
     assert main(["cases", "--cases", str(d)]) == 2
     assert expect in capsys.readouterr().err
+
+
+def test_the_report_draws_each_statistical_familys_cdf(tmp_path):
+    """The page says the family's verdict and embeds its empirical CDF (a
+    PNG that decodes), beside the cases' gate table."""
+    import base64
+    import re
+    d = _file(tmp_path, DISP.replace("samples = 12", "samples = 20"))
+    text = (d / "mc.toml").read_text().replace("max_error_percent = 50.0",
+                                               "max_error_percent = 0.6\npercentile = 90\nconfidence = 0.9")
+    (d / "mc.toml").write_text(text)
+    out = tmp_path / "o"
+    main(["run", "--cases", str(d), "--out", str(out), "--no-figures"])
+    assert main(["report", str(out)]) == 0          # a report is written whatever the verdict
+    page = (out / "report.html").read_text()
+    assert "<h2>Statistical families</h2>" in page
+    assert "mc-gto: FAIL at the 90th percentile with 90 % confidence" in page
+    assert "0 of 1 statistical families pass" in page
+    png = re.search(r"alt='mc-gto ECDF' src='data:image/png;base64,([^']+)'", page).group(1)
+    assert base64.b64decode(png)[:8] == b"\x89PNG\r\n\x1a\n"

@@ -39,17 +39,34 @@ def render(run_dir):
     run_dir = Path(run_dir)
     run = open_run(run_dir)
     man, summary = run.manifest, run.summary_rows
-    verdicts = evaluate(run.gate(), summary)
-    n_fail = sum(not v[2] for v in verdicts)
+    verdict = run.gate()
+    verdicts = evaluate(verdict, summary)
+    stat = verdict.statistical
+    n_fail = sum(not v[2] for v in verdicts if v[1] not in stat) + len(verdict.failed_families)
     e = html.escape
+    fams = (f" {len(verdict.families) - len(verdict.failed_families)} of {len(verdict.families)} statistical "
+            "families pass." if verdict.families else "")
     parts = [f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
              f"<title>vtxo-validate report {e(man.get('run_id', ''))}</title><style>{_CSS}</style></head><body>",
              f"<h1>vtxo-validate report: run <code>{e(man.get('run_id', '?'))}</code></h1>",
              f"<p id='verdict' class='{'pass' if not n_fail else 'failtxt'}'>"
-             f"{'PASSED' if not n_fail else 'FAILED'}: {len(verdicts) - n_fail} of {len(verdicts)} "
-             f"cases within their thresholds.</p>",
-             "<h2>Gate</h2><table id='gate'><tr><th class='l'>case</th><th class='l'>result</th>"
-             "<th class='l'>checks</th></tr>"]
+             f"{'PASSED' if not n_fail else 'FAILED'}: {sum(v[2] for v in verdicts)} of {len(verdicts)} "
+             f"cases within their thresholds.{fams}</p>"]
+    if verdict.families:
+        parts.append("<h2>Statistical families</h2>")
+        errs = {r["case_id"]: float(r["max_error_percent"]) for r in summary}
+        for f in verdict.families:
+            ids = [v[0] for v in verdicts if v[1] == f.family]
+            thr = [man["thresholds"][i]["max_error_percent"] for i in ids]
+            png = _ecdf_png(f, [errs[i] for i in ids], max(set(thr), key=thr.count))
+            parts.append(f"<p class='{'pass' if f.passed else 'failtxt'}'>{e(f.family)}: "
+                         f"{'pass' if f.passed else 'FAIL'} at the {f.percentile:g}th percentile"
+                         + (f" with {100 * f.confidence:g} % confidence" if f.confidence is not None else "")
+                         + f"</p><p>{e(f.description)}</p><figure><img alt='{e(f.family)} ECDF' "
+                         f"src='data:image/png;base64,{base64.b64encode(png).decode('ascii')}'>"
+                         f"<figcaption>{e(f.family)}: the empirical CDF of the cases' max error</figcaption></figure>")
+    parts.append("<h2>Gate</h2><table id='gate'><tr><th class='l'>case</th><th class='l'>result</th>"
+                 "<th class='l'>checks</th></tr>")
     for case_id, _, passed, cs, _ in verdicts:
         parts.append(f"<tr class='{'pass' if passed else 'fail'}'><td class='l'>{e(case_id)}</td>"
                      f"<td class='l'>{'pass' if passed else 'FAIL'}</td><td class='l'>"
@@ -88,6 +105,38 @@ def render(run_dir):
                  "{return x.complete&&x.naturalWidth>0;}).length+'/'+i.length);});</script>"
                  "</body></html>\n")
     return "".join(parts), n_fail
+
+
+def _ecdf_png(f, errors, threshold):
+    """PNG bytes: a statistical family's empirical CDF of max error, with
+    its threshold, its percentile and the pass fraction's interval."""
+    import io
+
+    import numpy as np
+
+    from vtxo_validate.plots import plt
+    x = np.sort(np.where(np.isfinite(errors), errors, np.nan))
+    x = x[np.isfinite(x)]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    if len(x):
+        ax.step(np.concatenate([[x[0]], x]), np.concatenate([[0.0], np.arange(1, len(x) + 1) / len(errors)]),
+                where="post", label=f"empirical CDF ({len(errors)} cases)")
+    lo, hi = f.interval
+    ax.axhspan(lo, hi, color="C1", alpha=0.25, label="pass fraction's interval")
+    ax.axvline(threshold, color="C3", ls="--", label=f"threshold {threshold:g} %")
+    ax.axhline(f.percentile / 100.0, color="k", ls=":", label=f"{f.percentile:g}th percentile")
+    if f.lower_bound is not None:
+        ax.axhline(f.lower_bound, color="C2", ls="-.", label=f"lower bound at {100 * f.confidence:g} %")
+    ax.set_xlabel("max error over the run (% of separation)")
+    ax.set_ylabel("fraction of cases")
+    ax.set_ylim(0.0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    return buf.getvalue()
 
 
 def write_report(run_dir, out=None):
