@@ -195,3 +195,18 @@ def test_bad_sample_counts_and_seeds_are_refused(tmp_path, capsys, head, expect)
               orbits=orbits)
     assert main(["cases", "--cases", str(d)]) == 2
     assert expect in capsys.readouterr().err
+
+
+def test_a_models_option_can_be_drawn_and_is_checked_like_any(tmp_path, capsys):
+    """"model.<name>.<option>": each case's model options carry its draw;
+    an option the model does not take is the file's problem (exit 2)."""
+    extra = '[model]\nnames = ["calhoun-shah-j2"]\n'
+    text = DISP.replace('"run.orbits" = { uniform = [1.0, 1.5] }',
+                        '"model.calhoun-shah-j2.rel_tol" = { lognormal = [-23.0, 0.5] }')
+    cases = vv.load_cases(_file(tmp_path, text, extra=extra))
+    tols = [dict(c.model_options)["rel_tol"] for c in cases]
+    assert len(cases) == 12 and len(set(tols)) == 12 and all(1e-12 < t < 1e-8 for t in tols)
+    assert [dict(c.dispersion)["model.calhoun-shah-j2.rel_tol"] for c in cases] == tols
+    bad = text.replace("rel_tol", "tolerance")
+    assert main(["cases", "--cases", str(_file(tmp_path / "b", bad, extra=extra))]) == 2
+    assert "unknown option tolerance" in capsys.readouterr().err

@@ -9,6 +9,11 @@
     "formation.separation_km" = { uniform = [[0.05, 0.0, 0.0], [0.5, 0.0, 0.0]] }  # per component
     "follower.cr" = { normal = [1.3, 0.05] }
 
+Keys: every sweepable key, the spacecraft tables' (``leader.*``,
+``follower.*``) and a model's numeric options, ``"model.<name>.<option>"``
+(the file's [model.<name>] option, which the model checks as it checks
+any).
+
 Distributions (scipy.stats, each drawn by its inverse CDF from a uniform):
 ``normal = [mean, sd]``, ``uniform = [low, high]``, ``lognormal = [mu,
 sigma]`` (of the logarithm: scipy's ``lognorm(s=sigma, scale=exp(mu))``)
@@ -129,12 +134,13 @@ def parse(chk, spec, allowed):
         chk.bad("dispersion.keys", "missing or empty", 'add `[dispersion.keys]` with e.g. '
                 '`"orbit.inc_deg" = { normal = [0.0, 0.5] }`')
         return None
-    names = sorted(f"{s}.{k}" for s, ks in allowed.items() for k in ks)
+    names = sorted(f"{s}.{k}" for s, ks in allowed.items() for k in ks) + ["model.<name>.<option>"]
     keys = []
     for key, d in keys_spec.items():
         where = f'dispersion.keys."{key}"'
         sec, _, leaf = key.partition(".")
-        if sec not in allowed or leaf not in allowed[sec]:
+        model_option = sec == "model" and leaf.count(".") == 1 and all(leaf.split("."))
+        if not model_option and (sec not in allowed or leaf not in allowed[sec]):
             near = difflib.get_close_matches(key, names, n=1)
             chk.bad(where, "not a key a dispersion can draw",
                     f"use one of {', '.join(names)}" + (f" (did you mean `{near[0]}`?)" if near else ""))

@@ -341,7 +341,16 @@ def _value_label(v, i):
 
 
 def _apply(d, sec, leaf, v):
-    """Set one swept or drawn key in a document (an orbit key on every orbit)."""
+    """Set one swept or drawn key in a document (an orbit key on every orbit,
+    ``model`` with ``<name>.<option>`` on that model's options)."""
+    if sec == "model":
+        name, _, opt = leaf.partition(".")
+        m = d.setdefault("model", {})
+        if isinstance(m, dict):
+            t = m.setdefault(name, {})
+            if isinstance(t, dict):
+                t[opt] = v
+        return
     if sec == "orbit":
         for ot in d.get("orbit", []) if isinstance(d.get("orbit"), list) else []:
             if isinstance(ot, dict):
