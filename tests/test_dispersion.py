@@ -159,7 +159,11 @@ def test_rejected_draws_are_counted_and_all_rejected_is_exit_2(tmp_path, capsys)
     wide = text.replace("[-3.0, -1.0]", "[-100.0, 120.0]")
     cases = vv.load_cases(_file(tmp_path / "b", wide, extra=SATKIT))
     assert all(dict(c.follower_props)["mass_kg"] > 0 for c in cases)
-    assert cases[0].mc[3] >= 1 and len(cases) == 12 - cases[0].mc[3]
+    k = cases[0].mc[3]
+    assert k >= 1 and len(cases) == 12 - k
+    assert main(["cases", "--cases", str(tmp_path / "b" / "cases")]) == 0
+    assert f"mc-gto: {k} of 12 draws rejected (a case outside a key's valid range), left out" in \
+        capsys.readouterr().out
     one = _file(tmp_path / "c", wide.replace("samples = 12", "samples = 1"), extra=SATKIT)
     assert main(["cases", "--cases", str(one)]) == 2
     err = capsys.readouterr().err

@@ -264,6 +264,9 @@ def _cmd_cases(args):
               f"{c.elements['sma_km']:9.1f}  {c.elements['ecc']:6.4f}  "
               f"{float(c.elements['inc_deg']):7.2f}  {c.orbits:6g}  {c.max_error_percent:6g}")
     print(f"{len(cases)} cases in {len({c.source_file for c in cases})} files")
+    from vtxo_validate.cases.dispersion import rejections
+    for line in rejections(cases):
+        print(line)
     for a in (c for c in every if c.analysis is not None):
         print(f"analysis family {a.family} (orbit {a.orbit}, {a.orbits:g} orbits, focal "
               f"{a.analysis['focal_m']:g} m): `vtxo-validate analyze ... --family {a.family}`")
@@ -282,6 +285,9 @@ def _cmd_run(args):
     if args.jobs is not None and args.jobs > ncpu and not args.scheduler:
         print(f"vtxo-validate run: --jobs {args.jobs} capped at the {ncpu} CPU(s) of this machine",
               file=sys.stderr)
+    from vtxo_validate.cases.dispersion import rejections
+    for line in rejections(cases):
+        print(line, file=sys.stderr)
     progress = progress_default() if args.progress is None else args.progress
     r = vv.run(cases, out=args.out, jobs=args.jobs, scheduler=args.scheduler, batch_size=args.batch_size,
                summary_only=args.summary_only, figures=not args.no_figures, progress=progress,

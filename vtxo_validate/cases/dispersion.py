@@ -189,3 +189,14 @@ def _params(chk, where, d, vector):
         chk.bad(where, f"truncnorm's high must be above its low ({raw!r})", "give low < high")
         return None
     return name, p
+
+
+def rejections(cases):
+    """One line per dispersed family whose draws were partly rejected: they
+    are left out, never clipped, and the line says how many."""
+    seen = {}
+    for c in cases:
+        if c.mc and c.mc[3]:
+            seen.setdefault((c.family, c.source_file), (c.mc[3], c.mc[1]))
+    return [f"{fam}: {k} of {n} draws rejected (a case outside a key's valid range), left out; {path}"
+            for (fam, path), (k, n) in seen.items()]
