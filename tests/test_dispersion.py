@@ -173,6 +173,7 @@ def test_rejected_draws_are_counted_and_all_rejected_is_exit_2(tmp_path, capsys)
 
 @pytest.mark.parametrize("bad,expect", [
     ('"orbit.colour" = { normal = [0.0, 1.0] }', 'dispersion.keys."orbit.colour": not a key a dispersion can draw'),
+    ('"model.names.x" = { normal = [0.0, 1.0] }', 'dispersion.keys."model.names.x": not a key a dispersion can draw'),
     ('"orbit.inc_deg" = { gaussian = [0.0, 1.0] }', "expected one distribution"),
     ('"orbit.inc_deg" = { normal = [0.0] }', "normal takes [mean, sd]"),
     ('"orbit.inc_deg" = { normal = [0.0, -1.0] }', "sd must be >= 0"),

@@ -14,7 +14,7 @@ from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
 from vtxo_validate.model.j2 import j2_accel, j2_gradient
 from vtxo_validate.models._pole import earth_pole
 
-from .test_models import MU, _with_leader_truth, batch, err_percent
+from .test_models import MU, _with_leader_truth, batch, err_percent, mixed_batch
 
 
 def _potential(r, k, mu):
@@ -167,12 +167,7 @@ def test_a_case_alone_equals_it_in_a_batch(name, opts):
     batch's span, which rounds: a sample at a step's end could be output by
     either step, and the last bits moved with the batch; fixed.)"""
     bs = [batch(24471.0, 0.724, orbits=1.0), batch(26600.0, 0.74, inc=63.4, orbits=1.5)]
-    from vtxo_validate.models import ModelBatch
-    T = max(b.t.shape[1] for b in bs)
-    t = np.stack([np.concatenate([b.t[0], np.full(T - b.t.shape[1], b.t[0, -1])]) for b in bs])
-    mixed = ModelBatch(leader0=np.concatenate([b.leader0 for b in bs]), sep0=np.concatenate([b.sep0 for b in bs]),
-                       relv0=np.concatenate([b.relv0 for b in bs]), t=t, n=np.array([b.t.shape[1] for b in bs]),
-                       mu=np.array([MU, MU]), kp=None, kd=None)
+    mixed = mixed_batch(bs)
     m = models.get(name)
     both = m.propagate(mixed, **opts)
     for i, b in enumerate(bs):

@@ -16,10 +16,10 @@ from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
 from vtxo_validate.errors import InputError
 from vtxo_validate.model import brouwer
 from vtxo_validate.models import ModelBatch
-from vtxo_validate.models._mean_elements import absolute, nonsingular_stm, relative
-from vtxo_validate.models.koenig_j2 import qns_absolute, qns_relative, qns_stm
+from vtxo_validate.models._mean_elements import absolute, nonsingular_apply, nonsingular_stm, relative
+from vtxo_validate.models.koenig_j2 import qns_absolute, qns_apply, qns_relative, qns_stm
 
-from .test_models import MU, _with_leader_truth, batch, err_percent
+from .test_models import MU, _with_leader_truth, batch, err_percent, mixed_batch
 
 STMS = ("gim-alfriend", "koenig-j2")
 J2_MODELS = STMS + ("schweighart-sedwick",)
@@ -188,6 +188,20 @@ def test_the_quasi_nonsingular_stm_is_the_jacobian_of_the_secular_drift(name):
     assert np.max(np.abs(phi - kepler)) > 1e3 * 1e-7 * np.max(np.abs(phi))
 
 
+@pytest.mark.parametrize("name", ["gto-inclined", "leo", "polar-heo"])
+def test_the_models_apply_the_matrices_they_were_checked_as(name):
+    """The models never form the (N, T, 6, 6) matrices: each applies them to
+    d alpha(0) directly. The product equals the matrix times the state to
+    round-off (1e-13 of the state's largest component), at every sample."""
+    mc = ORBITS[name][None]
+    tau = np.linspace(0.0, 4 * 2 * np.pi * np.sqrt(mc[0, 0] ** 3 / MU), 7)[None]
+    d0 = np.array([[2e-5, -3e-5, 1e-5, -2e-5, 1.5e-5, 2.5e-5]])
+    mu = np.array([MU])
+    for stm, apply in ((nonsingular_stm, nonsingular_apply), (qns_stm, qns_apply)):
+        ref = np.einsum("ntij,nj->nti", stm(mc, mu, tau), d0)
+        assert np.max(np.abs(apply(mc, mu, tau, d0) - ref)) < 1e-13 * np.max(np.abs(ref))
+
+
 # --- each model with J2 off: its Keplerian parent ----------------------------
 
 @pytest.mark.parametrize("sma,ecc,inc", [(24471.0, 0.724, 0.0), (24471.0, 0.724, 28.5), (7000.0, 0.01, 97.0)])
@@ -311,11 +325,7 @@ def test_a_case_alone_equals_it_in_a_batch(name):
     """Bit for bit alone and beside a case of another length and orbit (every
     iteration stops case by case)."""
     bs = [batch(24471.0, 0.724, orbits=1.0), batch(7000.0, 0.001, inc=97.0, orbits=1.5)]
-    T = max(b.t.shape[1] for b in bs)
-    t = np.stack([np.concatenate([b.t[0], np.full(T - b.t.shape[1], b.t[0, -1])]) for b in bs])
-    mixed = ModelBatch(leader0=np.concatenate([b.leader0 for b in bs]), sep0=np.concatenate([b.sep0 for b in bs]),
-                       relv0=np.concatenate([b.relv0 for b in bs]), t=t, n=np.array([b.t.shape[1] for b in bs]),
-                       mu=np.array([MU, MU]), kp=None, kd=None)
+    mixed = mixed_batch(bs)
     m = models.get(name)
     both = m.propagate(mixed)
     for i, b in enumerate(bs):

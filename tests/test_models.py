@@ -30,6 +30,16 @@ def batch(sma, ecc, inc=28.5, raan=40.0, aop=70.0, ta=20.0, sep=(0.06, -0.05, 0.
                       kp=None, kd=None)
 
 
+def mixed_batch(bs):
+    """One ModelBatch of single-case batches of different lengths, each grid
+    padded with its last instant as the engine pads it."""
+    T = max(b.t.shape[1] for b in bs)
+    t = np.stack([np.concatenate([b.t[0], np.full(T - b.t.shape[1], b.t[0, -1])]) for b in bs])
+    return ModelBatch(leader0=np.concatenate([b.leader0 for b in bs]), sep0=np.concatenate([b.sep0 for b in bs]),
+                      relv0=np.concatenate([b.relv0 for b in bs]), t=t, n=np.array([b.t.shape[1] for b in bs]),
+                      mu=np.concatenate([b.mu for b in bs]), kp=None, kd=None)
+
+
 def truth_rho(b):
     f0 = b.leader0 + np.concatenate([b.sep0, b.relv0], axis=1)
     _, rho, _ = truth.propagate(b.leader0, f0, b.t, b.mu, n_eval=b.n)

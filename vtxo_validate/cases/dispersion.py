@@ -86,19 +86,20 @@ class Dispersion:
             n = p.shape[1]
             u = U[:, j:j + n]
             j += n
+            # A component of zero spread is held at its one value; the
+            # others are drawn by the distribution's inverse CDF.
+            spread = p[1] > p[0] if name == "uniform" else p[1] > 0
+            safe = (lambda x, spread=spread: np.where(spread, x, 1.0))
             if name == "normal":
-                v = stats.norm(loc=p[0], scale=p[1]).ppf(u) if np.all(p[1] > 0) else \
-                    np.where(p[1] > 0, stats.norm(loc=p[0], scale=np.where(p[1] > 0, p[1], 1.0)).ppf(u), p[0])
+                v, fixed = stats.norm(loc=p[0], scale=safe(p[1])).ppf(u), p[0]
             elif name == "uniform":
-                v = stats.uniform(loc=p[0], scale=p[1] - p[0]).ppf(u) if np.all(p[1] > p[0]) else \
-                    p[0] + (p[1] - p[0]) * u
+                v, fixed = stats.uniform(loc=p[0], scale=safe(p[1] - p[0])).ppf(u), p[0]
             elif name == "lognormal":
-                v = stats.lognorm(s=np.where(p[1] > 0, p[1], 1.0), scale=np.exp(p[0])).ppf(u)
-                v = np.where(p[1] > 0, v, np.exp(p[0]))
+                v, fixed = stats.lognorm(s=safe(p[1]), scale=np.exp(p[0])).ppf(u), np.exp(p[0])
             else:  # truncnorm
-                sd = np.where(p[1] > 0, p[1], 1.0)
-                v = stats.truncnorm((p[2] - p[0]) / sd, (p[3] - p[0]) / sd, loc=p[0], scale=sd).ppf(u)
-                v = np.where(p[1] > 0, v, p[0])
+                sd = safe(p[1])
+                v, fixed = stats.truncnorm((p[2] - p[0]) / sd, (p[3] - p[0]) / sd, loc=p[0], scale=sd).ppf(u), p[0]
+            v = np.where(spread, v, fixed)
             cols.append((key, v))
         out = []
         for r in range(len(U)):
@@ -139,7 +140,8 @@ def parse(chk, spec, allowed):
     for key, d in keys_spec.items():
         where = f'dispersion.keys."{key}"'
         sec, _, leaf = key.partition(".")
-        model_option = sec == "model" and leaf.count(".") == 1 and all(leaf.split("."))
+        model_option = sec == "model" and leaf.count(".") == 1 and all(leaf.split(".")) \
+            and leaf.split(".")[0] != "names"       # [model] names is the list of models, not one
         if not model_option and (sec not in allowed or leaf not in allowed[sec]):
             near = difflib.get_close_matches(key, names, n=1)
             chk.bad(where, "not a key a dispersion can draw",

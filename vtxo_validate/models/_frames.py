@@ -33,6 +33,7 @@ class Orbit:
     along-track = -sin th P + cos th Q."""
 
     def __init__(self, batch):
+        from vtxo_validate.model.brouwer import center
         from vtxo_validate.model.kepler import anomaly_constants, anomaly_guess, kepler_increment
         x0, mu = batch.leader0, batch.mu
         r, v = x0[:, :3], x0[:, 3:]
@@ -51,9 +52,8 @@ class Orbit:
         dE = kepler_increment(M, ac.esinE0[:, None], ac.ecosE0[:, None],
                               start=anomaly_guess(M, ac.esinE0, ac.ecosE0))
         E = np.arctan2(ac.esinE0, ac.ecosE0)[:, None] + dE
-        beta = (self.e / (1.0 + np.sqrt(1.0 - self.e ** 2)))[:, None]
         # theta(E) = E + 2 atan(beta sin E / (1 - beta cos E)): continuous in E.
-        self.theta = E + 2.0 * np.arctan2(beta * np.sin(E), 1.0 - beta * np.cos(E))
+        self.theta = E + center(E, self.e[:, None])
         self.theta0 = np.arctan2(np.sum(r * self.Q, axis=1), np.sum(r * self.P, axis=1))
         if np.any(circ):  # E is measured from the apse; on a circle from r0, where theta0 = 0
             self.theta[circ] = self.theta[circ] - self.theta[circ, :1] + self.theta0[circ, None]

@@ -60,8 +60,9 @@ class MeanStart:
                 raise InputError(f"model {model}: case {batch.case_ids[i] if batch.case_ids else i}: the {who} "
                                  f"is inclined more than {MAX_INC_DEG:g} deg, near the retrograde equator, where "
                                  "the model's equinoctial elements are singular; use calhoun-shah-j2 there")
-        if self.long_period and np.any(brouwer.critical(oc)):
-            bad = [batch.case_ids[i] if batch.case_ids else str(i) for i in np.flatnonzero(brouwer.critical(oc))]
+        crit = brouwer.critical(oc) if self.long_period else np.zeros(len(oc), dtype=bool)
+        if np.any(crit):
+            bad = [batch.case_ids[i] if batch.case_ids else str(i) for i in np.flatnonzero(crit)]
             raise InputError(f"model {model}: case {bad[0]} is within 1.3 deg of the critical inclination "
                              "(63.43 deg), where Brouwer's long-period terms diverge; set long_period = false "
                              f"in [model.{model}]")

@@ -45,10 +45,11 @@ from vtxo_validate.models._pole import AXES, requires_epoch
 STEP = 1e-6
 
 
-def _state(st, mean, velocity=True):
+def _state(st, mean):
+    """Osculating Cartesian states (N, 6, 6) of mean elements (N, 6, 6)."""
     mu = st.mu.reshape((-1,) + (1,) * (mean.ndim - 2))
     r, v = brouwer.from_equinoctial(brouwer.mean_to_osc(mean, mu, st.long_period, st.j2), mu)
-    return np.concatenate([r, v], axis=-1) if velocity else r
+    return np.concatenate([r, v], axis=-1)
 
 
 class GimAlfriend:

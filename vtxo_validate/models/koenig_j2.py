@@ -53,6 +53,10 @@ from vtxo_validate.models._pole import AXES, requires_epoch
 
 STATES = ("auto", "quasi-nonsingular", "nonsingular")
 #: Below this mean inclination ``state = "auto"`` takes the nonsingular state.
+#: The quasi-nonsingular state rebuilds the follower's node as dOmega = d iy /
+#: sin i: at 1 deg a 1 km offset on the GTO is dOmega ~ 1 / (24,471 sin 1
+#: deg) = 2.3e-3 rad, small enough for its linearization; below, dOmega
+#: grows as 1 / sin i and the state is singular at i = 0.
 AUTO_MIN_INC_DEG = 1.0
 
 
@@ -81,40 +85,12 @@ def qns_absolute(d, mc):
                      t * np.cos(O_d), t * np.sin(O_d)], axis=-1)
 
 
-def qns_stm(mc, mu, tau, j2=brouwer.J2_EARTH):
-    """KGD eq. A6: the quasi-nonsingular J2 STM (N, T, 6, 6) about chief mean
-    elements mc (N, 6) at times tau (N, T)."""
-    n, kap, eta, c = brouwer.factors(mc, mu, j2)
-    _, e, inc, _, w, _ = brouwer.classical(mc)
-    E, F, G = 1.0 + eta, 4.0 + 3.0 * eta, 1.0 / eta ** 2
-    P, Q = 3.0 * c * c - 1.0, 5.0 * c * c - 1.0
-    S, T = np.sin(2.0 * inc), np.sin(inc) ** 2
-    wdot = kap * Q
-    col = (lambda x: x[:, None])
-    k, t = col(kap), tau
-    exi, eyi = col(e * np.cos(w)), col(e * np.sin(w))
-    ang = col(wdot) * t
-    exf, eyf = brouwer.rotate(exi, eyi, ang)
-    ca, sa = np.cos(ang), np.sin(ang)
-    E, F, G, P, Q, S, T, n = (col(x) for x in (E, F, G, P, Q, S, T, n))
-    z, one = np.zeros_like(t), np.ones_like(t)
-    rows = [
-        [one, z, z, z, z, z],
-        [-(1.5 * n + 3.5 * k * E * P) * t, one, k * exi * F * G * P * t, k * eyi * F * G * P * t, -k * F * S * t, z],
-        [3.5 * k * eyf * Q * t, z, ca - 4.0 * k * exi * eyf * G * Q * t, -sa - 4.0 * k * eyi * eyf * G * Q * t,
-         5.0 * k * eyf * S * t, z],
-        [-3.5 * k * exf * Q * t, z, sa + 4.0 * k * exi * exf * G * Q * t, ca + 4.0 * k * eyi * exf * G * Q * t,
-         -5.0 * k * exf * S * t, z],
-        [z, z, z, z, one, z],
-        [3.5 * k * S * t, z, -4.0 * k * exi * G * S * t, -4.0 * k * eyi * G * S * t, 2.0 * k * T * t, one],
-    ]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
-
-
-def qns_apply(mc, mu, tau, d0, j2=brouwer.J2_EARTH):
-    """qns_stm(mc, mu, tau) @ d0 (N, T, 6) without the matrices: eq. A6's
-    rows as the change of each rate (lam, omega, and Omega sin i) per case,
-    then the drift."""
+def _qns_gradients(mc, mu, j2):
+    """KGD eq. A6 as rates: the chief's apsidal rate omega_dot = kappa Q, its
+    initial (ex, ey), and the gradients (N, 6) in d alpha of the three rates
+    that move d alpha (of lam, of omega, and of Omega sin i), e.g. row 2 of
+    A6 is e2 + tau g_lam: [-(3/2 n + 7/2 kappa E P), 0, kappa ex F G P,
+    kappa ey F G P, -kappa F S, 0] tau."""
     n, kap, eta, c = brouwer.factors(mc, mu, j2)
     _, e, inc, _, w, _ = brouwer.classical(mc)
     E, F, G = 1.0 + eta, 4.0 + 3.0 * eta, 1.0 / eta ** 2
@@ -126,8 +102,39 @@ def qns_apply(mc, mu, tau, d0, j2=brouwer.J2_EARTH):
                       -kap * F * S, z], axis=1)
     g_w = np.stack([-3.5 * kap * Q, z, 4.0 * kap * exi * G * Q, 4.0 * kap * eyi * G * Q, -5.0 * kap * S, z], axis=1)
     g_iy = np.stack([3.5 * kap * S, z, -4.0 * kap * exi * G * S, -4.0 * kap * eyi * G * S, 2.0 * kap * T, z], axis=1)
+    return kap * Q, exi, eyi, g_lam, g_w, g_iy
+
+
+def qns_stm(mc, mu, tau, j2=brouwer.J2_EARTH):
+    """KGD eq. A6: the quasi-nonsingular J2 STM (N, T, 6, 6) about chief mean
+    elements mc (N, 6) at times tau (N, T), assembled from
+    :func:`_qns_gradients`: the e vector turns by omega_dot tau and moves by
+    (-ey(t), ex(t)) tau g_omega."""
+    wdot, exi, eyi, g_lam, g_w, g_iy = _qns_gradients(mc, mu, j2)
+    t = tau[..., None]
+    ang = wdot[:, None] * tau
+    exf, eyf = brouwer.rotate(exi[:, None], eyi[:, None], ang)
+    ca, sa = np.cos(ang), np.sin(ang)
+    phi = np.zeros(tau.shape + (6, 6))
+    phi[..., 1, :] = t * g_lam[:, None]
+    phi[..., 2, :] = -eyf[..., None] * t * g_w[:, None]
+    phi[..., 3, :] = exf[..., None] * t * g_w[:, None]
+    phi[..., 5, :] = t * g_iy[:, None]
+    for k in (0, 1, 4, 5):
+        phi[..., k, k] += 1.0
+    phi[..., 2, 2] += ca
+    phi[..., 2, 3] -= sa
+    phi[..., 3, 2] += sa
+    phi[..., 3, 3] += ca
+    return phi
+
+
+def qns_apply(mc, mu, tau, d0, j2=brouwer.J2_EARTH):
+    """qns_stm(mc, mu, tau) @ d0 (N, T, 6) without the matrices: the change of
+    each rate per case, then the drift."""
+    wdot, exi, eyi, g_lam, g_w, g_iy = _qns_gradients(mc, mu, j2)
     d_lam, d_w, d_iy = (np.sum(g * d0, axis=1)[:, None] for g in (g_lam, g_w, g_iy))
-    ang = (kap * Q)[:, None] * tau
+    ang = wdot[:, None] * tau
     exf, eyf = brouwer.rotate(exi[:, None], eyi[:, None], ang)
     dx, dy = brouwer.rotate(d0[:, None, 2], d0[:, None, 3], ang)
     out = np.empty(tau.shape + (6,))

@@ -102,8 +102,7 @@ def gate(run_dir, junit=None, summary_md=None, stream=None):
               + (f" with {100 * f.confidence:g} % confidence" if f.confidence is not None else "")
               + f": {f.description}", file=stream)
     ordinary = [v for v in verdicts if v[1] not in stat]
-    n_fail = sum(not v[2] for v in ordinary)
-    n_fam = len(verdict.failed_families)
+    n_fail, n_fam = len(verdict.failed_cases), len(verdict.failed_families)
     parts = []
     if ordinary:
         parts.append(f"{len(ordinary) - n_fail} of {len(ordinary)} cases pass" + (f", {n_fail} fail" if n_fail else ""))

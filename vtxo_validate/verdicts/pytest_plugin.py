@@ -101,7 +101,16 @@ class CaseFile(pytest.File):
         return super().repr_failure(excinfo)
 
 
-class CaseItem(pytest.Item):
+class _Item(pytest.Item):
+    """A gated item: a threshold failure is reported as its one line."""
+
+    def repr_failure(self, excinfo):
+        if excinfo.errisinstance(ThresholdFailure):
+            return str(excinfo.value)
+        return super().repr_failure(excinfo)
+
+
+class CaseItem(_Item):
     def __init__(self, *, case, **kw):
         super().__init__(**kw)
         self.case = case
@@ -114,16 +123,11 @@ class CaseItem(pytest.Item):
         if bad:
             raise ThresholdFailure(f"{self.case.case_id}: " + "; ".join(bad))
 
-    def repr_failure(self, excinfo):
-        if excinfo.errisinstance(ThresholdFailure):
-            return str(excinfo.value)
-        return super().repr_failure(excinfo)
-
     def reportinfo(self):
         return self.path, None, f"vtxo case {self.case.case_id}"
 
 
-class FamilyItem(pytest.Item):
+class FamilyItem(_Item):
     """A statistical family: its cases judged together
     (:mod:`vtxo_validate.verdicts.statistics`)."""
 
@@ -143,11 +147,6 @@ class FamilyItem(pytest.Item):
         self.user_properties.append(("pass_fraction", st.fraction))
         if not st.passed:
             raise ThresholdFailure(f"{c0.family}: {st.description}")
-
-    def repr_failure(self, excinfo):
-        if excinfo.errisinstance(ThresholdFailure):
-            return str(excinfo.value)
-        return super().repr_failure(excinfo)
 
     def reportinfo(self):
         return self.path, None, f"vtxo family {self.cases[0].family}"

@@ -41,8 +41,7 @@ def render(run_dir):
     man, summary = run.manifest, run.summary_rows
     verdict = run.gate()
     verdicts = evaluate(verdict, summary)
-    stat = verdict.statistical
-    n_fail = sum(not v[2] for v in verdicts if v[1] not in stat) + len(verdict.failed_families)
+    n_fail = len(verdict.failed_cases) + len(verdict.failed_families)
     e = html.escape
     fams = (f" {len(verdict.families) - len(verdict.failed_families)} of {len(verdict.families)} statistical "
             "families pass." if verdict.families else "")
