@@ -28,15 +28,19 @@ from vtxo_validate.errors import InputError, RunError
 MAX_STEPS_PER_CASE = 2_000_000
 
 
-def load_cases(path=None, ids=None, analysis=False):
+def load_cases(path=None, ids=None, analysis=False, lazy=False):
     """The validated cases of a directory of case files (default: the
     built-in registry), optionally only the given ids, in registry order.
 
     Raises :class:`vtxo_validate.errors.RegistryError` listing every problem
     of every file. ``analysis=True`` returns the analysis families instead.
+    ``lazy=True``: each dispersed family comes back as
+    :class:`~vtxo_validate.cases.draws.Draws` (one per sweep point), whose
+    cases are built where they run; :func:`run` then streams (what
+    ``vtxo-validate run`` does, up to 10^7 cases a file).
     """
     from vtxo_validate.cases.registry import load_registry, select
-    return select(load_registry(path, analysis=analysis), list(ids or []))
+    return select(load_registry(path, analysis=analysis, lazy=lazy), list(ids or []))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -235,12 +239,26 @@ _WORKER_START_S = 1.0
 _S_PER_SAMPLE = {False: 4e-6, True: 1.5e-6}
 
 
+def _weighted(cases):
+    """(case, how many cases it stands for) of a campaign: each case once,
+    and each Draws' median cases (:mod:`vtxo_validate.cases.draws`) for its
+    draws, what the up-front estimates look at."""
+    from vtxo_validate.cases.draws import is_draws
+    for c in cases:
+        if is_draws(c):
+            for m in c.centre:
+                yield m, len(c) / c.per_draw
+        else:
+            yield c, 1
+
+
 def auto_jobs(cases, summary_only=False):
     """The default number of local workers: the CPU count, or 1 when the
     campaign's estimated compute is under two worker start-ups, where a pool
     would cost more than it saves (about 280 four-orbit cases with files)."""
     from vtxo_validate.pipeline.campaign import cpu_count
-    work = sum(c.duration_s / c.sample_step_s + 2 for c in cases) * _S_PER_SAMPLE[bool(summary_only)]
+    work = sum(k * (c.duration_s / c.sample_step_s + 2) for c, k in _weighted(cases)) \
+        * _S_PER_SAMPLE[bool(summary_only)]
     return 1 if work < 2 * _WORKER_START_S else cpu_count()
 
 
@@ -262,9 +280,10 @@ MAX_BATCH_BYTES = 4 * 2 ** 30
 def check_memory(cases, batch_size):
     """Refuse a batch whose estimated peak memory exceeds MAX_BATCH_BYTES,
     with the estimate and the batch size that fits."""
-    samples = max(c.duration_s / c.sample_step_s + 2 for c in cases)
+    from vtxo_validate.cases.draws import count
+    samples = max(c.duration_s / c.sample_step_s + 2 for c, _ in _weighted(cases))
     per_case = samples * _BYTES_PER_SAMPLE
-    need = min(batch_size, len(cases)) * per_case
+    need = min(batch_size, count(cases)) * per_case
     if need > MAX_BATCH_BYTES:
         fit = max(1, int(MAX_BATCH_BYTES // per_case))
         raise InputError(f"--batch-size {batch_size}: batches of cases with up to {samples:,.0f} samples need about "
@@ -279,7 +298,7 @@ def check_work(cases, max_steps=MAX_STEPS_PER_CASE):
     from vtxo_validate import models
     from vtxo_validate.pipeline.engine import work_estimate
     bad = []
-    for c in cases:
+    for c, _ in _weighted(cases):
         w = work_estimate(c)
         if w["steps"] > max_steps:
             bad.append(f"{c.source_file}: case {c.case_id}: an estimated {w['steps']:.3g} truth integrator "
@@ -323,10 +342,11 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
 
     Returns a :class:`Run`.
     """
+    from vtxo_validate.cases.draws import is_draws
     from vtxo_validate.pipeline.campaign import make_executor, plan, run_campaign
+    from vtxo_validate.pipeline.dataset import CSV_MAX_ROWS
     from vtxo_validate.pipeline.engine import BATCH_SIZE
     from vtxo_validate.store import manifest, now_utc
-
     cases = list(cases)
     if not cases:
         raise InputError("no cases to run: give at least one (vv.load_cases() lists the registry)")
@@ -334,7 +354,20 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
         from vtxo_validate.cases.registry import with_models
         if isinstance(models, str) or not models:
             raise InputError(f"models = {models!r}: give a non-empty list of model names")
-        cases = with_models(cases, list(models))
+        out_ = []
+        for c in cases:  # the plain cases re-expanded together, each Draws on its own, in order
+            if is_draws(c):
+                out_.append(c.with_models(list(models)))
+            elif out_ and isinstance(out_[-1], list):
+                out_[-1].append(c)
+            else:
+                out_.append([c])
+        cases = [y for x in out_ for y in (with_models(x, list(models)) if isinstance(x, list) else [x])]
+    from vtxo_validate.cases.draws import count
+    if any(is_draws(c) for c in cases) and not summary_only and count(cases) > CSV_MAX_ROWS:
+        raise InputError(f"{count(cases):,} cases with dispersed families: a run of more than {CSV_MAX_ROWS:,} "
+                         "streamed cases keeps its summary only; give --summary-only (API: summary_only=True), "
+                         "or fewer [dispersion] samples")
     if not isinstance(max_steps, (int, float)) or isinstance(max_steps, bool) or not max_steps > 0 \
             or not math.isfinite(max_steps):
         raise InputError(f"max_steps = {max_steps!r}: give a positive number")
@@ -354,8 +387,10 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
     n_batches = len(plan(cases, batch_size))
     draw = figures and not summary_only
     fams = {}
-    for c in cases:
-        fams.setdefault(c.family, []).append(c.case_id)
+    for c in cases:  # the families drawn: a dispersed family's picture is the report's CDF
+        if not is_draws(c):
+            fams.setdefault(c.family, []).append(c.case_id)
+    draw = draw and bool(fams)
     with run_lock(out):
         executor, workers, close = make_executor(jobs, scheduler, n_batches=n_batches)
         drawer = None
@@ -368,7 +403,7 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
             stats = run_campaign(cases, out, executor=executor, workers=workers, batch_size=batch_size,
                                  summary_only=summary_only, progress=progress,
                                  keep=drawer.keep if drawer else (),
-                                 on_result=drawer.offer if drawer else None)
+                                 on_result=drawer.offer if drawer else None, max_steps=max_steps)
             figs = []
             files = dict(stats["files"])
             if drawer:
@@ -383,7 +418,8 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
             raise
         finally:
             close()
-        remove_stale(out, [] if summary_only else [c.case_id for c in cases], figs, set(stats["parts"]))
+        written = {rel.split("/")[1] for rel in files if rel.startswith("cases/")}
+        remove_stale(out, written, figs, set(stats["parts"]), keep_csv="summary.csv" in files)
         settings = {"cases_dir": str(Path(cases_dir).resolve()) if cases_dir else "built-in",
                     "selected": list(selected), "figures": figs,
                     "summary_only": bool(summary_only), "batch_size": batch_size,
@@ -392,10 +428,22 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
                     ("in-process" if executor is None else f"process-pool:{workers}"),
                     "batches": stats["batches"], "computed_batches": stats["computed_batches"],
                     "reused_batches": stats["reused_batches"], "compute_s": round(stats["compute_s"], 3)}
-        write_manifest(out / "manifest.json", manifest(cases, started, now_utc(), settings, files))
+        srcs = [c.centre[0] if is_draws(c) else c for c in cases]
+        write_manifest(out / "manifest.json", manifest(srcs, started, now_utc(), settings, files,
+                                                       stream=stats if stats["stream"] else None))
+        _all_rejected(stats)
     r = open_run(out)
     r.stats = stats
     return r
+
+
+def _all_rejected(stats):
+    """A dispersed family whose every draw was rejected is an input error
+    (exit 2) naming the first problem; the run's files stand as written."""
+    from vtxo_validate.cases.registry import all_rejected
+    for fam, f in (stats.get("families") or {}).items():
+        if f["draws"] and f["rejected"] == f["draws"]:
+            raise InputError(all_rejected(f"family {fam}", f["draws"], tuple(f["first_rejection"])))
 
 
 def _kill(executor):
@@ -423,13 +471,13 @@ def _run_in_memory(cases, jobs, scheduler, batch_size, started):
     try:
         if executor is None:
             for i, b in enumerate(batches):
-                done[i] = compute_batch(b, False)
+                done[i] = compute_batch(b, False)["results"]
         else:
             pending = {executor.submit(compute_batch, b, False): i for i, b in enumerate(batches)}
             while pending:
                 fin, _ = wait(list(pending), return_when=FIRST_COMPLETED)
                 for f in fin:
-                    done[pending.pop(f)] = f.result()
+                    done[pending.pop(f)] = f.result()["results"]
     except BaseException:
         _kill(executor)
         raise
@@ -445,9 +493,9 @@ def _run_in_memory(cases, jobs, scheduler, batch_size, started):
             results[cid] = res["result"]
     settings = {"in_memory": True, "batch_size": batch_size,
                 "executor": "in-process" if executor is None else f"process-pool:{workers}"}
-    man = manifest(cases, started, now_utc(), settings)
+    man = manifest([r["case"] for r in results.values()], started, now_utc(), settings)
     r = Run(None, man, rows, checks, results)
-    r.stats = {"cases": len(cases), "failed": sum(not x["passed"] for x in rows), "batches": len(batches),
+    r.stats = {"cases": len(rows), "failed": sum(not x["passed"] for x in rows), "batches": len(batches),
                "computed_batches": len(batches), "reused_batches": 0, "compute_s": float("nan"),
                "first_rows": rows[:61]}
     return r

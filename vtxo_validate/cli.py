@@ -277,7 +277,7 @@ def _cmd_run(args):
     import vtxo_validate as vv
     from vtxo_validate.pipeline.campaign import cpu_count, progress_default
 
-    cases = vv.load_cases(args.cases, ids=args.case_ids)
+    cases = vv.load_cases(args.cases, ids=args.case_ids, lazy=True)
     if not cases:
         raise InputError(f"--cases {args.cases or 'built-in'}: no validation cases (only analysis "
                          "families?); add a case file with [[orbit]] tables, or use `vtxo-validate analyze`")
@@ -303,6 +303,12 @@ def _cmd_run(args):
             print(f"{x['case_id']:<{w}}  {float(x['final_separation_km']):12.3f}  "
                   f"{float(x['max_error_percent']):9.4f}  {float(x['final_error_percent']):11.4f}  "
                   f"{float(x['threshold_percent']):6g}  {'pass' if x['passed'] else 'FAIL'}")
+    from vtxo_validate.cases.dispersion import rejection_line
+    from vtxo_validate.cases.draws import is_draws
+    files = {c.family: c.source_file for c in cases if is_draws(c)}
+    for fam, f in (stats.get("families") or {}).items():
+        if f["rejected"]:
+            print(rejection_line(fam, f["rejected"], f["draws"], files.get(fam, "")), file=sys.stderr)
     n_fail = stats["failed"]
     reuse = f", {stats['reused_batches']} of {stats['batches']} batches reused" if stats["reused_batches"] else ""
     print(f"{n} cases, {n - n_fail} passed, {n_fail} failed "

@@ -98,7 +98,12 @@ def _git_info():
     return commit, dirty
 
 
-def manifest(cases, started, finished, settings, files=None):
+def manifest(cases, started, finished, settings, files=None, stream=None):
+    """The manifest of a run of ``cases``. ``stream``: a streamed campaign's
+    statistics (:func:`vtxo_validate.pipeline.campaign.run_campaign`), whose
+    case ids and thresholds come from the written dataset (None above
+    CSV_MAX_ROWS cases: the manifest then counts the cases and lists the
+    dataset files, and readers take the ids and thresholds from them)."""
     import numpy
     import scipy
 
@@ -122,11 +127,13 @@ def manifest(cases, started, finished, settings, files=None):
         "libraries": _libraries(),
         "platform": platform.platform(),
         "case_files": [{"path": p, "sha256": h} for p, h in sorted(sources.items())],
-        "case_ids": [c.case_id for c in cases],
+        "case_ids": [c.case_id for c in cases] if stream is None else stream["case_ids"],
         "settings": settings,
         # What the gate recomputes each verdict against, and the digest of
         # every file this manifest vouches for (readers refuse an altered run).
-        "thresholds": {c.case_id: case_thresholds(c) for c in cases},
+        "thresholds": {c.case_id: case_thresholds(c) for c in cases} if stream is None else stream["thresholds"],
+        **({} if stream is None else {"layout": "stream", "case_count": stream["cases"],
+                                      "summary_dataset": stream["tables"], "families": stream["families"]}),
         "files": dict(sorted((files or {}).items())),
     }
 
@@ -288,6 +295,8 @@ from vtxo_validate.errors import RunError  # noqa: E402  (the store's error, re-
 MANIFEST = "manifest.json"
 LOCK = ".lock"
 PARTS_DIR = ".campaign"
+#: A streamed campaign's summary dataset (:mod:`vtxo_validate.pipeline.dataset`).
+DATASET_DIRS = ("summary", "checks")
 
 
 #: The manifest's own digest: the sha256 of the manifest's text without this
@@ -494,7 +503,7 @@ def load_run(run_dir):
 #: committed baselines) and ``analysis`` (the default output of ``analyze``)
 #: sit beside the default ``--out results``; a run never touches them.
 _RUN_NAMES = {MANIFEST, LOCK, PARTS_DIR, "summary.csv", "checks.csv", "cases", "figures", "report.html",
-              "baseline", "analysis"}
+              "baseline", "analysis", *DATASET_DIRS}
 
 
 def prepare_out(out, flag="--out"):
@@ -544,7 +553,8 @@ def foreign_files(out):
     so it refuses to start over any of these."""
     out = Path(out)
     bad = [Path(p.name) for p in out.iterdir() if p.name not in _RUN_NAMES and not _is_tmp(p)]
-    for name, want_dir in (("cases", True), ("figures", True), (PARTS_DIR, True), ("summary.csv", False),
+    for name, want_dir in (("cases", True), ("figures", True), (PARTS_DIR, True), *((d, True) for d in DATASET_DIRS),
+                           ("summary.csv", False),
                            ("checks.csv", False), ("report.html", False), (MANIFEST, False), (LOCK, False)):
         p = out / name
         if (p.exists() or p.is_symlink()) and (p.is_symlink() or p.is_dir() != want_dir):
@@ -568,6 +578,12 @@ def foreign_files(out):
     if pdir.is_dir() and not pdir.is_symlink():
         bad += [f.relative_to(out) for f in pdir.iterdir()
                 if not _is_tmp(f) and not (f.name.startswith("batch-") and f.suffix == ".json" and f.is_file())]
+    for name in DATASET_DIRS:
+        ddir = out / name
+        if ddir.is_dir() and not ddir.is_symlink():
+            bad += [f.relative_to(out) for f in ddir.iterdir()
+                    if not _is_tmp(f) and not (f.name.startswith("batch-") and f.suffix == ".parquet"
+                                               and f.is_file() and not f.is_symlink())]
     return sorted(bad)
 
 
@@ -575,7 +591,7 @@ def clear_temporaries(out):
     """Remove what a killed run left under temporary names (never renamed
     into place, so nothing reads them), in the run's own folders only."""
     out = Path(out)
-    dirs = [out, out / "figures", out / PARTS_DIR]
+    dirs = [out, out / "figures", out / PARTS_DIR, *(out / d for d in DATASET_DIRS)]
     if (out / "cases").is_dir():
         dirs += [p for p in (out / "cases").iterdir() if p.is_dir() and not p.is_symlink()]
     for d in dirs:
@@ -608,10 +624,11 @@ def run_lock(out):
         os.close(fd)
 
 
-def remove_stale(out, case_ids, figures, keep_parts):
+def remove_stale(out, case_ids, figures, keep_parts, keep_csv=True):
     """After a run: delete what an earlier run left that this one did not
     write (case folders of other cases, or all of them for a summary-only run;
-    figures; a report; campaign parts of other batches). Only names the
+    figures; a report; campaign parts of other batches and their summary
+    dataset files; summary.csv and checks.csv unless ``keep_csv``). Only names the
     harness writes are touched: a folder that holds anything else (put
     there while the run ran; :func:`prepare_out` refuses it before) is left
     in place, and said so on stderr."""
@@ -644,6 +661,18 @@ def remove_stale(out, case_ids, figures, keep_parts):
         for p in pdir.glob("batch-*.json"):
             if p.name not in keep_parts:
                 p.unlink()
+    stems = {Path(n).stem for n in keep_parts}
+    for name in DATASET_DIRS:
+        ddir = out / name
+        if ddir.is_dir() and not ddir.is_symlink():
+            for p in ddir.glob("batch-*.parquet"):
+                if p.stem not in stems:
+                    p.unlink()
+            if not any(ddir.iterdir()):
+                ddir.rmdir()
+    if not keep_csv:
+        for name in ("summary.csv", "checks.csv"):
+            (out / name).unlink(missing_ok=True)
 
 
 def run_root(path):

@@ -36,8 +36,9 @@ import numpy as np
 DISTRIBUTIONS = {"normal": ("mean", "sd"), "uniform": ("low", "high"), "lognormal": ("mu", "sigma"),
                  "truncnorm": ("mean", "sd", "low", "high")}
 #: Most samples one [dispersion] may draw (per orbit and sweep point; the
-#: registry's own cap on a file's cases applies on top).
-MAX_SAMPLES = 200_000
+#: registry's own cap on a file's cases applies on top: 200,000 loaded at
+#: once, 10^7 streamed, see :mod:`vtxo_validate.cases.draws`).
+MAX_SAMPLES = 10_000_000
 #: Keys a dispersion may draw, besides the sweepable ones.
 SPACECRAFT_KEYS = {"leader": {"mass_kg", "srp_area_m2", "cr", "drag_area_m2", "cd"},
                    "follower": {"mass_kg", "srp_area_m2", "cr", "drag_area_m2", "cd"}}
@@ -198,7 +199,10 @@ def rejections(cases):
     are left out, never clipped, and the line says how many."""
     seen = {}
     for c in cases:
-        if c.mc and c.mc[3]:
+        if getattr(c, "mc", None) and c.mc[3]:  # a loaded case (Draws count theirs where they run)
             seen.setdefault((c.family, c.source_file), (c.mc[3], c.mc[1]))
-    return [f"{fam}: {k} of {n} draws rejected (a case outside a key's valid range), left out; {path}"
-            for (fam, path), (k, n) in seen.items()]
+    return [rejection_line(fam, k, n, path) for (fam, path), (k, n) in seen.items()]
+
+
+def rejection_line(family, k, n, path):
+    return f"{family}: {k} of {n} draws rejected (a case outside a key's valid range), left out; {path}"

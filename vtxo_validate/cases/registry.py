@@ -453,8 +453,20 @@ def _too_deep(doc):
     return None
 
 
-def _file_cases(path):
-    """Parse and check one file, expanding its sweep. Returns (cases, problems)."""
+def dispersion_keys():
+    """{section: {key}} of the keys a [dispersion] may draw."""
+    from vtxo_validate.cases import dispersion
+    allowed = {k: set(v) for k, v in _SWEEPABLE.items()}
+    for sec, ks in dispersion.SPACECRAFT_KEYS.items():
+        allowed.setdefault(sec, set()).update(ks)
+    return allowed
+
+
+def _file_cases(path, lazy=False):
+    """Parse and check one file, expanding its sweep. Returns (cases, problems).
+
+    ``lazy``: a dispersed file gives one :class:`vtxo_validate.cases.draws.Draws`
+    per sweep point in place of its cases, checked at every key's median."""
     raw, problem = _read_case_file(path)
     if problem:
         return [], [problem]
@@ -476,15 +488,16 @@ def _file_cases(path):
     disp = None
     if disp_spec is not None:
         from vtxo_validate.cases import dispersion
-        allowed = {k: set(v) for k, v in _SWEEPABLE.items()}
-        for sec, ks in dispersion.SPACECRAFT_KEYS.items():
-            allowed.setdefault(sec, set()).update(ks)
-        disp = dispersion.parse(chk, disp_spec, allowed)
+        from vtxo_validate.cases.draws import MAX_STREAM_CASES
+        disp = dispersion.parse(chk, disp_spec, dispersion_keys())
         orbits_ = doc.get("orbit")
         total = len(variants) * (len(orbits_) if isinstance(orbits_, list) else 1) * (disp.samples if disp else 0)
-        if disp is not None and total > MAX_SWEEP_CASES:
+        if disp is not None and total > (MAX_STREAM_CASES if lazy else MAX_SWEEP_CASES):
             chk.bad("dispersion.samples", f"the file draws {total:,} cases ({disp.samples:,} samples x "
-                    f"{len(variants)} sweep points x its orbits)", f"keep it to {MAX_SWEEP_CASES:,} per file")
+                    f"{len(variants)} sweep points x its orbits)",
+                    f"keep it to {MAX_STREAM_CASES:,} per file" if lazy else
+                    f"keep it to {MAX_SWEEP_CASES:,} per file when its cases are loaded at once (`vtxo-validate "
+                    f"run` streams up to {MAX_STREAM_CASES:,}: API vv.load_cases(lazy=True))")
             disp = None
         if disp is None:
             return [], list(chk.problems)
@@ -501,8 +514,16 @@ def _file_cases(path):
             for key, v in disp.centre():
                 sec, _, leaf = key.partition(".")
                 _apply(mid, sec, leaf, list(v) if isinstance(v, tuple) else v)
-            _, p = _doc_cases(path, sha, mid, suffix, given)
-            if not p:
+            centre, p = _doc_cases(path, sha, mid, suffix, given)
+            if not p and lazy:
+                from vtxo_validate.cases.draws import Draws
+                cases.append(Draws(
+                    source_file=str(path), source_sha256=sha, text=raw.decode("utf-8"), suffix=suffix,
+                    given=tuple(given), family=centre[0].family,
+                    orbits=tuple(dict.fromkeys(c.orbit for c in centre)), samples=disp.samples,
+                    seed=disp.seed, start=0, stop=disp.samples, centre=tuple(centre),
+                    gate_percentile=centre[0].gate_percentile))
+            elif not p:
                 c, p = _dispersed_cases(path, sha, d, suffix, given, disp)
                 cases += c
         problems += [x for x in p if x not in problems]
@@ -515,11 +536,31 @@ def _dispersed_cases(path, sha, doc, suffix, given, disp):
     cases invalid (a negative mass, a follower inside the Earth, ...) is
     rejected, counted on every case of the family's draws, and never
     clipped; a dispersion whose every draw is rejected is a problem."""
+    import dataclasses
+    kept, rejected = draw_cases(path, sha, doc, suffix, given, disp, range(disp.samples))
+    if not kept:
+        return [], [all_rejected(path, disp.samples, rejected[0])]
+    return [dataclasses.replace(x, mc=(*x.mc[:3], len(rejected))) for x in kept], []
+
+
+def all_rejected(path, samples, first):
+    i, why = first
+    return (f"{path}: dispersion: every one of its {samples:,} draws gives an invalid case (draw {i}: "
+            f"{why}); narrow the distributions or bound them (truncnorm)")
+
+
+def draw_cases(path, sha, doc, suffix, given, disp, indices):
+    """(cases, rejected) of the draws ``indices`` of ``disp`` on one
+    (sweep-expanded) document: the valid draws' cases, in draw order, each
+    with its drawn values and ``mc = (index, samples, seed, None)``, and
+    ``[(index, first problem)]`` of the draws that make any case invalid.
+    Each draw's cases depend on (seed, index) alone."""
     import copy
     import dataclasses
-    draws = disp.draw(range(disp.samples))
+    indices = list(indices)
+    draws = disp.draw(indices)
     kept, rejected = [], []
-    for i, vals in enumerate(draws):
+    for i, vals in zip(indices, draws):
         d = copy.deepcopy(doc)
         for key, v in vals:
             sec, _, leaf = key.partition(".")
@@ -528,13 +569,8 @@ def _dispersed_cases(path, sha, doc, suffix, given, disp):
         if p:
             rejected.append((i, p[0]))
         else:
-            kept.append((i, vals, c))
-    if not kept:
-        i, why = rejected[0]
-        return [], [f"{path}: dispersion: every one of its {disp.samples:,} draws gives an invalid case (draw {i}: "
-                    f"{why}); narrow the distributions or bound them (truncnorm)"]
-    return [dataclasses.replace(x, dispersion=vals, mc=(i, disp.samples, disp.seed, len(rejected)))
-            for i, vals, c in kept for x in c], []
+            kept += [dataclasses.replace(x, dispersion=vals, mc=(i, disp.samples, disp.seed, None)) for x in c]
+    return kept, rejected
 
 
 def _follower_problem(state, mu):
@@ -1198,27 +1234,42 @@ def default_cases_dir():
     return registry_dir()
 
 
-def load_registry(cases_dir=None, analysis=False):
+def load_registry(cases_dir=None, analysis=False, lazy=False):
     """Load and check every ``*.toml`` of a directory; raise RegistryError listing all problems.
 
     Validation cases by default; ``analysis=True`` returns the analysis
-    families' cases (files with an [analysis] table) instead, ``None`` both."""
+    families' cases (files with an [analysis] table) instead, ``None`` both.
+    ``lazy``: each dispersed file's sweep points come back as
+    :class:`vtxo_validate.cases.draws.Draws`, built where they run."""
+    from vtxo_validate.cases.draws import MAX_STREAM_CASES, Draws
     d = Path(cases_dir) if cases_dir is not None else default_cases_dir()
     if not d.is_dir():
         raise RegistryError([f"{d}: no such case directory; pass --cases DIR with your *.toml files"])
     files = sorted(d.glob("*.toml"))
     if not files:
         raise RegistryError([f"{d}: no *.toml case files; write one from the template:\n{TEMPLATE}"])
-    cases, problems, seen = [], [], {}
+    cases, problems, seen, n = [], [], {}, 0
     for f in files:
-        c, p = _file_cases(f)
+        c, p = _file_cases(f, lazy)
         problems += p
-        if len(cases) + len(c) > MAX_CASES:
-            problems.append(f"{f}: brings the registry to {len(cases) + len(c):,} cases, more than the "
-                            f"{MAX_CASES:,} one run may hold; split the campaign into several --cases "
+        k = sum(len(x) if isinstance(x, Draws) else 1 for x in c)
+        most = MAX_STREAM_CASES if lazy else MAX_CASES
+        if n + k > most:
+            problems.append(f"{f}: brings the registry to {n + k:,} cases, more than the "
+                            f"{most:,} one run may hold; split the campaign into several --cases "
                             "directories or runs")
             break
+        n += k
         for case in c:
+            if isinstance(case, Draws):
+                cases.append(case)  # its ids (<family>-<orbit>-mc<i>) cannot meet another file's: checked below
+                for o in case.orbits:
+                    prefix = f"{case.family}-{o}-mc"
+                    if prefix in seen:
+                        problems.append(f"{f}: orbit ({o}): the dispersed ids {prefix}<i> are also drawn in "
+                                        f"{seen[prefix]}; rename the family or the orbit")
+                    seen[prefix] = f
+                continue
             if case.case_id in seen:
                 problems.append(f"{f}: orbit ({case.orbit}): duplicate case id {case.case_id!r}, "
                                 f"also defined in {seen[case.case_id]}; rename the family or the orbit")
@@ -1227,14 +1278,24 @@ def load_registry(cases_dir=None, analysis=False):
                 cases.append(case)
     if problems:
         raise RegistryError(problems)
-    return [c for c in cases if analysis is None or (c.analysis is not None) == analysis]
+    return [c for c in cases if analysis is None or (getattr(c, "analysis", None) is not None) == analysis]
 
 
 def select(cases, ids):
-    """The cases with the given ids, in registry order; unknown ids are an error."""
+    """The cases with the given ids, in registry order; unknown ids are an
+    error. A dispersed case id selects that draw of its :class:`Draws`."""
+    from vtxo_validate.cases.draws import Draws
     if not ids:
         return list(cases)
-    known = {c.case_id for c in cases} | {c.base_case_id for c in cases}
+    plain = [c for c in cases if not isinstance(c, Draws)]
+    known = {c.case_id for c in plain} | {c.base_case_id for c in plain}
+    picked = {}
+    for k, d in enumerate(cases):
+        if isinstance(d, Draws):
+            got = d.selected(ids)
+            if got:
+                picked[k] = got
+                known |= set().union(*(g.only for g in got))
     missing = [i for i in ids if i not in known]
     if missing:
         hints = []
@@ -1243,4 +1304,10 @@ def select(cases, ids):
             hints.append(f"no case {m!r}" + (f" (did you mean {near[0]!r}?)" if near else ""))
         raise RegistryError(["; ".join(hints) + "; `vtxo-validate cases` lists the ids"])
     want = set(ids)  # a case id selects all its model variants
-    return [c for c in cases if c.case_id in want or c.base_case_id in want]
+    out = []
+    for k, c in enumerate(cases):
+        if isinstance(c, Draws):
+            out += picked.get(k, [])
+        elif c.case_id in want or c.base_case_id in want:
+            out.append(c)
+    return out

@@ -32,6 +32,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 
+from vtxo_validate.cases.draws import is_draws
 from vtxo_validate.pipeline.engine import BATCH_SIZE
 from vtxo_validate.store import (
     PARTS_DIR,
@@ -94,40 +95,89 @@ def _case_inputs(c):
     return d
 
 
-def batch_key(cases, summary_only, code):
+def batch_key(batch, summary_only, code):
     h = hashlib.sha256()
-    h.update(json.dumps([_case_inputs(c) for c in cases], sort_keys=True).encode())
+    if is_draws(batch):  # the draws' identity: their cases are built from it, where they run
+        h.update(json.dumps({**batch.identity(), "start": batch.start, "stop": batch.stop}, sort_keys=True).encode())
+    else:
+        h.update(json.dumps([_case_inputs(c) for c in batch], sort_keys=True).encode())
     h.update(f"|summary_only={bool(summary_only)}|code={code}".encode())
     return h.hexdigest()[:16]
 
 
 def plan(cases, batch_size=BATCH_SIZE):
-    """Fixed batches: consecutive cases, ``batch_size`` each."""
+    """Fixed batches: runs of consecutive cases, ``batch_size`` each, and
+    each :class:`~vtxo_validate.cases.draws.Draws` cut into slices of
+    ``batch_size`` cases (whole draws, each draw's orbits and models
+    together). A batch never depends on what is done or where it runs."""
     if batch_size < 1:
         raise ValueError("batch_size must be >= 1")
-    return [cases[i:i + batch_size] for i in range(0, len(cases), batch_size)]
+    out, run = [], []
+    for c in cases:
+        if is_draws(c):
+            out += [run[i:i + batch_size] for i in range(0, len(run), batch_size)]
+            run = []
+            out += c.slices(max(1, batch_size // c.per_draw))
+        else:
+            run.append(c)
+    return out + [run[i:i + batch_size] for i in range(0, len(run), batch_size)]
 
 
-def compute_batch(cases, summary_only, write_to=None, keep=()):
+def streams(cases):
+    """Whether a campaign streams: it holds dispersed families built where they run."""
+    return any(is_draws(c) for c in cases)
+
+
+def _built(batch, max_steps):
+    """(cases, rejected) of a batch: its cases, or its draws built here,
+    a draw whose estimated work exceeds ``max_steps`` rejected with the rest."""
+    if not is_draws(batch):
+        return list(batch), []
+    cases, rejected = batch.build()
+    if max_steps is not None and cases:
+        from vtxo_validate.api import check_work
+        from vtxo_validate.errors import InputError
+        ok, bad = [], set()
+        for c in cases:
+            try:
+                check_work([c], max_steps)
+                ok.append(c)
+            except InputError as exc:
+                if c.mc[0] not in bad:
+                    rejected.append((c.mc[0], str(exc)))
+                bad.add(c.mc[0])
+        cases = [c for c in ok if c.mc[0] not in bad]
+        rejected.sort()
+    return cases, rejected
+
+
+def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None):
     """Run one batch; the unit of work an executor receives (picklable in and out).
 
-    Returns one dict per case: ``row`` (summary.csv), ``checks`` and, unless
-    ``summary_only``, ``result`` (the arrays for the case files). With
-    ``write_to`` (a run directory on a file system this worker shares, as a
-    local pool does), the worker writes the case files itself, in parallel
-    with the other workers, and returns their digests under ``files``
-    instead of the arrays (kept only for the case ids in ``keep``).
+    ``batch`` is a list of cases or a Draws slice, whose cases are built
+    here. Returns ``{"results": [...], "rejected": [(index, problem)]}``,
+    one result per case: ``row`` (summary.csv), ``checks`` and, unless
+    ``summary_only``, ``result`` (the arrays for the case files); a streamed
+    batch's results carry ``record`` (its dataset row) in place of the case.
+    With ``write_to`` (a run directory on a file system this worker shares,
+    as a local pool does), the worker writes the case files itself, in
+    parallel with the other workers, and returns their digests under
+    ``files`` instead of the arrays (kept only for the case ids in ``keep``).
     """
+    from vtxo_validate.pipeline.dataset import summary_record
     from vtxo_validate.pipeline.engine import run_batch
+    cases, rejected = _built(batch, max_steps)
     out = []
-    for r in run_batch(cases):
+    for r in (run_batch(cases) if cases else []):
         res = {"row": summary_row(r), "checks": check_rows(r), "result": None if summary_only else r}
+        if is_draws(batch):
+            res["record"] = summary_record({"case": r["case"], "row": res["row"], "checks": res["checks"]})
         if write_to is not None and not summary_only:
             res["files"] = write_case(write_to, r)
             if r["case"].case_id not in keep:
                 res["result"] = None
         out.append(res)
-    return out
+    return {"results": out, "rejected": rejected}
 
 
 class Progress:
@@ -180,38 +230,45 @@ def read_part(path):
         seal = part.pop("sha256")
         if sha256_hex(json.dumps(part, sort_keys=True).encode()) != seal:
             return None
-        return part if all(k in part for k in ("rows", "checks", "files")) else None
+        return part if all(k in part for k in ("rows", "files")) and ("checks" in part or "tables" in part) else None
     except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError):
         return None
 
 
 def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, summary_only=False,
-                 progress=False, keep=(), on_result=None):
+                 progress=False, keep=(), on_result=None, max_steps=None):
     """Run (or resume) a campaign into ``out``. Returns a dict of counts.
 
     ``executor``: a concurrent.futures.Executor, or None to run in this
     process. The results of the case ids in ``keep`` (the ones the figures
     draw) are handed to ``on_result(case_id, result)`` as their batch
     finishes. Finished batches of an earlier, interrupted campaign with the
-    same inputs are kept and not recomputed.
+    same inputs are kept and not recomputed. A campaign with dispersed
+    families streams (:func:`streams`): its batches' rows go to the summary
+    dataset (:mod:`vtxo_validate.pipeline.dataset`) as they finish, and
+    nothing in this process grows with the number of cases.
     """
+    from vtxo_validate.cases.draws import count
+    from vtxo_validate.pipeline import dataset
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "manifest.json").unlink(missing_ok=True)  # incomplete until the end
     (out / "report.html").unlink(missing_ok=True)    # describes an earlier run
     clear_temporaries(out)  # what a killed run left under temporary names
+    stream = streams(cases)
     code = _code_fingerprint()
     batches = plan(cases, batch_size)
     keys = [batch_key(b, summary_only, code) for b in batches]
     todo = [i for i, k in enumerate(keys) if read_part(_part_path(out, i, k)) is None]
     reused = len(batches) - len(todo)
-    bar = Progress(len(cases), progress)
+    bar = Progress(count(cases), progress)
     todo_set = set(todo)
     bar.advance(sum(len(b) for i, b in enumerate(batches) if i not in todo_set))
 
     keep = set(keep)
 
-    def finish(i, results):
+    def finish(i, done):
+        results = done["results"]
         files = {}
         for res in results:
             if "files" in res:
@@ -220,17 +277,26 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
                 files.update(write_case(out, res["result"]))
             if res["result"] is not None and res["row"]["case_id"] in keep and on_result is not None:
                 on_result(res["row"]["case_id"], res["result"])
-        part = {"batch": i, "key": keys[i], "code": code, "summary_only": bool(summary_only),
-                "case_ids": [c.case_id for c in batches[i]], "files": files,
-                "rows": [r["row"] for r in results],
-                "checks": [ch for r in results for ch in r["checks"]]}
+        part = {"batch": i, "key": keys[i], "code": code, "summary_only": bool(summary_only), "files": files}
+        if stream:
+            name = _part_path(out, i, keys[i]).stem
+            part.update(tables=dataset.write_batch(out, name, [r["record"] if "record" in r else
+                                                               dataset.summary_record(r) for r in results],
+                                                   [ch for r in results for ch in r["checks"]]),
+                        cases=len(results), failed=sum(not r["row"]["passed"] for r in results),
+                        draws=(batches[i].stop - batches[i].start) if is_draws(batches[i]) else 0,
+                        family=batches[i].family if is_draws(batches[i]) else None,
+                        rejected=[list(x) for x in done["rejected"]], rows=[r["row"] for r in results[:61]])
+        else:
+            part.update(case_ids=[c.case_id for c in batches[i]], rows=[r["row"] for r in results],
+                        checks=[ch for r in results for ch in r["checks"]])
         atomic_write_text(_part_path(out, i, keys[i]), _seal_part(part))
-        bar.advance(len(results))
+        bar.advance(len(batches[i]))
 
     t0 = time.perf_counter()
     if executor is None:
         for i in todo:
-            finish(i, compute_batch(batches[i], summary_only))
+            finish(i, compute_batch(batches[i], summary_only, max_steps=max_steps))
     else:
         # A local pool shares this file system: its workers write their own
         # case files. A cluster's workers may not: they send the arrays back.
@@ -238,30 +304,43 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
         write_here = str(out) if isinstance(executor, ProcessPoolExecutor) else None
         # At most two batches in flight per worker: memory stays flat.
         pending, queue = {}, list(todo)
+        queue.reverse()
         limit = max(1, 2 * workers)
         while queue or pending:
             while queue and len(pending) < limit:
-                i = queue.pop(0)
-                ids = {c.case_id for c in batches[i]}
+                i = queue.pop()
+                ids = set() if is_draws(batches[i]) else {c.case_id for c in batches[i]}
                 pending[executor.submit(compute_batch, batches[i], summary_only, write_here,
-                                        sorted(keep & ids))] = i
+                                        sorted(keep & ids), max_steps)] = i
             done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
             for f in done:
                 finish(pending.pop(f), f.result())
     compute_s = time.perf_counter() - t0
     bar.close()
+    assemble = _assemble_stream if stream else _assemble
+    stats = assemble(out, cases, keys, dataset)
+    stats.update(batches=len(batches), computed_batches=len(todo), reused_batches=reused, compute_s=compute_s,
+                 parts=[_part_path(out, i, k).name for i, k in enumerate(keys)], stream=stream)
+    return stats
 
-    # Assemble summary.csv and checks.csv from the parts, in plan order,
-    # reading each part once and streaming: memory does not grow with the cases.
+
+def _parts(out, keys):
+    """Each finished part, in plan order, read once (streaming)."""
+    for i, k in enumerate(keys):
+        part = read_part(_part_path(out, i, k))
+        if part is None:  # damaged while this run ran: its rows are not to be trusted
+            raise RunError(f"{_part_path(out, i, k)}: a campaign part changed while the run ran; "
+                           "re-run the same command (it recomputes that batch)")
+        yield part
+
+
+def _assemble(out, cases, keys, dataset):
+    """summary.csv and checks.csv from the parts, in plan order, streaming."""
     n_fail, files, rows = 0, {}, []
     multi = multi_model(cases)
     with csv_writer(out / "summary.csv", summary_columns(multi)) as w_sum, \
             csv_writer(out / "checks.csv", check_columns(multi)) as w_chk:
-        for i, k in enumerate(keys):
-            part = read_part(_part_path(out, i, k))
-            if part is None:  # damaged while this run ran: its rows are not to be trusted
-                raise RunError(f"{_part_path(out, i, k)}: a campaign part changed while the run ran; "
-                               "re-run the same command (it recomputes that batch)")
+        for part in _parts(out, keys):
             files.update(part["files"])
             for row in part["rows"]:
                 w_sum(row)
@@ -272,9 +351,52 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
                 w_chk(row)
     for name in ("summary.csv", "checks.csv"):
         files[name] = sha256_hex((out / name).read_bytes())
-    return {"batches": len(batches), "computed_batches": len(todo), "reused_batches": reused,
-            "cases": len(cases), "failed": n_fail, "compute_s": compute_s, "files": files,
-            "parts": [_part_path(out, i, k).name for i, k in enumerate(keys)], "first_rows": rows}
+    return {"cases": len(cases), "failed": n_fail, "files": files, "first_rows": rows}
+
+
+def _assemble_stream(out, cases, keys, dataset):
+    """A streamed campaign's counts, per family and in all, from its parts;
+    with at most CSV_MAX_ROWS cases, summary.csv and checks.csv from the
+    dataset, and the case ids and thresholds the manifest records."""
+    n, n_fail, files, rows, fams, tables = 0, 0, {}, [], {}, []
+    for part in _parts(out, keys):
+        files.update(part["files"])
+        files.update(part["tables"])
+        tables.append(sorted(part["tables"]))
+        n += part["cases"]
+        n_fail += part["failed"]
+        rows += part["rows"][:max(0, 61 - len(rows))]
+        if part["family"] is not None:
+            f = fams.setdefault(part["family"], {"draws": 0, "rejected": 0, "first_rejection": None})
+            f["draws"] += part["draws"]
+            f["rejected"] += len(part["rejected"])
+            if part["rejected"] and f["first_rejection"] is None:
+                f["first_rejection"] = part["rejected"][0]
+    ids, thresholds = None, None
+    if n <= dataset.CSV_MAX_ROWS:
+        multi = True
+        ids, thresholds = [], {}
+        with csv_writer(out / "summary.csv", summary_columns(multi)) as w_sum, \
+                csv_writer(out / "checks.csv", check_columns(multi)) as w_chk:
+            for s_rel, c_rel in ((t[1], t[0]) for t in tables):
+                checks = {}
+                for ch in dataset.read_rows(out, c_rel):
+                    w_chk(ch)
+                    checks.setdefault(ch["case_id"], []).append(ch)
+                for r in dataset.read_rows(out, s_rel):
+                    w_sum(r)
+                    ids.append(r["case_id"])
+                    thresholds[r["case_id"]] = {
+                        "max_error_percent": r["threshold_percent"],
+                        "final_error_percent": r["final_threshold_percent"],
+                        "error_at": [[ch["t_s"], ch["threshold_percent"]] for ch in checks.get(r["case_id"], [])
+                                     if ch["check"] == "error_at"]}
+                    if r["percentile"] is not None:
+                        thresholds[r["case_id"]].update(percentile=r["percentile"], confidence=r["confidence"])
+        for name in ("summary.csv", "checks.csv"):
+            files[name] = sha256_hex((out / name).read_bytes())
+    return {"cases": n, "failed": n_fail, "files": files, "first_rows": rows, "families": fams,
+            "case_ids": ids, "thresholds": thresholds, "tables": [t[1] for t in tables]}
 
 
 def _init_worker(parent_pid):

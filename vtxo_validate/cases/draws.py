@@ -1,0 +1,147 @@
+"""Draws: a dispersed family's cases, built where they run.
+
+A ``[dispersion]`` of 10^6 samples is 10^6 cases: the campaign's client must
+not hold them. :func:`vtxo_validate.cases.registry.load_registry` with
+``lazy=True`` (what ``vtxo-validate run`` and ``vv.load_cases(lazy=True)``
+use) checks the file once, with every key at its median, and returns one
+:class:`Draws` per sweep point of a dispersed file in place of its cases. A
+Draws is small and picklable: the file's text, which sweep point, which
+draw indices. Any process builds any slice of it (:meth:`Draws.build`), and
+a draw's cases depend on (seed, index) alone, so a worker that builds draws
+1,000 to 1,999 gets, bit for bit, the cases the eager registry would have
+drawn there (tested).
+
+Rejections are counted where the draws are built: the campaign sums them
+per family (manifest ``families``, and a line from ``run``).
+"""
+
+import dataclasses
+import functools
+import hashlib
+import json
+import re
+
+#: Most cases one file may draw when loaded lazily (the eager registry
+#: keeps its own cap, MAX_SWEEP_CASES).
+MAX_STREAM_CASES = 10_000_000
+
+_MC_ID = re.compile(r"(?P<prefix>.+)-mc(?P<index>[0-9]+)(?:@(?P<model>.+))?")
+
+
+@dataclasses.dataclass(frozen=True)
+class Draws:
+    """The draws ``start`` to ``stop`` (exclusive) of one dispersed file at
+    one sweep point; ``only`` keeps the cases with those ids (a selection of
+    single case ids), ``models`` re-expands them for other models (the
+    CLI's --model). ``centre`` is that sweep point's cases with every key at
+    its median: what the up-front work and memory estimates look at."""
+
+    source_file: str
+    source_sha256: str
+    text: str
+    suffix: str
+    given: tuple
+    family: str
+    orbits: tuple         # the orbit names (with the sweep suffix) of each draw's cases
+    samples: int
+    seed: int
+    start: int
+    stop: int
+    centre: tuple         # Case objects
+    only: frozenset | None = None
+    models: tuple | None = None
+    gate_percentile: float | None = None
+
+    # Attributes a campaign reads off a case, read here off the family.
+    @property
+    def per_draw(self):
+        """Cases per valid draw (its orbits times its models)."""
+        return len(self.centre)
+
+    def __len__(self):
+        """The cases these draws give when none is rejected."""
+        n = self.stop - self.start
+        return n * self.per_draw if self.only is None else min(len(self.only), n * self.per_draw)
+
+    @property
+    def label(self):
+        base = f"{self.family}-<orbit>{'-' + self.suffix if self.suffix else ''}"
+        return f"{base}-mc{self.start}..{self.stop - 1}"
+
+    def identity(self):
+        """What these draws' cases depend on (the batch key hashes it)."""
+        return {"source_sha256": self.source_sha256, "suffix": self.suffix, "samples": self.samples,
+                "seed": self.seed, "only": sorted(self.only) if self.only is not None else None,
+                "models": list(self.models) if self.models is not None else None}
+
+    def slices(self, size):
+        """Consecutive Draws of ``size`` draws each (the campaign's batches)."""
+        return [dataclasses.replace(self, start=i, stop=min(i + size, self.stop))
+                for i in range(self.start, self.stop, size)]
+
+    def build(self, start=None, stop=None):
+        """(cases, rejected) of draws ``start`` to ``stop`` (default: all of
+        them): the valid draws' cases in draw order, and [(index, problem)]
+        of the draws that made a case invalid."""
+        from vtxo_validate.cases import registry
+        start = self.start if start is None else start
+        stop = self.stop if stop is None else stop
+        path, doc, disp = _parsed(self.source_file, self.text, self.suffix)
+        cases, rejected = registry.draw_cases(path, self.source_sha256, doc, self.suffix, self.given, disp,
+                                              range(start, stop))
+        if self.models is not None:
+            cases = registry.with_models(cases, list(self.models))
+        if self.only is not None:
+            cases = [c for c in cases if c.case_id in self.only or c.base_case_id in self.only]
+        return cases, rejected
+
+    def selected(self, ids):
+        """These draws narrowed to the case ids ``ids`` it holds (None when
+        it holds none of them)."""
+        idx, keep = [], set()
+        prefixes = {f"{self.family}-{o}" for o in self.orbits}
+        for i in ids:
+            m = _MC_ID.fullmatch(i)
+            if m and m["prefix"] in prefixes and self.start <= int(m["index"]) < self.stop \
+                    and str(int(m["index"])) == m["index"]:
+                idx.append(int(m["index"]))
+                keep.add(i)
+        if not idx:
+            return None
+        return [dataclasses.replace(self, start=k, stop=k + 1, only=frozenset(keep)) for k in sorted(set(idx))]
+
+    def with_models(self, names):
+        from vtxo_validate.cases import registry
+        centre = registry.with_models(list(self.centre), list(names))
+        return dataclasses.replace(self, models=tuple(names), centre=tuple(centre))
+
+
+def is_draws(x):
+    return isinstance(x, Draws)
+
+
+def count(items):
+    """Cases in a list of cases and Draws (before rejections)."""
+    return sum(len(x) if is_draws(x) else 1 for x in items)
+
+
+def key_of(draws):
+    return hashlib.sha256(json.dumps(draws.identity(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=16)
+def _parsed(path, text, suffix):
+    """(path, the sweep point's document, its Dispersion): a worker parses
+    the file once, however many batches of it it runs."""
+    import tomllib
+
+    from vtxo_validate.cases import dispersion, registry
+    doc = tomllib.loads(text)
+    spec = doc.pop("dispersion")
+    chk = registry._Checker(path)
+    variants = registry._expand_sweep(chk, doc)
+    disp = dispersion.parse(chk, spec, registry.dispersion_keys())
+    for d, sfx, _ in variants:
+        if sfx == suffix:
+            return path, d, disp
+    raise ValueError(f"{path}: no sweep point {suffix!r}")  # the file changed under the campaign

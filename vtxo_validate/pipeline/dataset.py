@@ -1,0 +1,114 @@
+"""The summary of a streamed campaign: a Parquet dataset, one file per batch.
+
+A campaign that holds dispersed families (:mod:`vtxo_validate.cases.draws`)
+streams: its cases are built on the workers, and each batch's summary rows
+and threshold checks are written as soon as the batch finishes::
+
+    <out>/summary/batch-<index>-<key>.parquet   summary.csv's columns (model always), plus the
+                                                case's resolved thresholds: final_threshold_percent,
+                                                percentile, confidence, n_checks, mc_index
+    <out>/checks/batch-<index>-<key>.parquet    checks.csv's columns (model always)
+
+Nothing is held in the client but the batch in hand; the family statistics
+are computed from these columns (:func:`columns`). ``summary.csv`` and
+``checks.csv`` are written beside them for a run of at most
+:data:`CSV_MAX_ROWS` cases, with the classic manifest (case ids and
+thresholds), so every reader of an ordinary run reads such a run too.
+"""
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from vtxo_validate.store import (
+    CHECK_COLUMNS,
+    DATASET_DIRS,
+    MODEL_COLUMN,
+    SUMMARY_COLUMNS,
+    atomic_write_bytes,
+    sha256_hex,
+)
+
+#: Largest streamed run that also gets summary.csv, checks.csv and a manifest
+#: listing its case ids (about 3 MB of CSV); above it the dataset alone.
+CSV_MAX_ROWS = 10_000
+
+SUMMARY_DIR, CHECKS_DIR = DATASET_DIRS
+#: The dataset's summary columns: summary.csv's (model always), then the
+#: thresholds the worker resolved for the case (what the gate re-checks).
+DATASET_SUMMARY = SUMMARY_COLUMNS[:3] + [MODEL_COLUMN] + SUMMARY_COLUMNS[3:] + [
+    "final_threshold_percent", "percentile", "confidence", "n_checks", "mc_index"]
+DATASET_CHECKS = CHECK_COLUMNS[:2] + [MODEL_COLUMN] + CHECK_COLUMNS[2:]
+_STRINGS = {"case_id", "family", "orbit", MODEL_COLUMN, "check"}
+_BOOLS = {"passed"}
+_INTS = {"n_checks", "mc_index"}
+
+
+def summary_record(res):
+    """A dataset summary row of one compute_batch result."""
+    c = res["case"]
+    row = dict(res["row"])
+    row.update(final_threshold_percent=c.final_error_percent, percentile=c.gate_percentile,
+               confidence=c.gate_confidence, n_checks=len(res["checks"]),
+               mc_index=c.mc[0] if c.mc else -1)
+    return row
+
+
+def _table(rows, names):
+    import pyarrow as pa
+    arrays = []
+    for n in names:
+        vals = [r[n] for r in rows]
+        if n in _STRINGS:
+            arrays.append(pa.array(vals, type=pa.string()))
+        elif n in _BOOLS:
+            arrays.append(pa.array([bool(v) for v in vals], type=pa.bool_()))
+        elif n in _INTS:
+            arrays.append(pa.array(vals, type=pa.int64()))
+        else:  # floats; None (no final-error threshold, no percentile) stays null
+            arrays.append(pa.array([None if v is None else float(v) for v in vals], type=pa.float64()))
+    return pa.Table.from_arrays(arrays, names=names)
+
+
+def _bytes(table):
+    import pyarrow.parquet as pq
+    buf = io.BytesIO()
+    pq.write_table(table, buf, compression="zstd", write_statistics=False)
+    return buf.getvalue()
+
+
+def write_batch(out, name, summary_rows, check_rows):
+    """Write one batch's two Parquet files atomically; their digests
+    ({path relative to out: sha256})."""
+    files = {}
+    for sub, rows, names in ((SUMMARY_DIR, summary_rows, DATASET_SUMMARY), (CHECKS_DIR, check_rows, DATASET_CHECKS)):
+        data = _bytes(_table(rows, names))
+        rel = f"{sub}/{name}.parquet"
+        atomic_write_bytes(Path(out) / rel, data, fsync=False)
+        files[rel] = sha256_hex(data)
+    return files
+
+
+def read_rows(out, rel):
+    """The rows of one dataset file, as dicts (floats bit-identical)."""
+    import pyarrow.parquet as pq
+    return pq.read_table(Path(out) / rel).to_pylist()
+
+
+def columns(out, rels, names):
+    """{name: numpy array} of the columns ``names`` across the dataset
+    files ``rels``, in order: one file at a time, one column array each."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    parts = {n: [] for n in names}
+    for rel in rels:
+        t = pq.read_table(Path(out) / rel, columns=list(names))
+        for n in names:
+            parts[n].append(t.column(n).combine_chunks() if t.num_rows else pa.array([], t.schema.field(n).type))
+    out_ = {}
+    for n in names:
+        arr = pa.concat_arrays(parts[n]) if parts[n] else pa.array([])
+        out_[n] = arr.to_numpy(zero_copy_only=False) if arr.type != pa.string() else np.asarray(arr.to_pylist(),
+                                                                                                 dtype=object)
+    return out_
