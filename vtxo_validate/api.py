@@ -78,7 +78,7 @@ class Verdict:
     families: tuple = ()  # FamilyStatistics of each statistical family
 
     def __post_init__(self):
-        if not self.case_ids or not self.checks:
+        if not self.case_ids or not (self.checks or self.families):
             raise RunError("a gate over zero cases or zero checks never passes; run at least one case")
 
     @property
@@ -227,9 +227,86 @@ def open_run(path):
     :class:`vtxo_validate.errors.RunError` for a missing, incomplete or
     altered run (a file whose digest differs from the manifest's, a check
     that does not match its case's thresholds)."""
-    from vtxo_validate.store import load_run
+    from vtxo_validate.store import load_run, read_manifest, verify_files
+    man = read_manifest(path)
+    if man["case_ids"] is None:  # a streamed run of more than CSV_MAX_ROWS cases
+        verify_files(path, man)
+        return DatasetRun(path, man)
     man, summary, checks = load_run(path)
     return Run(path, man, summary, checks)
+
+
+class DatasetRun(Run):
+    """A streamed run of more than :data:`~vtxo_validate.pipeline.dataset.CSV_MAX_ROWS`
+    cases, read from its summary dataset (Parquet, one file per batch) by
+    columns: ``summary`` and ``checks`` are DataFrames, ``gate()`` is
+    computed on the columns (:func:`vtxo_validate.pipeline.dataset.load`).
+    It keeps no time series (such a run is summary-only)."""
+
+    def __init__(self, path, manifest):
+        from vtxo_validate.pipeline import dataset
+        super().__init__(path, manifest, None, {})
+        self._cols = dataset.load(path, manifest)
+        self._verdict = None
+
+    @property
+    def case_ids(self):
+        return self._cols["summary"]["case_id"].tolist()
+
+    @property
+    def summary_rows(self):
+        return self.summary.to_dict("records")
+
+    def _read(self, sub):
+        import pandas as pd
+        import pyarrow.parquet as pq
+        rels = [sub + r[len("summary"):] for r in self._cols["rels"]]
+        return pd.concat([pq.read_table(self.path / r).to_pandas() for r in rels], ignore_index=True)
+
+    @property
+    def summary(self):
+        if self._summary is None:
+            from vtxo_validate.store import summary_columns
+            self._summary = self._read("summary")[summary_columns(True)]
+        return self._summary
+
+    @property
+    def checks(self):
+        if self._checks_df is None:
+            self._checks_df = self._read("checks")
+        return self._checks_df
+
+    def timeseries(self, case_id):
+        raise InputError(f"{self.path}: a streamed run of {len(self._cols['ok']):,} cases is summary-only; run "
+                         f"the case on its own for its time series (vtxo-validate run {case_id})")
+
+    def gate(self):
+        """The verdict on the columns: each statistical family on its
+        statistics, each other case on its checks."""
+        if self._verdict is None:
+            self._verdict = _column_verdict(self.run_id, self._cols)
+        return self._verdict
+
+
+def _column_verdict(run_id, cols):
+    import numpy as np
+
+    from vtxo_validate.verdicts.statistics import family_statistics
+    s, c, ok = cols["summary"], cols["checks"], cols["ok"]
+    stat = np.isfinite(s["percentile"])
+    fams = []
+    for fam in dict.fromkeys(s["family"][stat].tolist()):
+        sel = stat & (s["family"] == fam)
+        conf = s["confidence"][sel][0]
+        fams.append(family_statistics(fam, float(s["percentile"][sel][0]), None if np.isnan(conf) else float(conf),
+                                      s["case_id"][sel], ok[sel], s["max_error_percent"][sel]))
+    # The checks of the cases judged one by one (a statistical family's are in checks()).
+    plain = np.repeat(~stat, s["n_checks"].astype(np.int64))
+    family = np.repeat(s["family"], s["n_checks"].astype(np.int64))
+    checks = [Check(str(c["case_id"][j]), str(family[j]), str(c["check"][j]), float(c["t_s"][j]),
+                    float(c["value_percent"][j]), float(c["threshold_percent"][j]),
+                    bool(c["value_percent"][j] <= c["threshold_percent"][j])) for j in np.flatnonzero(plain)]
+    return Verdict(run_id, tuple(checks), tuple(s["case_id"].tolist()), tuple(fams))
 
 
 #: For the default number of workers: a local pool costs about 1.0 s to

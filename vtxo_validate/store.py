@@ -337,10 +337,15 @@ def read_manifest(run_dir):
         if sha256_hex(_manifest_text(man).encode()) != seal or _manifest_text({**man, SEAL: seal}).encode() != raw:
             raise RunError(f"{mp}: altered since the run wrote it (its text does not match its {SEAL}); "
                            f"re-run `vtxo-validate run --out {d}` rather than edit results")
-        ids = list(man["case_ids"])
         files, thr = man["files"], man["thresholds"]
-        if not isinstance(files, dict) or not isinstance(thr, dict) or not all(i in thr for i in ids):
-            raise TypeError("files or thresholds are not complete tables")
+        if man["case_ids"] is None:  # a streamed run past CSV_MAX_ROWS: its ids are its dataset's
+            if man.get("layout") != "stream" or thr is not None or isinstance(man.get("case_count"), bool) \
+                    or not isinstance(man.get("case_count"), int) or not isinstance(files, dict):
+                raise TypeError("a run without case ids must be a streamed run with a case count")
+        else:
+            ids = list(man["case_ids"])
+            if not isinstance(files, dict) or not isinstance(thr, dict) or not all(i in thr for i in ids):
+                raise TypeError("files or thresholds are not complete tables")
     except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError, OSError,
             RecursionError) as exc:
         if isinstance(exc, RunError):
@@ -451,6 +456,10 @@ def load_run(run_dir):
     """
     d = Path(run_dir)
     man = read_manifest(d)
+    if man["case_ids"] is None:
+        raise RunError(f"{d}: a streamed run of {man['case_count']:,} cases keeps its summary as a Parquet dataset "
+                       "and no time series; open it with vv.open_run (gate and report read it), or run fewer "
+                       "cases for what needs their curves")
     verify_files(d, man)  # every file the manifest lists, before any verdict
     ids = list(man["case_ids"])
     summary = _parse_csv(d / "summary.csv", read_verified(d, "summary.csv", man), SUMMARY_COLUMNS, "summary")

@@ -42,6 +42,12 @@ def passes(value_percent, threshold_percent):
     return bool(value_percent <= threshold_percent)
 
 
+def passes_array(values_percent, thresholds_percent):
+    """:func:`passes` elementwise, on arrays (the same comparison: a NaN never passes)."""
+    import numpy as np
+    return np.asarray(values_percent, dtype=float) <= np.asarray(thresholds_percent, dtype=float)
+
+
 def threshold_checks(case, t_s, error_percent):
     """The case's threshold checks on one error curve.
 

@@ -112,3 +112,73 @@ def columns(out, rels, names):
         out_[n] = arr.to_numpy(zero_copy_only=False) if arr.type != pa.string() else np.asarray(arr.to_pylist(),
                                                                                                  dtype=object)
     return out_
+
+
+_SUMMARY_READ = ("case_id", "family", MODEL_COLUMN, "max_error_percent", "final_error_percent", "threshold_percent",
+                 "final_threshold_percent", "percentile", "confidence", "n_checks")
+_CHECKS_READ = ("case_id", "check", "t_s", "value_percent", "threshold_percent")
+
+
+def _same(a, b):
+    """Elementwise equality, a NaN equal to a NaN."""
+    return (a == b) | (np.isnan(a) & np.isnan(b))
+
+
+def load(run_dir, man):
+    """The verified columns of a streamed run's summary dataset (the run's
+    files already checked against the manifest's digests): ``summary``
+    ({column: array}), ``checks`` ({column: array}) and ``ok`` (per case:
+    every check passes, by :func:`vtxo_validate.pipeline.comparator.passes_array`).
+
+    Each check row must belong to its case, in order (``n_checks`` per
+    case), its ``max_error`` and ``final_error`` values must be the
+    summary's, and its thresholds the case's resolved thresholds; RunError
+    naming the first row that is not."""
+    from vtxo_validate.errors import RunError
+    from vtxo_validate.pipeline.comparator import passes_array
+    d = Path(run_dir)
+    rels = man.get("summary_dataset")
+    if not isinstance(rels, list) or not all(isinstance(r, str) and r.startswith(f"{SUMMARY_DIR}/") for r in rels) \
+            or not rels:
+        raise RunError(f"{d / 'manifest.json'}: lists no summary dataset; re-run `vtxo-validate run --out {d}`")
+    for r in rels:
+        for rel in (r, CHECKS_DIR + r[len(SUMMARY_DIR):]):
+            if rel not in man["files"]:
+                raise RunError(f"{d / rel}: not vouched for by the manifest; re-run `vtxo-validate run --out {d}`")
+    try:
+        s = columns(d, rels, _SUMMARY_READ)
+        c = columns(d, [CHECKS_DIR + r[len(SUMMARY_DIR):] for r in rels], _CHECKS_READ)
+    except (OSError, ValueError, KeyError) as exc:
+        raise RunError(f"{d}: its summary dataset is unreadable ({exc}); re-run `vtxo-validate run --out {d}`") \
+            from None
+    n = len(s["case_id"])
+
+    def bad(what):
+        raise RunError(f"{d / SUMMARY_DIR}: {what}; re-run `vtxo-validate run --out {d}`")
+    if n == 0:
+        bad("the run holds zero cases; a gate over zero cases never passes")
+    if n != man.get("case_count"):
+        bad(f"{n} cases for the manifest's {man.get('case_count')}")
+    if len(set(s["case_id"].tolist())) != n:
+        bad("a case id appears twice")
+    k = s["n_checks"].astype(np.int64)
+    if np.any(k < 1) or int(k.sum()) != len(c["case_id"]):
+        bad(f"{len(c['case_id'])} check rows for {int(k.sum())} checks")
+    if not np.all(np.repeat(s["case_id"], k) == c["case_id"]):
+        bad("a check row is not its case's (the checks are out of order)")
+    first = np.concatenate([[0], np.cumsum(k)[:-1]])
+    if not (np.all(c["check"][first] == "max_error") and np.all(_same(c["value_percent"][first],
+                                                                        s["max_error_percent"]))
+            and np.all(c["threshold_percent"][first] == s["threshold_percent"])):
+        bad("a max_error check does not match its case's summary and threshold")
+    fin = np.isfinite(s["final_threshold_percent"])
+    if np.any(fin):
+        j = first[fin] + 1
+        if np.any(j >= len(c["check"])) or not (np.all(c["check"][j] == "final_error") and np.all(
+                _same(c["value_percent"][j], s["final_error_percent"][fin]))
+                and np.all(c["threshold_percent"][j] == s["final_threshold_percent"][fin])):
+            bad("a final_error check does not match its case's summary and threshold")
+    if not np.all(np.isfinite(s["threshold_percent"]) & (s["threshold_percent"] > 0)):
+        bad("a case has no positive max_error_percent threshold")
+    ok = np.logical_and.reduceat(passes_array(c["value_percent"], c["threshold_percent"]), first)
+    return {"summary": s, "checks": c, "ok": ok, "rels": rels}
