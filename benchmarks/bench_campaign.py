@@ -13,6 +13,9 @@ Named baselines in the same run:
   disk and memory that summary-only saves.
 
 Usage: python3 benchmarks/bench_campaign.py [--n 10000] [--jobs 2]
+       python3 benchmarks/bench_campaign.py --stream [--million]
+           the dispersed campaign streamed through a Dask cluster over TCP
+           at 10^4 and 10^5 cases (and 10^6 with --million): see bench_stream.py
 """
 
 import argparse
@@ -89,6 +92,11 @@ def run(cases, out, jobs, summary_only=True):
 
 
 def main():
+    if "--stream" in sys.argv:
+        sys.argv.remove("--stream")
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import bench_stream
+        return bench_stream.main()
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=10_000)
     ap.add_argument("--jobs", type=int, default=2)

@@ -107,7 +107,9 @@ def test_cases_are_drawn_named_and_recorded(tmp_path):
     out = tmp_path / "out"
     assert main(["run", "--cases", str(d), "--out", str(out)]) in (0, 1)
     rec = json.loads((out / "cases" / "mc-gto-gto-mc4" / "case.json").read_text())["dispersion"]
-    assert rec["index"] == 4 and rec["samples"] == 12 and rec["seed"] == 7 and rec["rejected_draws"] == 0
+    assert rec["index"] == 4 and rec["samples"] == 12 and rec["seed"] == 7
+    fam = json.loads((out / "manifest.json").read_text())["families"]["mc-gto"]
+    assert (fam["draws"], fam["rejected"]) == (12, 0)
     assert rec["values"]["formation.separation_km"] == list(drawn["formation.separation_km"])
 
 
@@ -188,7 +190,7 @@ def test_bad_distributions_name_the_key_and_the_fix(tmp_path, capsys, bad, expec
 
 
 @pytest.mark.parametrize("head,expect", [
-    ("samples = 0\nseed = 1", "dispersion.samples: expected a whole number of samples from 1 to 200,000"),
+    ("samples = 0\nseed = 1", "dispersion.samples: expected a whole number of samples from 1 to 10,000,000"),
     ("samples = 4.5\nseed = 1", "dispersion.samples"),
     ("samples = 4\nseed = -1", "dispersion.seed: expected a whole number from 0"),
     ("samples = 4\nseed = 1\ncolour = 3", "dispersion.colour: unknown key"),

@@ -202,6 +202,19 @@ class Run:
             self._checks_df = pd.DataFrame(rows, columns=CHECK_COLUMNS)
         return self._checks_df
 
+    def gate_rows(self):
+        """The summary rows a gate lists case by case (every case here; a
+        streamed run past CSV_MAX_ROWS lists its statistical families'
+        cases by their statistics only)."""
+        return self.summary_rows
+
+    def family_errors(self, family):
+        """(max error of each case of ``family``, the family's most common
+        max-error threshold): what its empirical CDF draws."""
+        rows = [r for r in self._rows if r["family"] == family]
+        thr = [self.manifest["thresholds"][r["case_id"]]["max_error_percent"] for r in rows]
+        return [float(r["max_error_percent"]) for r in rows], max(set(thr), key=thr.count)
+
     def timeseries(self, case_id):
         """pandas DataFrame with the timeseries columns of one case."""
         if case_id not in self._checks:
@@ -275,6 +288,19 @@ class DatasetRun(Run):
         if self._checks_df is None:
             self._checks_df = self._read("checks")
         return self._checks_df
+
+    def gate_rows(self):
+        import numpy as np
+        s = self._cols["summary"]
+        plain = set(s["case_id"][~np.isfinite(s["percentile"])].tolist())
+        return [r for r in self.summary_rows if r["case_id"] in plain] if plain else []
+
+    def family_errors(self, family):
+        import numpy as np
+        s = self._cols["summary"]
+        sel = s["family"] == family
+        vals, counts = np.unique(s["threshold_percent"][sel], return_counts=True)
+        return s["max_error_percent"][sel], float(vals[np.argmax(counts)])
 
     def timeseries(self, case_id):
         raise InputError(f"{self.path}: a streamed run of {len(self._cols['ok']):,} cases is summary-only; run "

@@ -181,7 +181,7 @@ class Case:
         drawn = d.pop("dispersion")
         mc = d.pop("mc")
         d["dispersion"] = None if not mc else {
-            "index": mc[0], "samples": mc[1], "seed": mc[2], "rejected_draws": mc[3],
+            "index": mc[0], "samples": mc[1], "seed": mc[2],  # the family's rejections: manifest "families"
             "values": {k: list(v) if isinstance(v, tuple) else v for k, v in drawn}}
         d["model"] = {"name": d.pop("model"), "options": {k: v for k, v in d.pop("model_options")},
                       "case": self.base_case_id}
@@ -1253,9 +1253,11 @@ def load_registry(cases_dir=None, analysis=False, lazy=False):
         c, p = _file_cases(f, lazy)
         problems += p
         k = sum(len(x) if isinstance(x, Draws) else 1 for x in c)
-        most = MAX_STREAM_CASES if lazy else MAX_CASES
-        if n + k > most:
-            problems.append(f"{f}: brings the registry to {n + k:,} cases, more than the "
+        plain = sum(not isinstance(x, Draws) for x in c)
+        n_plain = sum(not isinstance(x, Draws) for x in cases)
+        if n_plain + plain > MAX_CASES or n + k > MAX_STREAM_CASES:  # drawn cases are streamed: their own cap
+            total, most = (n_plain + plain, MAX_CASES) if n_plain + plain > MAX_CASES else (n + k, MAX_STREAM_CASES)
+            problems.append(f"{f}: brings the registry to {total:,} cases, more than the "
                             f"{most:,} one run may hold; split the campaign into several --cases "
                             "directories or runs")
             break

@@ -86,13 +86,13 @@ def gate(run_dir, junit=None, summary_md=None, stream=None):
         if path:
             guard_case_files(path, flag, run.manifest)
     verdict = run.gate()
-    verdicts = evaluate(verdict, run.summary_rows)
+    verdicts = evaluate(verdict, run.gate_rows())
     run_id = run.run_id
     if junit:
         atomic_write_text(junit, junit_xml(verdicts, run_id, verdict.families))
     if summary_md:
         atomic_write_text(summary_md, markdown(verdicts, run_id, verdict.families))
-    w = max(len(v[0]) for v in verdicts)
+    w = max([len(v[0]) for v in verdicts] + [1])
     stat = verdict.statistical
     for case_id, family, passed, cs, _ in verdicts:
         mark = ("pass" if passed else "fail") if family in stat else ("pass" if passed else "FAIL")

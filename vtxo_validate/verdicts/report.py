@@ -38,7 +38,7 @@ def render(run_dir):
     from vtxo_validate.api import open_run
     run_dir = Path(run_dir)
     run = open_run(run_dir)
-    man, summary = run.manifest, run.summary_rows
+    man, summary = run.manifest, run.gate_rows()
     verdict = run.gate()
     verdicts = evaluate(verdict, summary)
     n_fail = len(verdict.failed_cases) + len(verdict.failed_families)
@@ -50,14 +50,13 @@ def render(run_dir):
              f"<h1>vtxo-validate report: run <code>{e(man.get('run_id', '?'))}</code></h1>",
              f"<p id='verdict' class='{'pass' if not n_fail else 'failtxt'}'>"
              f"{'PASSED' if not n_fail else 'FAILED'}: {sum(v[2] for v in verdicts)} of {len(verdicts)} "
-             f"cases within their thresholds.{fams}</p>"]
+             f"cases within their thresholds.{fams}</p>" if verdicts else
+             f"<p id='verdict' class='{'pass' if not n_fail else 'failtxt'}'>{'PASSED' if not n_fail else 'FAILED'}:"
+             f"{fams}</p>"]
     if verdict.families:
         parts.append("<h2>Statistical families</h2>")
-        errs = {r["case_id"]: float(r["max_error_percent"]) for r in summary}
         for f in verdict.families:
-            ids = [v[0] for v in verdicts if v[1] == f.family]
-            thr = [man["thresholds"][i]["max_error_percent"] for i in ids]
-            png = _ecdf_png(f, [errs[i] for i in ids], max(set(thr), key=thr.count))
+            png = _ecdf_png(f, *run.family_errors(f.family))
             parts.append(f"<p class='{'pass' if f.passed else 'failtxt'}'>{e(f.family)}: "
                          f"{'pass' if f.passed else 'FAIL'} at the {f.percentile:g}th percentile"
                          + (f" with {100 * f.confidence:g} % confidence" if f.confidence is not None else "")
