@@ -223,7 +223,7 @@ def test_case_limit_counts_every_file_and_cases_parses_once(tmp_path, capsys, mo
     monkeypatch.undo()
     calls = []
     real = registry._file_cases
-    monkeypatch.setattr(registry, "_file_cases", lambda p: calls.append(p) or real(p))
+    monkeypatch.setattr(registry, "_file_cases", lambda p, lazy=False: calls.append(p) or real(p, lazy))
     code, out, _ = _cli(capsys, "cases", "--cases", d)
     assert code == 0 and len(calls) == 2  # one parse per file
 
