@@ -194,7 +194,7 @@ def test_bad_distributions_name_the_key_and_the_fix(tmp_path, capsys, bad, expec
     ("samples = 4.5\nseed = 1", "dispersion.samples"),
     ("samples = 4\nseed = -1", "dispersion.seed: expected a whole number from 0"),
     ("samples = 4\nseed = 1\ncolour = 3", "dispersion.colour: unknown key"),
-    ("samples = 200000\nseed = 1", "dispersion.samples: the file draws 400,000 cases"),
+    ("samples = 6000000\nseed = 1", "dispersion.samples: the file draws 12,000,000 cases"),
 ])
 def test_bad_sample_counts_and_seeds_are_refused(tmp_path, capsys, head, expect):
     orbits = GTO + GTO.replace('name = "gto"', 'name = "gto2"')
@@ -202,6 +202,16 @@ def test_bad_sample_counts_and_seeds_are_refused(tmp_path, capsys, head, expect)
               orbits=orbits)
     assert main(["cases", "--cases", str(d)]) == 2
     assert expect in capsys.readouterr().err
+
+
+def test_loaded_at_once_a_file_keeps_the_200000_cap_and_says_how_to_stream(tmp_path):
+    orbits = GTO + GTO.replace('name = "gto"', 'name = "gto2"')
+    d = _file(tmp_path, '[dispersion]\nsamples = 200000\nseed = 1\n[dispersion.keys]\n'
+              '"orbit.ta_deg" = { uniform = [0.0, 1.0] }\n', orbits=orbits)
+    with pytest.raises(vv.RegistryError, match=r"the file draws 400,000 cases"):
+        vv.load_cases(d)
+    (draws,) = vv.load_cases(d, lazy=True)
+    assert len(draws) == 400_000 and draws.per_draw == 2
 
 
 def test_a_models_option_can_be_drawn_and_is_checked_like_any(tmp_path, capsys):

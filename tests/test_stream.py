@@ -263,3 +263,24 @@ def test_the_family_statistics_are_computed_from_the_columns(tmp_path, monkeypat
     f = r.gate().families[0]
     assert f.cases == 40 and f.passing == int(ok.sum()) and 0 < f.passing < 40
     assert f.max_error_percentiles[-1][1] == pytest.approx(float(np.max(r.summary["max_error_percent"])), abs=0)
+
+
+def test_a_draw_past_max_steps_is_rejected_where_it_runs(tmp_path, capsys):
+    """run.orbits ~ U(1, 150) with --max-steps 40,000 (about 100 orbits):
+    the median (75.5 orbits) passes the up-front estimate; each draw past
+    the limit is left out and counted where it is built, never run."""
+    text = CASE.format(n=12, thr=5.0).replace('"orbit.ta_deg" = { normal = [10.0, 0.5] }',
+                                              '"run.orbits" = { uniform = [1.0, 150.0] }')
+    text = text[:text.index("[[orbit]]")] + "[[orbit]]\nname = \"leo\"\nsma_km = 7000.0\necc = 0.01\n" \
+        "inc_deg = 51.6\nraan_deg = 10.0\naop_deg = 20.0\nta_deg = 30.0\n"
+    d = tmp_path / "c"
+    d.mkdir()
+    (d / "mc.toml").write_text(text)
+    out = tmp_path / "o"
+    assert main(["run", "--cases", str(d), "--out", str(out), "--summary-only", "--max-steps", "40000"]) in (0, 1)
+    fam = json.loads((out / "manifest.json").read_text())["families"]["mc-gto"]
+    r = vv.open_run(out)
+    assert 0 < fam["rejected"] < 12 and len(r.case_ids) == 12 - fam["rejected"]
+    assert "exceed the limit of 4e+04 per case" in fam["first_rejection"][1]
+    assert r.summary["orbits"].max() <= 101.0
+    assert f"mc-gto: {fam['rejected']} of 12 draws rejected" in capsys.readouterr().err

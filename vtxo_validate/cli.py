@@ -251,23 +251,44 @@ def _cmd_models(args):
 def _cmd_cases(args):
     import numpy as np
 
-    from vtxo_validate.cases.registry import load_registry
-    every = load_registry(args.cases, analysis=None)
-    cases = [c for c in every if c.analysis is None]
-    if not cases and not any(c.analysis is not None for c in every):
+    from vtxo_validate.cases.dispersion import rejection_line
+    from vtxo_validate.cases.draws import CHECK_DRAWS, count, is_draws
+    from vtxo_validate.cases.registry import all_rejected, load_registry
+    every = load_registry(args.cases, analysis=None, lazy=True)
+    cases = [c for c in every if is_draws(c) or c.analysis is None]
+    if not cases and not every:
         raise InputError(f"--cases {args.cases}: no cases")
-    w = max([len(c.case_id) for c in cases] + [7])
+    # A dispersed family lists its median case per orbit, marked "mc<i>"; its
+    # draws are built and checked here up to CHECK_DRAWS, and where they run beyond.
+    rows, lines = [], []
+    for c in cases:
+        if not is_draws(c):
+            rows.append((c.case_id, c))
+            continue
+        rows += [(f"{m.case_id}-mc0..{c.stop - 1}", m) for m in c.centre]
+        if c.stop - c.start <= CHECK_DRAWS:
+            built, rejected = c.build()
+            if not built:
+                raise InputError(all_rejected(c.source_file, c.stop - c.start, rejected[0]))
+            if rejected:
+                lines.append(rejection_line(c.family, len(rejected), c.stop - c.start, c.source_file))
+        else:
+            lines.append(f"{c.family}: {c.stop - c.start:,} draws, checked where they run (more than "
+                         f"{CHECK_DRAWS:,}); {c.source_file}")
+    w = max([len(i) for i, _ in rows] + [7])
     print(f"{'case_id':<{w}}  {'sep0_km':>8}  {'sma_km':>9}  {'ecc':>6}  {'inc_deg':>7}  "
           f"{'orbits':>6}  {'gate_%':>6}")
-    for c in cases:
-        print(f"{c.case_id:<{w}}  {np.linalg.norm(c.separation_km):8.3f}  "
+    for i, c in rows:
+        print(f"{i:<{w}}  {np.linalg.norm(c.separation_km):8.3f}  "
               f"{c.elements['sma_km']:9.1f}  {c.elements['ecc']:6.4f}  "
               f"{float(c.elements['inc_deg']):7.2f}  {c.orbits:6g}  {c.max_error_percent:6g}")
-    print(f"{len(cases)} cases in {len({c.source_file for c in cases})} files")
-    from vtxo_validate.cases.dispersion import rejections
-    for line in rejections(cases):
+    n_draws = sum(is_draws(c) for c in cases)
+    print(f"{count(cases):,} cases in {len({c.source_file for c in cases})} files"
+          + (f" ({count(cases) - (len(cases) - n_draws):,} of them drawn by [dispersion], listed at their medians)"
+             if n_draws else ""))
+    for line in lines:
         print(line)
-    for a in (c for c in every if c.analysis is not None):
+    for a in (c for c in every if not is_draws(c) and c.analysis is not None):
         print(f"analysis family {a.family} (orbit {a.orbit}, {a.orbits:g} orbits, focal "
               f"{a.analysis['focal_m']:g} m): `vtxo-validate analyze ... --family {a.family}`")
     return EXIT_OK

@@ -24,6 +24,9 @@ import re
 #: Most cases one file may draw when loaded lazily (the eager registry
 #: keeps its own cap, MAX_SWEEP_CASES).
 MAX_STREAM_CASES = 10_000_000
+#: ``vtxo-validate cases`` builds and checks a family's draws up to this
+#: many (about 3 s); beyond, they are checked where they run.
+CHECK_DRAWS = 10_000
 
 _MC_ID = re.compile(r"(?P<prefix>.+)-mc(?P<index>[0-9]+)(?:@(?P<model>.+))?")
 
@@ -52,7 +55,10 @@ class Draws:
     models: tuple | None = None
     gate_percentile: float | None = None
 
-    # Attributes a campaign reads off a case, read here off the family.
+    def __repr__(self):
+        only = f", {len(self.only)} ids" if self.only is not None else ""
+        return f"<Draws {self.label} of {self.samples:,} ({self.per_draw} cases a draw{only}), {self.source_file}>"
+
     @property
     def per_draw(self):
         """Cases per valid draw (its orbits times its models)."""
