@@ -560,8 +560,11 @@ def draw_cases(path, sha, doc, suffix, given, disp, indices):
     indices = list(indices)
     draws = disp.draw(indices)
     kept, rejected = [], []
+    touched = {key.partition(".")[0] for key, _, _ in disp.keys}  # the sections a draw writes: copied per draw
     for i, vals in zip(indices, draws):
-        d = copy.deepcopy(doc)
+        d = dict(doc)
+        for sec in touched & set(doc):
+            d[sec] = copy.deepcopy(doc[sec])
         for key, v in vals:
             sec, _, leaf = key.partition(".")
             _apply(d, sec, leaf, list(v) if isinstance(v, tuple) else v)
