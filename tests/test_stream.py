@@ -284,3 +284,20 @@ def test_a_draw_past_max_steps_is_rejected_where_it_runs(tmp_path, capsys):
     assert "exceed the limit of 4e+04 per case" in fam["first_rejection"][1]
     assert r.summary["orbits"].max() <= 101.0
     assert f"mc-gto: {fam['rejected']} of 12 draws rejected" in capsys.readouterr().err
+
+
+def test_a_lost_or_damaged_dataset_file_is_recomputed_on_resume(tmp_path):
+    """A batch counts as finished only while the dataset files its part
+    lists are whole: delete one and damage another, rerun, and those two
+    batches are computed again; the rest are reused."""
+    d = _cases(tmp_path)
+    out = tmp_path / "o"
+    lazy = vv.load_cases(d, lazy=True)
+    ref = _frame(vv.run(lazy, out=out, summary_only=True, jobs=1, batch_size=8))
+    files = sorted((out / "summary").glob("*.parquet"))
+    files[0].unlink()
+    (out / "checks" / files[2].name).write_bytes(b"not parquet")
+    again = vv.run(lazy, out=out, summary_only=True, jobs=1, batch_size=8)
+    assert again.manifest["settings"]["computed_batches"] == 2
+    assert again.manifest["settings"]["reused_batches"] == len(files) - 2
+    assert _frame(again).equals(ref)

@@ -259,7 +259,7 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     code = _code_fingerprint()
     batches = plan(cases, batch_size)
     keys = [batch_key(b, summary_only, code) for b in batches]
-    todo = [i for i, k in enumerate(keys) if read_part(_part_path(out, i, k)) is None]
+    todo = [i for i, k in enumerate(keys) if not _finished(out, i, k)]
     reused = len(batches) - len(todo)
     bar = Progress(count(cases), progress)
     todo_set = set(todo)
@@ -322,6 +322,22 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     stats.update(batches=len(batches), computed_batches=len(todo), reused_batches=reused, compute_s=compute_s,
                  parts=[_part_path(out, i, k).name for i, k in enumerate(keys)], stream=stream)
     return stats
+
+
+def _finished(out, i, key):
+    """Whether batch ``i`` is finished: its part is whole, and so is each
+    summary dataset file it lists (a streamed batch whose file was lost or
+    damaged is computed again)."""
+    part = read_part(_part_path(out, i, key))
+    if part is None:
+        return False
+    for rel, want in part.get("tables", {}).items():
+        try:
+            if sha256_hex((Path(out) / rel).read_bytes()) != want:
+                return False
+        except OSError:
+            return False
+    return True
 
 
 def _parts(out, keys):

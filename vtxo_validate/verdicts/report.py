@@ -73,7 +73,7 @@ def render(run_dir):
     parts.append("<h2>Summary</h2><table id='summary'><tr>"
                  + "".join(f"<th>{e(c)}</th>" for c in SUMMARY_COLUMNS) + "</tr>")
     for r in summary:
-        cls = "" if r["passed"] == "True" else " class='fail'"
+        cls = "" if str(r["passed"]) == "True" else " class='fail'"
         parts.append(f"<tr{cls}>" + "".join(
             f"<td class='l'>{e(r[c])}</td>" if c in ("case_id", "family", "orbit", "passed")
             else f"<td>{_fmt(r[c])}</td>" for c in SUMMARY_COLUMNS) + "</tr>")
