@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 from vtxo_validate.errors import InputError, RunError
@@ -99,7 +100,7 @@ class Verdict:
     @property
     def failed_cases(self):
         bad = {c.case_id for c in self.failing}
-        return [i for i in self.case_ids if i in bad]
+        return [i for i in self.case_ids if i in bad] if bad else []
 
     @property
     def failed_families(self):
@@ -264,7 +265,7 @@ class DatasetRun(Run):
 
     @property
     def case_ids(self):
-        return self._cols["summary"]["case_id"].tolist()
+        return self._cols["summary"]["case_id"].to_pylist()
 
     @property
     def summary_rows(self):
@@ -291,9 +292,13 @@ class DatasetRun(Run):
 
     def gate_rows(self):
         import numpy as np
+        import pyarrow as pa
         s = self._cols["summary"]
-        plain = set(s["case_id"][~np.isfinite(s["percentile"])].tolist())
-        return [r for r in self.summary_rows if r["case_id"] in plain] if plain else []
+        plain = ~np.isfinite(s["percentile"])
+        if not plain.any():
+            return []
+        ids = set(s["case_id"].filter(pa.array(plain)).to_pylist())
+        return [r for r in self.summary_rows if r["case_id"] in ids]
 
     def family_errors(self, family):
         import numpy as np
@@ -314,25 +319,54 @@ class DatasetRun(Run):
         return self._verdict
 
 
+class _Ids(Sequence):
+    """A run's case ids as a sequence over their Arrow column: 10^6 ids
+    cost about 20 MB there, against 100 MB as Python strings."""
+
+    def __init__(self, arr):
+        self._arr = arr
+
+    def __len__(self):
+        return len(self._arr)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return self._arr[i].to_pylist()
+        return self._arr[i].as_py()
+
+    def __iter__(self):
+        for chunk in range(0, len(self._arr), 65_536):
+            yield from self._arr[chunk:chunk + 65_536].to_pylist()
+
+
 def _column_verdict(run_id, cols):
+    """The Verdict of a DatasetRun, on its columns: each statistical family
+    by :func:`~vtxo_validate.verdicts.statistics.family_statistics` on its
+    rows, each other case by its checks (materialized for those cases only)."""
     import numpy as np
+    import pyarrow as pa
 
     from vtxo_validate.verdicts.statistics import family_statistics
     s, c, ok = cols["summary"], cols["checks"], cols["ok"]
     stat = np.isfinite(s["percentile"])
     fams = []
-    for fam in dict.fromkeys(s["family"][stat].tolist()):
-        sel = stat & (s["family"] == fam)
-        conf = s["confidence"][sel][0]
-        fams.append(family_statistics(fam, float(s["percentile"][sel][0]), None if np.isnan(conf) else float(conf),
-                                      s["case_id"][sel], ok[sel], s["max_error_percent"][sel]))
+    for code in dict.fromkeys(s["family"].codes[stat].tolist()):
+        sel = stat & (s["family"].codes == code)
+        rows = np.flatnonzero(sel)
+        conf = s["confidence"][rows[0]]
+        fams.append(family_statistics(s["family"].values[code], float(s["percentile"][rows[0]]),
+                                      None if np.isnan(conf) else float(conf), _Ids(s["case_id"].take(pa.array(rows))),
+                                      ok[sel], s["max_error_percent"][sel]))
     # The checks of the cases judged one by one (a statistical family's are in checks()).
-    plain = np.repeat(~stat, s["n_checks"].astype(np.int64))
-    family = np.repeat(s["family"], s["n_checks"].astype(np.int64))
-    checks = [Check(str(c["case_id"][j]), str(family[j]), str(c["check"][j]), float(c["t_s"][j]),
-                    float(c["value_percent"][j]), float(c["threshold_percent"][j]),
-                    bool(c["value_percent"][j] <= c["threshold_percent"][j])) for j in np.flatnonzero(plain)]
-    return Verdict(run_id, tuple(checks), tuple(s["case_id"].tolist()), tuple(fams))
+    k = s["n_checks"].astype(np.int64)
+    plain = np.flatnonzero(np.repeat(~stat, k))
+    family = s["family"][np.repeat(np.arange(len(k)), k)[plain]] if len(plain) else []
+    ids = c["case_id"].take(pa.array(plain)).to_pylist() if len(plain) else []
+    names = c["check"][plain] if len(plain) else []
+    checks = [Check(ids[i], str(family[i]), str(names[i]), float(c["t_s"][j]), float(c["value_percent"][j]),
+                    float(c["threshold_percent"][j]), bool(c["value_percent"][j] <= c["threshold_percent"][j]))
+              for i, j in enumerate(plain)]
+    return Verdict(run_id, tuple(checks), _Ids(s["case_id"]), tuple(fams))
 
 
 #: For the default number of workers: a local pool costs about 1.0 s to

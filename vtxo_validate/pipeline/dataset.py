@@ -96,9 +96,36 @@ def read_rows(out, rel):
     return pq.read_table(Path(out) / rel).to_pylist()
 
 
+class Labels:
+    """A string column of few distinct values (family, model, check name):
+    ``codes`` (numpy int32 per row) into ``values`` (the distinct strings)."""
+
+    def __init__(self, arr):
+        import pyarrow.compute as pc
+        enc = pc.dictionary_encode(arr)
+        self.codes = enc.indices.to_numpy(zero_copy_only=False).astype(np.int32)
+        self.values = enc.dictionary.to_pylist()
+
+    def __eq__(self, value):
+        """Rows equal to ``value`` (a boolean array)."""
+        return self.codes == (self.values.index(value) if value in self.values else -1)
+
+    __hash__ = None
+
+    def __getitem__(self, rows):
+        return np.asarray(self.values, dtype=object)[self.codes[rows]]
+
+
+#: String columns with one value per case (kept as Arrow strings, never as
+#: 10^6 Python objects) and string columns of few values (kept as Labels).
+_IDS = {"case_id"}
+
+
 def columns(out, rels, names):
-    """{name: numpy array} of the columns ``names`` across the dataset
-    files ``rels``, in order: one file at a time, one column array each."""
+    """{name: column} of the columns ``names`` across the dataset files
+    ``rels``, in order, one file at a time: numbers as numpy arrays, case
+    ids as one Arrow string array (about 20 bytes a case), other strings as
+    :class:`Labels`. Nothing is a Python object per row."""
     import pyarrow as pa
     import pyarrow.parquet as pq
     parts = {n: [] for n in names}
@@ -109,8 +136,10 @@ def columns(out, rels, names):
     out_ = {}
     for n in names:
         arr = pa.concat_arrays(parts[n]) if parts[n] else pa.array([])
-        out_[n] = arr.to_numpy(zero_copy_only=False) if arr.type != pa.string() else np.asarray(arr.to_pylist(),
-                                                                                                 dtype=object)
+        if arr.type == pa.string():
+            out_[n] = arr if n in _IDS else Labels(arr)
+        else:
+            out_[n] = arr.to_numpy(zero_copy_only=False)
     return out_
 
 
@@ -151,6 +180,8 @@ def load(run_dir, man):
     except (OSError, ValueError, KeyError) as exc:
         raise RunError(f"{d}: its summary dataset is unreadable ({exc}); re-run `vtxo-validate run --out {d}`") \
             from None
+    import pyarrow as pa
+    import pyarrow.compute as pc
     n = len(s["case_id"])
 
     def bad(what):
@@ -159,22 +190,23 @@ def load(run_dir, man):
         bad("the run holds zero cases; a gate over zero cases never passes")
     if n != man.get("case_count"):
         bad(f"{n} cases for the manifest's {man.get('case_count')}")
-    if len(set(s["case_id"].tolist())) != n:
+    if pc.count_distinct(s["case_id"]).as_py() != n:
         bad("a case id appears twice")
     k = s["n_checks"].astype(np.int64)
     if np.any(k < 1) or int(k.sum()) != len(c["case_id"]):
         bad(f"{len(c['case_id'])} check rows for {int(k.sum())} checks")
-    if not np.all(np.repeat(s["case_id"], k) == c["case_id"]):
+    owner = pa.array(np.repeat(np.arange(n, dtype=np.int64), k))
+    if not pc.all(pc.equal(s["case_id"].take(owner), c["case_id"])).as_py():
         bad("a check row is not its case's (the checks are out of order)")
     first = np.concatenate([[0], np.cumsum(k)[:-1]])
-    if not (np.all(c["check"][first] == "max_error") and np.all(_same(c["value_percent"][first],
-                                                                        s["max_error_percent"]))
+    if not (np.all((c["check"] == "max_error")[first]) and np.all(_same(c["value_percent"][first],
+                                                                         s["max_error_percent"]))
             and np.all(c["threshold_percent"][first] == s["threshold_percent"])):
         bad("a max_error check does not match its case's summary and threshold")
     fin = np.isfinite(s["final_threshold_percent"])
     if np.any(fin):
         j = first[fin] + 1
-        if np.any(j >= len(c["check"])) or not (np.all(c["check"][j] == "final_error") and np.all(
+        if np.any(j >= len(c["case_id"])) or not (np.all((c["check"] == "final_error")[j]) and np.all(
                 _same(c["value_percent"][j], s["final_error_percent"][fin]))
                 and np.all(c["threshold_percent"][j] == s["final_threshold_percent"][fin])):
             bad("a final_error check does not match its case's summary and threshold")

@@ -85,7 +85,7 @@ def family_statistics(family, percentile, confidence, case_ids, passed, max_erro
     pcts = tuple((p, float(np.percentile(bad, p, method="inverted_cdf"))) for p in PERCENTILES) \
         + ((100, float(np.max(bad))),)
     order = np.argsort(-bad, kind="stable")[:WORST]
-    worst = tuple((case_ids[i], float(err[i])) for i in order)
+    worst = tuple((case_ids[int(i)], float(err[i])) for i in order)
     need = percentile / 100.0
     ok = k / n >= need and (confidence is None or lower >= need)
     return FamilyStatistics(family, percentile, confidence, n, k, k / n, interval,
