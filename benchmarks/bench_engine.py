@@ -23,9 +23,10 @@ from scipy.integrate import solve_ivp
 
 import truth
 from vtxo_validate.cases.registry import load_registry
+from vtxo_validate.cases.schema import padded_grids
 from vtxo_validate.model.kepler import kepler_states
 from vtxo_validate.model.linear import gravity_gradient, propagate_linear
-from vtxo_validate.pipeline.engine import padded_grids, run_batch
+from vtxo_validate.pipeline.engine import run_batch
 
 
 def generated_cases(n, seed):

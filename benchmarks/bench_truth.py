@@ -42,7 +42,8 @@ def cases(n):
 
 
 def args_of(cs):
-    from vtxo_validate.pipeline.engine import environment_args, padded_grids
+    from vtxo_validate.cases.schema import padded_grids
+    from vtxo_validate.pipeline.engine import environment_args
     t, n = padded_grids(cs)
     return (np.array([c.leader_state0_km_kms for c in cs]), np.array([c.follower_state0_km_kms for c in cs]), t, n,
             *environment_args(cs))

@@ -405,7 +405,7 @@ def test_11_an_unstable_pd_law_is_refused_naming_its_key(tmp_path, capsys, no_en
 
 
 def test_11_the_papers_gains_and_free_drift_still_load(tmp_path):
-    from vtxo_validate.cases.registry import gain_problems
+    from vtxo_validate.cases.settings import gain_problems
     eye = (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0)
     assert gain_problems(eye, eye) == [] and gain_problems((0.0,) * 9, (0.0,) * 9) == []
     # Each gain positive definite, yet the loop unstable: a circulatory

@@ -160,7 +160,7 @@ def test_jobs_capped_at_the_cpus_and_zero_refused(tmp_path, capsys):
     d = write_cases(tmp_path / "c", pair=PAIR)
     code, _, err = _cli(capsys, "run", "--cases", d, "--out", tmp_path / "o", "--jobs", "10000",
                         "--no-figures")
-    from vtxo_validate.pipeline.campaign import cpu_count
+    from vtxo_validate.pipeline.limits import cpu_count
     assert code == 1  # pair-gto-tight fails its gate by design
     assert f"--jobs 10000 capped at the {cpu_count()} CPU(s)" in err
     man = json.loads((tmp_path / "o" / "manifest.json").read_text())
@@ -229,7 +229,7 @@ def test_case_limit_counts_every_file_and_cases_parses_once(tmp_path, capsys, mo
 
 
 def test_sweep_labels_never_collide():
-    from vtxo_validate.cases.registry import _value_label
+    from vtxo_validate.cases.sweep import value_label as _value_label
     vals = [1.0000001, 1.0000002, 1e-7, 1.1e-7, 30.0, 30]
     labels = [_value_label(v, i) for i, v in enumerate(vals)]
     assert len(set(labels[:4])) == 4 and labels[4] == labels[5] == "30"
@@ -366,7 +366,8 @@ def test_two_runs_at_once_one_refused_one_complete(tmp_path):
 
 
 def test_resume_key_includes_the_numerical_libraries():
-    from vtxo_validate.pipeline.campaign import _code_fingerprint, fingerprint_of, library_versions
+    from vtxo_validate.pipeline.provenance import code_fingerprint as _code_fingerprint
+    from vtxo_validate.pipeline.provenance import fingerprint_of, library_versions
     v = library_versions()
     assert {"numpy", "scipy", "truth"} <= set(v)
     assert _code_fingerprint() == fingerprint_of(v)

@@ -4,8 +4,10 @@ import math
 
 import pytest
 
-from vtxo_validate.cases.registry import TEMPLATE, RegistryError, load_registry, select
+from vtxo_validate.cases.registry import load_registry, select
+from vtxo_validate.cases.schema import TEMPLATE
 from vtxo_validate.cli import main
+from vtxo_validate.errors import RegistryError
 
 
 def _write(d, name, text):

@@ -207,7 +207,8 @@ def test_threads_change_no_bit(tmp_path):
     """The spacecraft propagate side by side in threads (satkit releases the
     GIL); each propagation is its own, so the bytes equal one thread's."""
     (c,) = _cases(tmp_path, "gravity_degree = 4\nsun = true\nmoon = true\nsrp = true\ndrag = true", orbits=1)
-    from vtxo_validate.pipeline.engine import environment_args, padded_grids
+    from vtxo_validate.cases.schema import padded_grids
+    from vtxo_validate.pipeline.engine import environment_args
     t, n = padded_grids([c, c])
     args = (np.array([c.leader_state0_km_kms] * 2), np.array([c.follower_state0_km_kms] * 2), t, n,
             *environment_args([c, c]))

@@ -5,7 +5,7 @@ import pytest
 
 import truth
 from vtxo_validate.cases.registry import load_registry
-from vtxo_validate.pipeline.engine import padded_grids
+from vtxo_validate.cases.schema import padded_grids
 
 from .conftest import MU, ORBITS, grid, leader_state
 

@@ -12,7 +12,7 @@ Names are imported on first use, so ``import vtxo_validate`` (and the CLI's
 ``--help``) stays light.
 """
 
-__version__ = "0.2.0"
+from vtxo_validate._version import __version__  # noqa: F401
 
 __all__ = ["Check", "InputError", "ModelError", "RegistryError", "Run", "RunError", "UserError", "Verdict",
            "breakdown", "budget", "load_cases", "open_run", "run", "validity_map"]

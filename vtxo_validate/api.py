@@ -22,11 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from vtxo_validate.errors import InputError, RunError
-
-#: Largest estimated number of truth integrator steps per case (see
-#: :func:`vtxo_validate.pipeline.engine.work_estimate`); about a minute of compute
-#: for one case on one core. ``max_steps=`` / ``--max-steps`` raises it.
-MAX_STEPS_PER_CASE = 2_000_000
+from vtxo_validate.pipeline.limits import MAX_STEPS_PER_CASE, check_jobs, check_memory, check_work
 
 
 def load_cases(path=None, ids=None, analysis=False, lazy=False):
@@ -369,91 +365,6 @@ def _column_verdict(run_id, cols):
     return Verdict(run_id, tuple(checks), _Ids(s["case_id"]), tuple(fams))
 
 
-#: For the default number of workers: a local pool costs about 1.0 s to
-#: start and feed (spawn, numpy, heyoka, pyarrow), and a case costs about 4 us per
-#: sample with its files written, 1.5 us summary-only (bench_command.py).
-_WORKER_START_S = 1.0
-_S_PER_SAMPLE = {False: 4e-6, True: 1.5e-6}
-
-
-def _weighted(cases):
-    """(case, how many cases it stands for) of a campaign: each case once,
-    and each Draws' median cases (:mod:`vtxo_validate.cases.draws`) for its
-    draws, what the up-front estimates look at."""
-    from vtxo_validate.cases.draws import is_draws
-    for c in cases:
-        if is_draws(c):
-            for m in c.centre:
-                yield m, len(c) / c.per_draw
-        else:
-            yield c, 1
-
-
-def auto_jobs(cases, summary_only=False):
-    """The default number of local workers: the CPU count, or 1 when the
-    campaign's estimated compute is under two worker start-ups, where a pool
-    would cost more than it saves (about 280 four-orbit cases with files)."""
-    from vtxo_validate.pipeline.campaign import cpu_count
-    work = sum(k * (c.duration_s / c.sample_step_s + 2) for c, k in _weighted(cases)) \
-        * _S_PER_SAMPLE[bool(summary_only)]
-    return 1 if work < 2 * _WORKER_START_S else cpu_count()
-
-
-def _check_jobs(jobs, cases=(), summary_only=False):
-    if jobs is None:
-        return auto_jobs(cases, summary_only)
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise InputError(f"jobs = {jobs!r}: give a whole number >= 1 (1 runs in this process)")
-    return jobs
-
-
-#: Peak memory of one batch, per sample of its longest case: the truth's
-#: states (12 floats), the model's (6), the engine's curves and temporaries
-#: (about 20): 320 bytes. A batch above MAX_BATCH_BYTES is refused.
-_BYTES_PER_SAMPLE = 320
-MAX_BATCH_BYTES = 4 * 2 ** 30
-
-
-def check_memory(cases, batch_size):
-    """Refuse a batch whose estimated peak memory exceeds MAX_BATCH_BYTES,
-    with the estimate and the batch size that fits."""
-    from vtxo_validate.cases.draws import count
-    samples = max(c.duration_s / c.sample_step_s + 2 for c, _ in _weighted(cases))
-    per_case = samples * _BYTES_PER_SAMPLE
-    need = min(batch_size, count(cases)) * per_case
-    if need > MAX_BATCH_BYTES:
-        fit = max(1, int(MAX_BATCH_BYTES // per_case))
-        raise InputError(f"--batch-size {batch_size}: batches of cases with up to {samples:,.0f} samples need about "
-                         f"{need / 2 ** 30:.1f} GiB each, more than the {MAX_BATCH_BYTES / 2 ** 30:.0f} GiB limit; "
-                         f"give --batch-size {fit} or less (API: batch_size=), or raise run.sample_step_s")
-
-
-def check_work(cases, max_steps=MAX_STEPS_PER_CASE):
-    """Refuse, before anything runs, cases whose estimated work exceeds the
-    limit; the message gives the estimate, the file and key, and the option
-    that raises the limit."""
-    from vtxo_validate import models
-    from vtxo_validate.pipeline.engine import work_estimate
-    bad = []
-    for c, _ in _weighted(cases):
-        w = work_estimate(c)
-        if w["steps"] > max_steps:
-            bad.append(f"{c.source_file}: case {c.case_id}: an estimated {w['steps']:.3g} truth integrator "
-                       f"steps ({w['why']}) exceed the limit of {max_steps:.3g} per case; lower run.orbits"
-                       + (" or the gains in [control]" if w["controlled"] else "")
-                       + ", or raise the limit with --max-steps (API: max_steps=)")
-        if c.model != models.DEFAULT:  # a model that counts its own steps (e.g. ode45's max_step_s)
-            est = getattr(models.get(c.model_spec or c.model), "steps_estimate", None)
-            m_steps = est(c.duration_s, c.model_options) if est else 0.0
-            if m_steps > max_steps:
-                bad.append(f"{c.source_file}: case {c.case_id}: model {c.model} would take at least "
-                           f"{m_steps:.3g} steps ({c.duration_s:.3g} s at its max_step_s), more than the limit of "
-                           f"{max_steps:.3g} per case; raise [model.{c.model}] max_step_s, or raise the limit with "
-                           "--max-steps (API: max_steps=)")
-    if bad:
-        raise InputError("\n".join(bad))
-
-
 def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_only=False,
         figures=True, progress=False, max_steps=MAX_STEPS_PER_CASE, selected=(), cases_dir=None, models=None):
     """Run cases through truth, the linear model and the comparator.
@@ -488,7 +399,7 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
     if not cases:
         raise InputError("no cases to run: give at least one (vv.load_cases() lists the registry)")
     if models is not None:
-        from vtxo_validate.cases.registry import with_models
+        from vtxo_validate.cases.variants import with_models
         if isinstance(models, str) or not models:
             raise InputError(f"models = {models!r}: give a non-empty list of model names")
         out_ = []
@@ -509,7 +420,7 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
             or not math.isfinite(max_steps):
         raise InputError(f"max_steps = {max_steps!r}: give a positive number")
     check_work(cases, max_steps)
-    jobs = _check_jobs(jobs, cases, summary_only)
+    jobs = check_jobs(jobs, cases, summary_only)
     if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int)
                                    or batch_size < 1):
         raise InputError(f"batch_size = {batch_size!r}: give a whole number >= 1")
@@ -533,7 +444,7 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
         drawer = None
         if draw:
             from vtxo_validate.figures_worker import FigureDrawer
-            from vtxo_validate.pipeline.campaign import cpu_count
+            from vtxo_validate.pipeline.limits import cpu_count
             # A spawned drawer when the numerics run here and a CPU is free.
             drawer = FigureDrawer(out, fams, parallel=executor is None and not scheduler and cpu_count() >= 2)
         try:
@@ -577,7 +488,7 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
 def _all_rejected(stats):
     """A dispersed family whose every draw was rejected is an input error
     (exit 2) naming the first problem; the run's files stand as written."""
-    from vtxo_validate.cases.registry import all_rejected
+    from vtxo_validate.cases.dispersion import all_rejected
     for fam, f in (stats.get("families") or {}).items():
         if f["draws"] and f["rejected"] == f["draws"]:
             raise InputError(all_rejected(f"family {fam}", f["draws"], tuple(f["first_rejection"])))

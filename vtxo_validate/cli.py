@@ -33,7 +33,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _version():
-    from vtxo_validate import __version__
+    from vtxo_validate._version import __version__
     return __version__
 
 
@@ -251,9 +251,9 @@ def _cmd_models(args):
 def _cmd_cases(args):
     import numpy as np
 
-    from vtxo_validate.cases.dispersion import rejection_line
+    from vtxo_validate.cases.dispersion import all_rejected, rejection_line
     from vtxo_validate.cases.draws import CHECK_DRAWS, count, is_draws
-    from vtxo_validate.cases.registry import all_rejected, load_registry
+    from vtxo_validate.cases.registry import load_registry
     every = load_registry(args.cases, analysis=None, lazy=True)
     cases = [c for c in every if is_draws(c) or c.analysis is None]
     if not cases and not every:
@@ -296,7 +296,8 @@ def _cmd_cases(args):
 
 def _cmd_run(args):
     import vtxo_validate as vv
-    from vtxo_validate.pipeline.campaign import cpu_count, progress_default
+    from vtxo_validate.pipeline.campaign import progress_default
+    from vtxo_validate.pipeline.limits import cpu_count
 
     cases = vv.load_cases(args.cases, ids=args.case_ids, lazy=True)
     if not cases:

@@ -20,3 +20,7 @@ R_EARTH_EQ_km = 6378.1366
 #: its own copy; tests/test_independence.py compares them.
 J2_EARTH = 1.0826261738522e-3
 R_EARTH_J2_km = 6378.1363
+
+#: Cases a family's figures draw (vtxo_validate.plots.MAX_CASES_PER_FIGURE),
+#: here so that choosing them imports no matplotlib.
+FIGURE_CASES = 24

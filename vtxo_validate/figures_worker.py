@@ -8,9 +8,7 @@ the CPUs, or one CPU) the figures are drawn here after the batches. Either
 way the same function, :func:`vtxo_validate.plots.family_figures`, draws them.
 """
 
-#: Cases a family's figures draw (vtxo_validate.plots.MAX_CASES_PER_FIGURE),
-#: here so that choosing them imports no matplotlib.
-FIGURE_CASES = 24
+from vtxo_validate.constants import FIGURE_CASES
 
 
 def _serve(conn, out_dir):

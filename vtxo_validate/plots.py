@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the analyses' figures; the run's
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from vtxo_validate.figures_worker import FIGURE_CASES  # noqa: E402
+from vtxo_validate.constants import FIGURE_CASES  # noqa: E402
 from vtxo_validate.store import atomic_write_bytes  # noqa: E402
 
 #: Resolution of every figure: 100 dpi gives 800 x 700 px for the error figure.

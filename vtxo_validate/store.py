@@ -107,7 +107,7 @@ def manifest(cases, started, finished, settings, files=None, stream=None):
     import numpy
     import scipy
 
-    from vtxo_validate import __version__
+    from vtxo_validate._version import __version__
     commit, dirty = _git_info()
     sources = {}
     for c in cases:
@@ -140,7 +140,7 @@ def manifest(cases, started, finished, settings, files=None, stream=None):
 
 def _libraries():
     """The numerical libraries behind the numbers (the resume key hashes them too)."""
-    from vtxo_validate.pipeline.campaign import library_versions
+    from vtxo_validate.pipeline.provenance import library_versions
     return library_versions()
 
 

@@ -32,6 +32,10 @@ import math
 
 import numpy as np
 
+from vtxo_validate.cases.resolve import doc_cases
+from vtxo_validate.cases.schema import SWEEPABLE
+from vtxo_validate.cases.sweep import apply_key
+
 #: Each distribution's parameters, in the order a file gives them.
 DISTRIBUTIONS = {"normal": ("mean", "sd"), "uniform": ("low", "high"), "lognormal": ("mu", "sigma"),
                  "truncnorm": ("mean", "sd", "low", "high")}
@@ -206,3 +210,58 @@ def rejections(cases):
 
 def rejection_line(family, k, n, path):
     return f"{family}: {k} of {n} draws rejected (a case outside a key's valid range), left out; {path}"
+
+
+def dispersion_keys():
+    """{section: {key}} of the keys a [dispersion] may draw."""
+    from vtxo_validate.cases import dispersion
+    allowed = {k: set(v) for k, v in SWEEPABLE.items()}
+    for sec, ks in dispersion.SPACECRAFT_KEYS.items():
+        allowed.setdefault(sec, set()).update(ks)
+    return allowed
+
+
+def dispersed_cases(path, sha, doc, suffix, given, disp):
+    """The cases of every draw of ``disp`` on one (sweep-expanded) document,
+    ``<family>-<orbit>[-<sweep>]-mc<index>``. A draw that makes any of its
+    cases invalid (a negative mass, a follower inside the Earth, ...) is
+    rejected, counted on every case of the family's draws, and never
+    clipped; a dispersion whose every draw is rejected is a problem."""
+    import dataclasses
+    kept, rejected = draw_cases(path, sha, doc, suffix, given, disp, range(disp.samples))
+    if not kept:
+        return [], [all_rejected(path, disp.samples, rejected[0])]
+    return [dataclasses.replace(x, mc=(*x.mc[:3], len(rejected))) for x in kept], []
+
+
+def all_rejected(path, samples, first):
+    i, why = first
+    return (f"{path}: dispersion: every one of its {samples:,} draws gives an invalid case (draw {i}: "
+            f"{why}); narrow the distributions or bound them (truncnorm)")
+
+
+def draw_cases(path, sha, doc, suffix, given, disp, indices):
+    """(cases, rejected) of the draws ``indices`` of ``disp`` on one
+    (sweep-expanded) document: the valid draws' cases, in draw order, each
+    with its drawn values and ``mc = (index, samples, seed, None)``, and
+    ``[(index, first problem)]`` of the draws that make any case invalid.
+    Each draw's cases depend on (seed, index) alone."""
+    import copy
+    import dataclasses
+    indices = list(indices)
+    draws = disp.draw(indices)
+    kept, rejected = [], []
+    touched = {key.partition(".")[0] for key, _, _ in disp.keys}  # the sections a draw writes: copied per draw
+    for i, vals in zip(indices, draws):
+        d = dict(doc)
+        for sec in touched & set(doc):
+            d[sec] = copy.deepcopy(doc[sec])
+        for key, v in vals:
+            sec, _, leaf = key.partition(".")
+            apply_key(d, sec, leaf, list(v) if isinstance(v, tuple) else v)
+        c, p = doc_cases(path, sha, d, f"{suffix}-mc{i}" if suffix else f"mc{i}", given)
+        if p:
+            rejected.append((i, p[0]))
+        else:
+            kept += [dataclasses.replace(x, dispersion=vals, mc=(i, disp.samples, disp.seed, None)) for x in c]
+    return kept, rejected

@@ -89,14 +89,14 @@ class Draws:
         """(cases, rejected) of draws ``start`` to ``stop`` (default: all of
         them): the valid draws' cases in draw order, and [(index, problem)]
         of the draws that made a case invalid."""
-        from vtxo_validate.cases import registry
+        from vtxo_validate.cases import dispersion, variants
         start = self.start if start is None else start
         stop = self.stop if stop is None else stop
         path, doc, disp = _parsed(self.source_file, self.text, self.suffix)
-        cases, rejected = registry.draw_cases(path, self.source_sha256, doc, self.suffix, self.given, disp,
+        cases, rejected = dispersion.draw_cases(path, self.source_sha256, doc, self.suffix, self.given, disp,
                                               range(start, stop))
         if self.models is not None:
-            cases = registry.with_models(cases, list(self.models))
+            cases = variants.with_models(cases, list(self.models))
         if self.only is not None:
             cases = [c for c in cases if c.case_id in self.only or c.base_case_id in self.only]
         return cases, rejected
@@ -117,8 +117,8 @@ class Draws:
         return [dataclasses.replace(self, start=k, stop=k + 1, only=frozenset(keep)) for k in sorted(set(idx))]
 
     def with_models(self, names):
-        from vtxo_validate.cases import registry
-        centre = registry.with_models(list(self.centre), list(names))
+        from vtxo_validate.cases.variants import with_models
+        centre = with_models(list(self.centre), list(names))
         return dataclasses.replace(self, models=tuple(names), centre=tuple(centre))
 
 
@@ -141,12 +141,14 @@ def _parsed(path, text, suffix):
     the file once, however many batches of it it runs."""
     import tomllib
 
-    from vtxo_validate.cases import dispersion, registry
+    from vtxo_validate.cases import dispersion
+    from vtxo_validate.cases.checker import Checker
+    from vtxo_validate.cases.sweep import expand_sweep
     doc = tomllib.loads(text)
     spec = doc.pop("dispersion")
-    chk = registry._Checker(path)
-    variants = registry._expand_sweep(chk, doc)
-    disp = dispersion.parse(chk, spec, registry.dispersion_keys())
+    chk = Checker(path)
+    variants = expand_sweep(chk, doc)
+    disp = dispersion.parse(chk, spec, dispersion.dispersion_keys())
     for d, sfx, _ in variants:
         if sfx == suffix:
             return path, d, disp

@@ -48,7 +48,7 @@ def _setup(args, case=None):
             raise RunError(f"--{k.replace('_', '-')} must be a positive number, got {v}")
     s = an.Setup.from_case(cases[0], focal_m=getattr(args, "focal_m", None),
                            window_h=getattr(args, "window_h", None))
-    from vtxo_validate.cases.registry import MIN_WINDOW_SAMPLES
+    from vtxo_validate.cases.schema import MIN_WINDOW_SAMPLES
     for h in [s.window_h] + list(getattr(args, "windows_h", None) or []):
         if s.sample_step_s > h * 3600.0 / MIN_WINDOW_SAMPLES:
             raise InputError(f"--window{'s' if getattr(args, 'windows_h', None) else ''}-h {h:g}: a {h:g} h window "
@@ -341,7 +341,7 @@ def cmd_environment(args):
     linear model and the encke truth (no environment)."""
     import time
 
-    from vtxo_validate.cases.registry import check_epoch
+    from vtxo_validate.cases.environment import check_epoch
     c = _env_case(args)
     s = _setup(args, c)
     epoch = c.epoch_utc
@@ -361,7 +361,7 @@ def cmd_environment(args):
     s.check_window(lo - an.SETTLE_S, hi)
     # The same span checks as `run`: the ephemeris to the window's end, and
     # with drag the measured or predicted space weather over all of it.
-    from vtxo_validate.cases.registry import span_problems
+    from vtxo_validate.cases.environment import span_problems
     span = span_problems(epoch, hi, "satkit", dict(c.forces).get("drag"))
     if span:
         flag = "--epoch" if args.epoch is not None else f"{c.source_file}: truth.epoch_utc"

@@ -63,7 +63,7 @@ class ModelBatch:
 def from_cases(cases, leader_truth=None):
     """A :class:`ModelBatch` of resolved cases (vtxo_validate.cases.Case),
     on their padded grids."""
-    from vtxo_validate.pipeline.engine import padded_grids
+    from vtxo_validate.cases.schema import padded_grids
     t, n = padded_grids(cases)
     return ModelBatch(
         leader0=np.array([c.leader_state0_km_kms for c in cases]),

@@ -34,6 +34,8 @@ from pathlib import Path
 
 from vtxo_validate.cases.draws import is_draws
 from vtxo_validate.pipeline.engine import BATCH_SIZE
+from vtxo_validate.pipeline.limits import cpu_count
+from vtxo_validate.pipeline.provenance import code_fingerprint
 from vtxo_validate.store import (
     PARTS_DIR,
     RunError,
@@ -48,44 +50,6 @@ from vtxo_validate.store import (
     summary_row,
     write_case,
 )
-
-_FINGERPRINT = None
-
-
-def library_versions():
-    """The versions that can change a case's numbers besides our own source."""
-    from importlib.metadata import version
-
-    import numpy
-
-    import truth
-    from truth import satkit_backend
-    out = {"numpy": numpy.__version__, "scipy": version("scipy"), "truth": truth.integrator_version()}
-    if satkit_backend.available():
-        out["satkit"] = f"{version('satkit')}, data {version('satkit-data')}, iers {version('astropy-iers-data')}"
-    return out
-
-
-def fingerprint_of(versions):
-    """The version, a hash of the numerics' source (every module of
-    vtxo_validate/ and truth/) and ``versions``: any edit, committed or not,
-    or another numerical library invalidates earlier batches."""
-    from vtxo_validate import __version__
-    h = hashlib.sha256()
-    root = Path(__file__).resolve().parent.parent
-    for pkg in (root, root.parent / "truth"):
-        for f in sorted(pkg.rglob("*.py")):
-            h.update(str(f.relative_to(pkg)).encode() + b"\0" + f.read_bytes())
-    h.update(json.dumps(versions, sort_keys=True).encode())
-    return f"{__version__}+{h.hexdigest()[:16]}"
-
-
-def _code_fingerprint():
-    """:func:`fingerprint_of` this process's libraries, computed once."""
-    global _FINGERPRINT
-    if _FINGERPRINT is None:
-        _FINGERPRINT = fingerprint_of(library_versions())
-    return _FINGERPRINT
 
 
 def _case_inputs(c):
@@ -135,8 +99,8 @@ def _built(batch, max_steps):
         return list(batch), []
     cases, rejected = batch.build()
     if max_steps is not None and cases:
-        from vtxo_validate.api import check_work
         from vtxo_validate.errors import InputError
+        from vtxo_validate.pipeline.limits import check_work
         ok, bad = [], set()
         for c in cases:
             try:
@@ -256,7 +220,7 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     (out / "report.html").unlink(missing_ok=True)    # describes an earlier run
     clear_temporaries(out)  # what a killed run left under temporary names
     stream = streams(cases)
-    code = _code_fingerprint()
+    code = code_fingerprint()
     batches = plan(cases, batch_size)
     keys = [batch_key(b, summary_only, code) for b in batches]
     todo = [i for i, k in enumerate(keys) if not _finished(out, i, k)]
@@ -447,14 +411,6 @@ def _die_with_parent(parent_pid):
             if os.getppid() != parent_pid:
                 os._exit(1)
     threading.Thread(target=watch, daemon=True).start()
-
-
-def cpu_count():
-    """CPUs this process may use (the affinity mask, where the OS has one)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
 
 
 def make_executor(jobs, scheduler=None, n_batches=None):

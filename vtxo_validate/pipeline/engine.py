@@ -7,6 +7,7 @@ length, truth and the linear model integrate the whole batch at once.
 import numpy as np
 
 import truth
+from vtxo_validate.cases.schema import padded_grids
 from vtxo_validate.model.linear import fastest_pd_pole, propagate_linear
 from vtxo_validate.pipeline.comparator import error_curves, passes, summarize, threshold_checks
 
@@ -22,15 +23,6 @@ def environment_args(cases):
     properties, as lists of one entry per case."""
     return ([c.epoch_utc for c in cases], [dict(c.forces) for c in cases], [dict(c.leader_props) for c in cases],
             [dict(c.follower_props) for c in cases])
-
-
-def padded_grids(cases):
-    """The cases' time grids as one (N, T) array, each padded with its last
-    instant, and the number of real samples of each."""
-    grids = [c.time_grid() for c in cases]
-    n = np.array([len(g) for g in grids])
-    T = int(n.max())
-    return np.stack([np.concatenate([g, np.full(T - len(g), g[-1])]) for g in grids]), n
 
 
 #: Step counts for :func:`work_estimate`: the truth takes at most about 400

@@ -68,7 +68,7 @@ def directions(case, spec):
 
 def _variant(case, model, d, s, orbits):
     from vtxo_validate import models
-    from vtxo_validate.cases.registry import model_variant
+    from vtxo_validate.cases.variants import model_variant
     sep = tuple(float(x) for x in s * d)
     f0 = tuple(np.array(case.leader_state0_km_kms) + np.concatenate([sep, [0.0, 0.0, 0.0]]))
     c = dataclasses.replace(case, base_id=None, case_id=f"{case.base_case_id}~{s:.9g}", separation_km=sep,

@@ -35,7 +35,8 @@ def _run_cases(run_dir, man):
     """The run's cases, resolved again from its case files (checked unchanged)."""
     import hashlib
 
-    from vtxo_validate.cases.registry import load_registry, with_models
+    from vtxo_validate.cases.registry import load_registry
+    from vtxo_validate.cases.variants import with_models
     for f in man.get("case_files", []):
         p = Path(f["path"])
         if not p.is_file() or hashlib.sha256(p.read_bytes()).hexdigest() != f["sha256"]:
@@ -60,7 +61,8 @@ def _run_cases(run_dir, man):
 def budget(run_dir):
     """({case_id: {part: (N,) percent curve}}, rows of budget.csv, t per case)."""
     import truth
-    from vtxo_validate.pipeline.engine import environment_args, padded_grids
+    from vtxo_validate.cases.schema import padded_grids
+    from vtxo_validate.pipeline.engine import environment_args
     man = load_run(run_dir)[0]  # every file verified, every check against its thresholds
     cases = _run_cases(run_dir, man)
     if not cases:

@@ -143,6 +143,7 @@ def validity_map(models, out, *, truth="two-body", ecc=(0.0, 0.3, 0.6, 0.724), i
     (map rows, breakdown rows) as lists of dicts."""
     from vtxo_validate import api
     from vtxo_validate import models as zoo
+    from vtxo_validate.pipeline import limits
     from vtxo_validate.store import atomic_write_text, check_output_dir, write_csv
     models = list(models or [zoo.DEFAULT])
     names = [zoo.get(m).name for m in models]
@@ -172,7 +173,7 @@ def validity_map(models, out, *, truth="two-body", ecc=(0.0, 0.3, 0.6, 0.724), i
     bases = {}
     for c in cases:
         bases.setdefault(point[c.base_case_id][:2], c)
-    errors = _Errors(api._check_jobs(jobs, cases), scheduler)
+    errors = _Errors(limits.check_jobs(jobs, cases), scheduler)
     try:
         brk = _breakdowns(rows, bases, models, names, seps, thresholds, float(orbits), errors)
     finally:
