@@ -22,8 +22,8 @@ from scipy.integrate import solve_ivp
 
 from vtxo_validate.cases.registry import load_registry
 from vtxo_validate.deltav import analysis as an
-from vtxo_validate.model.kepler import kepler_states
-from vtxo_validate.model.linear import gravity_gradient, propagate_linear
+from vtxo_validate.orbital.kepler import kepler_states
+from vtxo_validate.orbital.linear import gravity_gradient, propagate_linear
 
 
 def naive_direction(s, R, t_lo, t_hi):

@@ -24,8 +24,8 @@ from scipy.integrate import solve_ivp
 import truth
 from vtxo_validate.cases.registry import load_registry
 from vtxo_validate.cases.schema import padded_grids
-from vtxo_validate.model.kepler import kepler_states
-from vtxo_validate.model.linear import gravity_gradient, propagate_linear
+from vtxo_validate.orbital.kepler import kepler_states
+from vtxo_validate.orbital.linear import gravity_gradient, propagate_linear
 from vtxo_validate.pipeline.engine import run_batch
 
 
@@ -33,7 +33,7 @@ def generated_cases(n, seed):
     """Eccentric, inclined orbits and skew offsets of 0.1-1 km (reproducible)."""
     rng = np.random.default_rng(seed)
     base = [c for c in load_registry() if c.case_id == "drift-100m-gto"][0]
-    from vtxo_validate.model.kepler import elements_to_state, period_s
+    from vtxo_validate.orbital.kepler import elements_to_state, period_s
     out = []
     for k in range(n):
         rp = rng.uniform(6778, 9000)

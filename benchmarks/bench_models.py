@@ -13,7 +13,7 @@ from bench_engine import generated_cases
 
 import truth
 from vtxo_validate import models
-from vtxo_validate.models.batch import from_cases
+from vtxo_validate.pipeline.engine import model_batch
 
 #: Models too slow for a 200-case run here; timed on the first 10 cases.
 SLOW = {"second-order-truncated": 10}
@@ -25,7 +25,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
     cases = generated_cases(a.n, 1)
-    b = from_cases(cases)
+    b = model_batch(cases)
     (lt, _, _), t_truth = best_of(lambda: truth.propagate(b.leader0, np.array([c.follower_state0_km_kms
                                                                                for c in cases]), b.t, b.mu,
                                                           n_eval=b.n), a.repeat)
@@ -38,7 +38,7 @@ def main():
     for name in models.BUILTINS:
         m = models.get(name)
         k = min(a.n, SLOW.get(name, a.n))
-        bb = b if k == a.n else from_cases(cases[:k])
+        bb = b if k == a.n else model_batch(cases[:k])
         if getattr(m, "needs_leader_truth", False) and bb is not b:
             bb.leader_truth = lt[:k, :bb.t.shape[1]]
         plan.append((name, m, bb, k))

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-from vtxo_validate.model.kepler import elements_to_state, period_s
+from vtxo_validate.orbital.kepler import elements_to_state, period_s
 
 # The fuzzer's profiles (tests/test_fuzz.py): `ci`, the default, is bounded
 # and reproducible (the same examples on every machine); `long` hunts

@@ -13,8 +13,8 @@ import truth
 from vtxo_validate.cases.registry import load_registry
 from vtxo_validate.cli import main
 from vtxo_validate.deltav import analysis as an
-from vtxo_validate.model.kepler import kepler_states
-from vtxo_validate.model.linear import gravity_gradient, propagate_linear
+from vtxo_validate.orbital.kepler import kepler_states
+from vtxo_validate.orbital.linear import gravity_gradient, propagate_linear
 
 from .conftest import MU, ORBITS, leader_state
 

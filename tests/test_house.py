@@ -366,8 +366,8 @@ def test_two_runs_at_once_one_refused_one_complete(tmp_path):
 
 
 def test_resume_key_includes_the_numerical_libraries():
-    from vtxo_validate.pipeline.provenance import code_fingerprint as _code_fingerprint
-    from vtxo_validate.pipeline.provenance import fingerprint_of, library_versions
+    from vtxo_validate.provenance import code_fingerprint as _code_fingerprint
+    from vtxo_validate.provenance import fingerprint_of, library_versions
     v = library_versions()
     assert {"numpy", "scipy", "truth"} <= set(v)
     assert _code_fingerprint() == fingerprint_of(v)

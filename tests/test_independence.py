@@ -32,7 +32,7 @@ def test_truth_imports_only_kept_libraries_and_stdlib():
 
 def test_the_checker_catches_a_cross_import(tmp_path):
     f = tmp_path / "x.py"
-    f.write_text("import numpy\nfrom vtxo_validate.model.linear import propagate_linear\n")
+    f.write_text("import numpy\nfrom vtxo_validate.orbital.linear import propagate_linear\n")
     assert [m for m, _ in _imports(f) if m not in ALLOWED] == ["vtxo_validate"]
 
 

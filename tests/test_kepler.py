@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import truth
-from vtxo_validate.model.kepler import (
+from vtxo_validate.orbital.kepler import (
     anomaly_constants,
     anomaly_guess,
     kepler_increment,

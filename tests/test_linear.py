@@ -12,7 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import truth
-from vtxo_validate.model.linear import gravity_gradient, propagate_linear
+from vtxo_validate.orbital.linear import gravity_gradient, propagate_linear
 
 from .conftest import MU, ORBITS, grid, leader_state
 

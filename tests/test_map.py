@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vtxo_validate.cli import main
-from vtxo_validate.verdicts.validity_map import parse_separations, validity_map
+from vtxo_validate.maps.validity_map import parse_separations, validity_map
 
 
 def _rows(p):

@@ -11,8 +11,8 @@ from scipy.integrate import solve_ivp
 
 from vtxo_validate import models
 from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
-from vtxo_validate.model.j2 import j2_accel, j2_gradient
 from vtxo_validate.models._pole import earth_pole
+from vtxo_validate.orbital.j2 import j2_accel, j2_gradient
 
 from .test_models import MU, _with_leader_truth, batch, err_percent, mixed_batch
 
@@ -112,7 +112,7 @@ def test_the_default_tolerance_leaves_under_1e6_of_the_separation():
 
 def test_the_right_hand_side_applies_the_gradient():
     """G_J2 w without forming G equals G @ w (to round-off, 1e-14 of |G| |w|)."""
-    from vtxo_validate.model.j2 import j2_gradient_times
+    from vtxo_validate.orbital.j2 import j2_gradient_times
     rng = np.random.default_rng(3)
     r = rng.normal(size=(20, 3)) * 9000.0
     k = rng.normal(size=(20, 3))

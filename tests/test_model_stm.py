@@ -14,10 +14,10 @@ from scipy.integrate import solve_ivp
 from vtxo_validate import models
 from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
 from vtxo_validate.errors import InputError
-from vtxo_validate.model import brouwer
 from vtxo_validate.models import ModelBatch
 from vtxo_validate.models._mean_elements import absolute, nonsingular_apply, nonsingular_stm, relative
 from vtxo_validate.models.koenig_j2 import qns_absolute, qns_apply, qns_relative, qns_stm
+from vtxo_validate.orbital import brouwer
 
 from .test_models import MU, _with_leader_truth, batch, err_percent, mixed_batch
 

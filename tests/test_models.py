@@ -10,11 +10,11 @@ from scipy.integrate import solve_ivp
 import truth
 from vtxo_validate import models
 from vtxo_validate.errors import InputError
-from vtxo_validate.model.kepler import elements_to_state, kepler_states
 from vtxo_validate.models import ModelBatch
 from vtxo_validate.models._frames import to_frame
 from vtxo_validate.models.ode45 import ode45
 from vtxo_validate.models.yamanaka_ankersen import ya_axes
+from vtxo_validate.orbital.kepler import elements_to_state, kepler_states
 
 MU = 398600.4418
 
@@ -196,7 +196,7 @@ def test_ode45_batch_equals_each_case_alone():
 
 def test_ode45_converges_to_the_closed_form_of_the_same_equations():
     """Tightening RelTol takes ode45's solution of eqs. 1-4 to their closed
-    form (vtxo_validate.model.linear): measured 0.2 m in 2,400 km at 1e-10 on
+    form (vtxo_validate.orbital.linear): measured 0.2 m in 2,400 km at 1e-10 on
     the paper's GTO; each decade of RelTol must shrink the gap, and at 1e-10
     it is under 1e-6 of the separation."""
     b = batch(24471.0, 0.724, sep=(0.6, -0.5, 0.55))
@@ -219,12 +219,12 @@ def test_a_case_alone_equals_it_in_a_mixed_batch(name):
     counts, and other chunks). Kepler's equation stops within a tolerance,
     so a start that depended on the batch would move the last bits."""
     import vtxo_validate as vv
-    from vtxo_validate.models.batch import from_cases
+    from vtxo_validate.pipeline.engine import model_batch
     reg = [c for c in vv.load_cases() if c.truth_backend == "encke"]
     m = models.get(name)
-    mixed = m.propagate(from_cases(reg))
+    mixed = m.propagate(model_batch(reg))
     for i, c in enumerate(reg):
-        b = from_cases([c])
+        b = model_batch([c])
         alone = m.propagate(b)
         assert np.array_equal(alone[0], mixed[i, :b.n[0]]), c.case_id
 
@@ -249,7 +249,7 @@ def test_any_order_of_samples_and_an_empty_batch(name):
 def test_the_kepler_tangent_of_many_directions_is_each_direction_alone():
     """One Kepler solve for several directions (the STM's columns) gives the
     single-direction tangents to round-off (1e-12 of the largest entry)."""
-    from vtxo_validate.model.kepler import kepler_tangent
+    from vtxo_validate.orbital.kepler import kepler_tangent
     b = batch(24471.0, 0.724)
     dirs = np.broadcast_to(np.eye(6), (1, 6, 6))
     _, many = kepler_tangent(b.leader0, dirs, b.t, b.mu)

@@ -35,8 +35,7 @@ GTO_SEPARATIONS = tuple(float(s) for s in np.logspace(-3, 2, 16))
 
 def environment():
     """Max error (%) of every model on env-gto-2-j2 and env-gto-6-drag."""
-    from vtxo_validate.models.batch import from_cases
-    from vtxo_validate.pipeline.engine import _truth_and_paper_model
+    from vtxo_validate.pipeline.engine import _truth_and_paper_model, model_batch
     cases = [c for c in vv.load_cases() if c.family in ("env-gto-2-j2", "env-gto-6-drag")]
     tic = time.perf_counter()
     _, _, lead, rho_t, _ = _truth_and_paper_model(cases, set())
@@ -47,11 +46,11 @@ def environment():
     print("| --- |" + " ---: |" * len(cols))
     out = {}
     for i, c in enumerate(cases):
-        T = from_cases([c]).t.shape[1]
+        T = model_batch([c]).t.shape[1]
         ref = rho_t[i:i + 1, :T]
         row = []
         for m in cols:
-            b = from_cases([c])
+            b = model_batch([c])
             opts = {}
             if m == "calhoun-shah-perturbed":
                 b.leader_truth, opts = lead[i:i + 1, :T], {"j2": True}

@@ -51,10 +51,10 @@ def main():
     print(f"\nwrote {DOCS / 'models.png'}\n")
 
     import truth
-    from vtxo_validate.models.batch import from_cases
+    from vtxo_validate.pipeline.engine import model_batch
     gto = [c for c in cases if c.case_id in ("drift-100m-gto", "drift-1000m-gto")]
     ids = [c.case_id for c in gto]
-    b = from_cases(gto)
+    b = model_batch(gto)
     _, ref, _ = truth.propagate(b.leader0, np.array([c.follower_state0_km_kms for c in gto]), b.t, b.mu, n_eval=b.n)
     m = models.get("calhoun-shah-ode45")
     print("| RelTol | steps | 100 m | 1000 m |")
@@ -70,8 +70,7 @@ def environment():
     """The paper's GTO under J2 and every force (satkit truth): the paper's
     model, the self-contained J2 model, the perturbed-leader model without
     and with the J2 gradient, and the second-order flow."""
-    from vtxo_validate.models.batch import from_cases
-    from vtxo_validate.pipeline.engine import _truth_and_paper_model
+    from vtxo_validate.pipeline.engine import _truth_and_paper_model, model_batch
     cases = [c for c in vv.load_cases() if c.family in ("env-gto-2-j2", "env-gto-6-drag")]
     # The truth once for all cases, with the paper's model beside it.
     _, _, lead, rho_t, rho_cs = _truth_and_paper_model(cases, {c.case_id for c in cases})
@@ -80,12 +79,12 @@ def environment():
     print("| --- | ---: | ---: | ---: | ---: | ---: |")
     pert = models.get("calhoun-shah-perturbed")
     for i, c in enumerate(cases):
-        b = from_cases([c])
+        b = model_batch([c])
         T = b.t.shape[1]
         b.leader_truth = lead[i:i + 1, :T]
         ref = rho_t[i:i + 1, :T]
         e = lambda rho, ref=ref: np.nanmax(np.linalg.norm(rho - ref, axis=-1) / np.linalg.norm(ref, axis=-1)) * 100  # noqa: E731,E501
-        own = from_cases([c])  # never the truth's leader
+        own = model_batch([c])  # never the truth's leader
         row = [e(rho_cs[i:i + 1, :T]), e(models.get("calhoun-shah-j2").propagate(own)), e(pert.propagate(b)),
                e(pert.propagate(b, j2=True)),
                e(models.get("second-order").propagate(b))]

@@ -1,7 +1,7 @@
 """vtxo-validate: validation harness for the VTXO linearized relative-motion model.
 
 The model under test is the VTXO paper's eqs. 1-4
-(:mod:`vtxo_validate.model.linear`); the independent truth lives in the
+(:mod:`vtxo_validate.orbital.linear`); the independent truth lives in the
 ``truth`` package. The Python API (:mod:`vtxo_validate.api`)::
 
     import vtxo_validate as vv
@@ -26,7 +26,7 @@ def __getattr__(name):
         from vtxo_validate import api
         return getattr(api, name)
     if name == "validity_map":
-        from vtxo_validate.verdicts.validity_map import validity_map
+        from vtxo_validate.maps.validity_map import validity_map
         return validity_map
     if name in _ERRORS:
         from vtxo_validate import errors

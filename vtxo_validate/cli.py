@@ -114,7 +114,7 @@ def _parser():
     pb.add_argument("--max-steps", type=positive_number, default=1e8, metavar="N",
                     help="refuse a breakdown whose estimated truth integrator steps exceed N (default 1e8, "
                          "a few minutes)")
-    from vtxo_validate.verdicts.map_args import add_parser as add_map
+    from vtxo_validate.maps.args import add_parser as add_map
     add_map(sub)
     from vtxo_validate.deltav.args import add_parser as add_analyze
     add_analyze(sub, _Parser)
@@ -192,7 +192,7 @@ def _cmd_breakdown(args):
 
 
 def _cmd_map(args):
-    from vtxo_validate.verdicts.map_args import run
+    from vtxo_validate.maps.args import run
     return run(args)
 
 

@@ -21,8 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from vtxo_validate.pipeline.comparator import passes
-
 SUMMARY_COLUMNS = ["case_id", "family", "orbit", "separation0_km", "orbits", "duration_s",
                    "final_separation_km", "max_separation_km", "final_error_percent",
                    "max_error_percent", "threshold_percent", "passed"]
@@ -140,7 +138,7 @@ def manifest(cases, started, finished, settings, files=None, stream=None):
 
 def _libraries():
     """The numerical libraries behind the numbers (the resume key hashes them too)."""
-    from vtxo_validate.pipeline.provenance import library_versions
+    from vtxo_validate.provenance import library_versions
     return library_versions()
 
 
@@ -171,29 +169,6 @@ def summary_columns(multi):
 
 def check_columns(multi):
     return CHECK_COLUMNS[:2] + [MODEL_COLUMN] + CHECK_COLUMNS[2:] if multi else list(CHECK_COLUMNS)
-
-
-def summary_row(result):
-    c, s = result["case"], result["summary"]
-    return {
-        "case_id": c.case_id, "family": c.family, "orbit": c.orbit, MODEL_COLUMN: c.model,
-        "separation0_km": float(np.linalg.norm(c.separation_km)),
-        "orbits": c.orbits, "duration_s": c.duration_s,
-        "final_separation_km": s["final_separation_km"],
-        "max_separation_km": s["max_separation_km"],
-        "final_error_percent": s["final_error_percent"],
-        "max_error_percent": s["max_error_percent"],
-        "threshold_percent": c.max_error_percent,
-        "passed": result["passed"],
-    }
-
-
-def check_rows(result):
-    """checks.csv rows of one case; margin = threshold - value (negative fails)."""
-    c = result["case"]
-    return [{"case_id": c.case_id, "family": c.family, MODEL_COLUMN: c.model, "check": name, "t_s": t,
-             "value_percent": v, "threshold_percent": thr, "margin_percent": thr - v,
-             "passed": passes(v, thr)} for name, t, v, thr in result["checks"]]
 
 
 def _cell(v):

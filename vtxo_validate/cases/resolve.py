@@ -21,7 +21,7 @@ from vtxo_validate.cases.schema import (
 from vtxo_validate.cases.settings import doc_settings
 from vtxo_validate.cases.variants import model_variant
 from vtxo_validate.constants import R_EARTH_EQ_km
-from vtxo_validate.model.kepler import elements_to_state, period_s, semi_major_axis
+from vtxo_validate.orbital.kepler import elements_to_state, period_s, semi_major_axis
 
 
 def follower_problem(state, mu):

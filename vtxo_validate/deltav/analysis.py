@@ -32,8 +32,8 @@ import math
 import numpy as np
 
 from vtxo_validate.errors import InputError
-from vtxo_validate.model.kepler import anomaly_constants, kepler_tangent
-from vtxo_validate.model.linear import propagate_linear
+from vtxo_validate.orbital.kepler import anomaly_constants, kepler_tangent
+from vtxo_validate.orbital.linear import propagate_linear
 
 AXIS_NAMES = ["apse", "inplane", "normal", "apse_inplane", "apse_normal", "inplane_normal", "diagonal"]
 _AXIS_WEIGHTS = {"apse": (1, 0, 0), "inplane": (0, 1, 0), "normal": (0, 0, 1),

@@ -14,7 +14,7 @@ import numpy as np
 
 from vtxo_validate.deltav import analysis as an
 from vtxo_validate.errors import InputError
-from vtxo_validate.model.linear import fastest_pd_pole
+from vtxo_validate.orbital.linear import fastest_pd_pole
 from vtxo_validate.store import RunError, atomic_write_text, write_csv
 
 #: Most sky directions ``analyze pointing`` computes: at 5 deg (2,664

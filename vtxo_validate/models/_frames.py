@@ -33,8 +33,8 @@ class Orbit:
     along-track = -sin th P + cos th Q."""
 
     def __init__(self, batch):
-        from vtxo_validate.model.brouwer import center
-        from vtxo_validate.model.kepler import anomaly_constants, anomaly_guess, kepler_increment
+        from vtxo_validate.orbital.brouwer import center
+        from vtxo_validate.orbital.kepler import anomaly_constants, anomaly_guess, kepler_increment
         x0, mu = batch.leader0, batch.mu
         r, v = x0[:, :3], x0[:, 3:]
         rn = np.linalg.norm(r, axis=1)

@@ -4,12 +4,12 @@ and the mean secular state transition matrix in nonsingular relative
 elements.
 
 The relative state is d alpha = (da / a, d lam, d ex, d ey, d ix, d iy),
-deputy minus chief equinoctial elements (:mod:`vtxo_validate.model.brouwer`),
+deputy minus chief equinoctial elements (:mod:`vtxo_validate.orbital.brouwer`),
 a's difference scaled by the chief's a: Koenig, Guffanti and D'Amico's
 nonsingular relative orbital elements (JGCD 40(7), 2017, Sec. II), defined
 on circular and on equatorial orbits. Its matrix (their Appendix A, the
 nonsingular J2 STM) is the linearization of Brouwer's secular drift
-(:func:`vtxo_validate.model.brouwer.secular_rates`), written out below:
+(:func:`vtxo_validate.orbital.brouwer.secular_rates`), written out below:
 each rate Z (of lam, varpi = omega + Omega, Omega) depends on a, eta and c
 = cos i, whose variations in this state are
 
@@ -24,8 +24,8 @@ is the finite-difference Jacobian of the exact secular drift.
 import numpy as np
 
 from vtxo_validate.errors import InputError
-from vtxo_validate.model import brouwer
 from vtxo_validate.models._pole import pole_frames, poles
+from vtxo_validate.orbital import brouwer
 
 #: Most inclination (deg) the equinoctial elements take: tan(i/2) grows
 #: without bound towards the retrograde equator (measured: the models hold at
@@ -83,8 +83,8 @@ class MeanStart:
         """The chief's mean eccentric anomaly (N, T) on the grid: Kepler's
         equation on the secular mean anomaly M0 + (dlam/dt - dvarpi/dt) tau,
         solved from the harness's quintic start for dense grids
-        (:func:`vtxo_validate.model.kepler.anomaly_guess`)."""
-        from vtxo_validate.model.kepler import anomaly_guess, kepler_increment
+        (:func:`vtxo_validate.orbital.kepler.anomaly_guess`)."""
+        from vtxo_validate.orbital.kepler import anomaly_guess, kepler_increment
         mc = self.mc
         e = np.hypot(mc[:, 2], mc[:, 3])
         E0 = brouwer.eccentric_anomaly(mc[:, 1] - np.arctan2(mc[:, 3], mc[:, 2]), e)

@@ -1,9 +1,9 @@
 """``calhoun-shah``: the VTXO paper's eqs. 1-4 with a Keplerian leader (the
-harness's default model; vtxo_validate.model.linear)."""
+harness's default model; vtxo_validate.orbital.linear)."""
 
 import numpy as np
 
-from vtxo_validate.model.linear import propagate_linear
+from vtxo_validate.orbital.linear import propagate_linear
 
 
 class CalhounShah:

@@ -13,7 +13,7 @@ perturbation terms where included". It is self-contained: it reads the
 case's initial states, grid, GM and epoch, never the truth's ephemeris
 (``calhoun-shah-perturbed`` is the one model that does).
 
-a_J2 and G_J2 about a unit pole k are :mod:`vtxo_validate.model.j2`'s
+a_J2 and G_J2 about a unit pole k are :mod:`vtxo_validate.orbital.j2`'s
 (Vallado eq. 8-31 written for any axis, J2 and Re of EGM2008). The pole
 (option ``axis``):
 
@@ -41,8 +41,8 @@ closed form of ``calhoun-shah`` to the integrator's tolerance (its oracle).
 
 import numpy as np
 
-from vtxo_validate.model.j2 import j2_accel, j2_gradient_times
 from vtxo_validate.models._pole import AXES, poles, requires_epoch
+from vtxo_validate.orbital.j2 import j2_accel, j2_gradient_times
 
 
 class CalhounShahJ2:

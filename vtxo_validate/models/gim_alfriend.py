@@ -13,7 +13,7 @@ phi_bar the mean elements' secular J2 STM, D = d(osculating elements) /
 d(mean elements) the Jacobian of the first-order Brouwer-Lyddane map, and
 Sigma = d(Cartesian state) / d(osculating elements). Here:
 
-- the elements are equinoctial (:mod:`vtxo_validate.model.brouwer`), not
+- the elements are equinoctial (:mod:`vtxo_validate.orbital.brouwer`), not
   GA's (a, theta, i, q1, q2, Omega): by the chain rule the product is the
   same matrix wherever GA's elements are defined, and it stays defined on
   an equatorial orbit (the paper's GTO), where theta and Omega are not;
@@ -37,9 +37,9 @@ false, the long-period terms left out, as there).
 
 import numpy as np
 
-from vtxo_validate.model import brouwer
 from vtxo_validate.models._mean_elements import MeanStart, absolute, nonsingular_apply, time_blocks
 from vtxo_validate.models._pole import AXES, requires_epoch
+from vtxo_validate.orbital import brouwer
 
 #: Central-difference step in the scaled elements (da / a, d lam, ...).
 STEP = 1e-6

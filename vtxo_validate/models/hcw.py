@@ -11,8 +11,8 @@ order in the separation on a circular orbit; its error grows with e.
 
 import numpy as np
 
-from vtxo_validate.model.kepler import semi_major_axis
 from vtxo_validate.models._frames import Orbit, hill_axes, to_frame
+from vtxo_validate.orbital.kepler import semi_major_axis
 
 
 def cw_solution(x0, v0, n, t):

@@ -8,7 +8,7 @@ The model, from the case's initial states alone:
 1. both craft's osculating states, in the frame of the case's J2 pole
    (option ``axis``, as ``calhoun-shah-j2``'s), become mean elements by the
    inverse of the first-order Brouwer-Lyddane map (Schaub and Junkins,
-   App. F; :mod:`vtxo_validate.model.brouwer`);
+   App. F; :mod:`vtxo_validate.orbital.brouwer`);
 2. their mean relative orbital elements d alpha(0) are propagated by the
    J2 STM: d alpha(t) = Phi(t) d alpha(0);
 3. the chief's mean elements drift secularly; the deputy's are the chief's
@@ -47,9 +47,9 @@ inclination (63.43 deg), where a case with them is refused.
 import numpy as np
 
 from vtxo_validate.errors import InputError
-from vtxo_validate.model import brouwer
 from vtxo_validate.models._mean_elements import MeanStart, absolute, nonsingular_apply, relative, time_blocks
 from vtxo_validate.models._pole import AXES, requires_epoch
+from vtxo_validate.orbital import brouwer
 
 STATES = ("auto", "quasi-nonsingular", "nonsingular")
 #: Below this mean inclination ``state = "auto"`` takes the nonsingular state.

@@ -8,7 +8,7 @@ case's grid and, between samples, the Kepler arc from each sample plus a
 cubic blend of the perturbations' drift to the next (exact on a Kepler
 truth; about 1 mm from J2 at a 60 s grid at the GTO perigee); G_J2 the
 gradient of J2's acceleration (about the inertial z axis, as the encke
-truth's J2; the analytic Hessian of :mod:`vtxo_validate.model.j2`). Integrated
+truth's J2; the analytic Hessian of :mod:`vtxo_validate.orbital.j2`). Integrated
 by classical Runge-Kutta, eight steps an output interval. The model under
 test then carries the reference orbit's perturbations but not the
 differential ones: what remains is the linearization and the differential
@@ -17,8 +17,8 @@ forces (the error budget's parts).
 
 import numpy as np
 
-from vtxo_validate.model.j2 import j2_gradient
-from vtxo_validate.model.linear import gravity_gradient
+from vtxo_validate.orbital.j2 import j2_gradient
+from vtxo_validate.orbital.linear import gravity_gradient
 
 #: Runge-Kutta steps per output interval (60 s at the registry's grid: 7.5 s
 #: steps, a 1e-12 local error at the GTO perigee's 1.6e-3 rad/s).
@@ -72,7 +72,7 @@ def leader_between_samples(L, t, n, mu):
     sample (zero at the start, the truth's own state at the end). The blend
     is the small, smooth part: on a Kepler truth it vanishes and the leader
     is exact. (N, T-1, 2S+1, 3)."""
-    from vtxo_validate.model.kepler import kepler_states
+    from vtxo_validate.orbital.kepler import kepler_states
     N, T = t.shape
     live = np.arange(T - 1)[None, :] + 1 < np.asarray(n)[:, None]     # intervals with samples at both ends
     h = np.where(live, np.diff(t, axis=1), 0.0)                       # (N, T-1)

@@ -66,9 +66,9 @@ def reference_radius(r0, v0, mu, j2):
     """r_ref (N,) km: the circular reference's radius at which its in-plane
     rate n c (the frame's turn about its normal, k + dOmega/dt cos i)
     equals the leader's mean one, Brouwer's dlam/dt - dOmega/dt (1 - cos i)
-    = n + kappa (eta P + Q) - 2 kappa cos^2 i (:mod:`vtxo_validate.model.brouwer`),
+    = n + kappa (eta P + Q) - 2 kappa cos^2 i (:mod:`vtxo_validate.orbital.brouwer`),
     by fixed point from the leader's mean semi-major axis."""
-    from vtxo_validate.model import brouwer
+    from vtxo_validate.orbital import brouwer
     el = brouwer.osc_to_mean(brouwer.to_equinoctial(r0, v0, mu), mu, False, j2)
     n_b, kap, eta, c = brouwer.factors(el, mu, j2)
     target = n_b + kap * (eta * (3.0 * c * c - 1.0) + 5.0 * c * c - 1.0) - 2.0 * kap * c * c

@@ -26,9 +26,9 @@ They differ from the third order on (docs/models.md measures both).
 
 import numpy as np
 
-from vtxo_validate.model import kepler
-from vtxo_validate.model.hermite import quintic_on_panels
-from vtxo_validate.model.kepler import (
+from vtxo_validate.orbital import kepler
+from vtxo_validate.orbital.hermite import quintic_on_panels
+from vtxo_validate.orbital.kepler import (
     anomaly_constants,
     anomaly_guess,
     anomaly_panels,
@@ -78,7 +78,7 @@ def _flow(leader0, x0, t, n, mu):
 
 
 #: Quadrature panels per orbit for the fast flow: 48 up to e = 0.724, more
-#: past it (:func:`vtxo_validate.model.kepler.panels_per_orbit`). Measured
+#: past it (:func:`vtxo_validate.orbital.kepler.panels_per_orbit`). Measured
 #: against 3,072 panels an orbit, at 60 m over two orbits: 1.3e-8 of the
 #: separation at e = 0.724; 48 panels left 1e-4 at e = 0.9 and 0.31 at
 #: e = 0.95, the scaled count 1.6e-7 and 1.8e-6.

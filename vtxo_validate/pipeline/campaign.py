@@ -33,21 +33,20 @@ from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 
 from vtxo_validate.cases.draws import is_draws
+from vtxo_validate.pipeline.comparator import check_rows, summary_row
 from vtxo_validate.pipeline.engine import BATCH_SIZE
 from vtxo_validate.pipeline.limits import cpu_count
-from vtxo_validate.pipeline.provenance import code_fingerprint
+from vtxo_validate.provenance import code_fingerprint
 from vtxo_validate.store import (
     PARTS_DIR,
     RunError,
     atomic_write_text,
     check_columns,
-    check_rows,
     clear_temporaries,
     csv_writer,
     multi_model,
     sha256_hex,
     summary_columns,
-    summary_row,
     write_case,
 )
 

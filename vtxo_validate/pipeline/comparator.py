@@ -10,6 +10,8 @@ between the two spacecraft, section "Validation").
 
 import numpy as np
 
+from vtxo_validate.store import MODEL_COLUMN
+
 
 def error_curves(rho_truth_km, rho_linear_km):
     """separation_km, error_km, error_percent for (..., 3) position arrays."""
@@ -74,3 +76,26 @@ def describe_check(name, t_s, value, threshold):
     margin = threshold - value
     return (f"{what} {value:.4f} % {'<=' if margin >= 0 else '>'} threshold "
             f"{threshold:g} % (margin {margin:+.4f} percentage points)")
+
+
+def summary_row(result):
+    c, s = result["case"], result["summary"]
+    return {
+        "case_id": c.case_id, "family": c.family, "orbit": c.orbit, MODEL_COLUMN: c.model,
+        "separation0_km": float(np.linalg.norm(c.separation_km)),
+        "orbits": c.orbits, "duration_s": c.duration_s,
+        "final_separation_km": s["final_separation_km"],
+        "max_separation_km": s["max_separation_km"],
+        "final_error_percent": s["final_error_percent"],
+        "max_error_percent": s["max_error_percent"],
+        "threshold_percent": c.max_error_percent,
+        "passed": result["passed"],
+    }
+
+
+def check_rows(result):
+    """checks.csv rows of one case; margin = threshold - value (negative fails)."""
+    c = result["case"]
+    return [{"case_id": c.case_id, "family": c.family, MODEL_COLUMN: c.model, "check": name, "t_s": t,
+             "value_percent": v, "threshold_percent": thr, "margin_percent": thr - v,
+             "passed": passes(v, thr)} for name, t, v, thr in result["checks"]]

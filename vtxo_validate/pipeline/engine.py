@@ -8,7 +8,7 @@ import numpy as np
 
 import truth
 from vtxo_validate.cases.schema import padded_grids
-from vtxo_validate.model.linear import fastest_pd_pole, propagate_linear
+from vtxo_validate.orbital.linear import fastest_pd_pole, propagate_linear
 from vtxo_validate.pipeline.comparator import error_curves, passes, summarize, threshold_checks
 
 #: Cases per array program, the one batch size of the harness (campaigns,
@@ -23,6 +23,22 @@ def environment_args(cases):
     properties, as lists of one entry per case."""
     return ([c.epoch_utc for c in cases], [dict(c.forces) for c in cases], [dict(c.leader_props) for c in cases],
             [dict(c.follower_props) for c in cases])
+
+
+def model_batch(cases, leader_truth=None):
+    """A :class:`ModelBatch` of resolved cases (vtxo_validate.cases.Case),
+    on their padded grids."""
+    t, n = padded_grids(cases)
+    from vtxo_validate.models.batch import ModelBatch
+    return ModelBatch(
+        leader0=np.array([c.leader_state0_km_kms for c in cases]),
+        sep0=np.array([c.separation_km for c in cases]),
+        relv0=np.array([c.relative_velocity_km_s for c in cases]),
+        t=t, n=n, mu=np.array([c.mu_km3_s2 for c in cases]),
+        kp=np.array([np.reshape(c.kp_s2, (3, 3)) for c in cases]),
+        kd=np.array([np.reshape(c.kd_s, (3, 3)) for c in cases]),
+        leader_truth=leader_truth, case_ids=tuple(c.case_id for c in cases),
+        epochs=tuple(c.epoch_utc for c in cases))
 
 
 #: Step counts for :func:`work_estimate`: the truth takes at most about 400
@@ -123,7 +139,6 @@ def _other_models(cases, variants, base_of, leader_full, rho_out):
     """rho of the variants whose model is not the paper's, model by model
     (each on the batch of its own cases), into ``rho_out`` (V, T, 3)."""
     from vtxo_validate import models
-    from vtxo_validate.models.batch import from_cases
     by_model = {}
     for v, c in enumerate(variants):
         if c.model != models.DEFAULT:
@@ -131,7 +146,7 @@ def _other_models(cases, variants, base_of, leader_full, rho_out):
     for (spec, opts), vs in by_model.items():
         m = models.get(spec)
         sub = [cases[base_of[v]] for v in vs]
-        b = from_cases(sub)
+        b = model_batch(sub)
         Tb = b.t.shape[1]
         if getattr(m, "needs_leader_truth", False):
             b.leader_truth = leader_full[[base_of[v] for v in vs], :Tb]

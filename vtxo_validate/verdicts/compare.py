@@ -40,7 +40,7 @@ def compare_runs(run_a, run_b, out, stream=None):
     stream = stream or sys.stdout
     from vtxo_validate.store import check_output_dir
     check_output_dir(out, "--out")
-    from vtxo_validate.api import open_run
+    from vtxo_validate.verdicts.run import open_run
     ra, rb = open_run(run_a), open_run(run_b)
     ma_, sa, mb_, sb = ra.manifest, ra.summary_rows, rb.manifest, rb.summary_rows
     a = {r["case_id"]: r for r in sa}
@@ -129,7 +129,7 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None):
     """Returns (regressions, missing): lists of case ids. RunError on bad input."""
     import sys
     stream = stream or sys.stdout
-    from vtxo_validate.api import open_run
+    from vtxo_validate.verdicts.run import open_run
     run = open_run(run_dir)
     man, summary = run.manifest, run.summary_rows
     ids = [r["case_id"] for r in summary]

@@ -79,7 +79,7 @@ def gate(run_dir, junit=None, summary_md=None, stream=None):
     for path, flag in ((junit, "--junit"), (summary_md, "--summary-md")):
         if path:
             check_output_file(path, flag)
-    from vtxo_validate.api import open_run
+    from vtxo_validate.verdicts.run import open_run
     run = open_run(run_dir)
     from vtxo_validate.store import guard_case_files
     for path, flag in ((junit, "--junit"), (summary_md, "--summary-md")):

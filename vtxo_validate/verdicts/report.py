@@ -35,7 +35,7 @@ def _fmt(v):
 
 
 def render(run_dir):
-    from vtxo_validate.api import open_run
+    from vtxo_validate.verdicts.run import open_run
     run_dir = Path(run_dir)
     run = open_run(run_dir)
     man, summary = run.manifest, run.gate_rows()

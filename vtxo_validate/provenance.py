@@ -30,7 +30,7 @@ def fingerprint_of(versions):
     or another numerical library invalidates earlier batches."""
     from vtxo_validate._version import __version__
     h = hashlib.sha256()
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parent
     for pkg in (root, root.parent / "truth"):
         for f in sorted(pkg.rglob("*.py")):
             h.update(str(f.relative_to(pkg)).encode() + b"\0" + f.read_bytes())

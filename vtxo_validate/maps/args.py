@@ -1,5 +1,5 @@
 """The ``map`` command's arguments and its run, apart from the numerics
-(:mod:`vtxo_validate.verdicts.validity_map`) so that ``vtxo-validate
+(:mod:`vtxo_validate.maps.validity_map`) so that ``vtxo-validate
 --help`` imports nothing heavy."""
 
 import math
@@ -48,7 +48,7 @@ def _floats(flag, s):
 def run(args):
     import time
 
-    from vtxo_validate.verdicts.validity_map import parse_separations, validity_map
+    from vtxo_validate.maps.validity_map import parse_separations, validity_map
     tic = time.perf_counter()
     rows, brk = validity_map(args.models, args.out, truth=args.truth, ecc=_floats("--ecc", args.ecc),
                              inc=_floats("--inc", args.inc),

@@ -3,7 +3,7 @@ hundred knots a case: the polynomial's coefficients in s = (x - x0) / h per
 panel, gathered onto the samples case by case (the gathered rows stay in
 cache) and summed by Horner's rule.
 
-Used by the Kepler start on dense grids (:func:`vtxo_validate.model.kepler.
+Used by the Kepler start on dense grids (:func:`vtxo_validate.orbital.kepler.
 anomaly_guess`) and the second-order model's output. The controlled model's
 ``linear._hermite_samples`` is the same interpolant in basis form, with its
 derivative."""

@@ -48,7 +48,7 @@ delta_ddot at the two nodes.
 
 import numpy as np
 
-from vtxo_validate.model.kepler import anomaly_constants, anomaly_guess, kepler_increment, kepler_tangent
+from vtxo_validate.orbital.kepler import anomaly_constants, anomaly_guess, kepler_increment, kepler_tangent
 
 _S15 = np.sqrt(15.0)
 #: Gauss-Legendre s = 3 Butcher tableau (Hairer-Norsett-Wanner, Table 7.4).

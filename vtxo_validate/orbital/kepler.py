@@ -11,7 +11,7 @@ with its exact tangent.
 Independence from the truth: the free-drift model (:func:`kepler_tangent`)
 and :func:`kepler_states` use universal variables, a formulation apart from
 the eccentric-anomaly solver of ``truth.kepler``. The controlled model's
-collocation grid (:mod:`vtxo_validate.model.linear`) steps the leader in
+collocation grid (:mod:`vtxo_validate.orbital.linear`) steps the leader in
 its eccentric anomaly, the same formulation as the truth's oracle, so there
 the independence is of code only; its tests use SciPy's integrators and a
 leader from the truth as the oracle instead.
@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from vtxo_validate.model.hermite import quintic_on_panels
+from vtxo_validate.orbital.hermite import quintic_on_panels
 
 _MAX_NEWTON = 60  # universal-variable Newton converges in < 10 steps once the period is removed
 

@@ -1,0 +1,338 @@
+"""A finished run read back and judged: :class:`Run` (its summary, checks,
+time series), :class:`DatasetRun` (a streamed run past CSV_MAX_ROWS, read
+by columns), :func:`open_run`, and the :class:`Verdict` of its
+:class:`Check` s and statistical families. The API (:mod:`vtxo_validate.api`)
+re-exports them; every verdict of the harness is computed here."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+
+from vtxo_validate.errors import InputError, RunError
+
+
+@dataclasses.dataclass(frozen=True)
+class Check:
+    """One threshold check of one case, its verdict recomputed."""
+
+    case_id: str
+    family: str
+    check: str            # max_error | final_error | error_at
+    t_s: float
+    value_percent: float
+    threshold_percent: float
+    passed: bool
+
+    @property
+    def margin_percent(self):
+        return self.threshold_percent - self.value_percent
+
+    @property
+    def description(self):
+        from vtxo_validate.pipeline.comparator import describe_check
+        return describe_check(self.check, self.t_s, self.value_percent, self.threshold_percent)
+
+
+@dataclasses.dataclass(frozen=True)
+class Verdict:
+    """The gate's verdict on a run: ``passed`` when every check of every case
+    of an ordinary family holds and every statistical family (``[gate]
+    percentile``, :mod:`vtxo_validate.verdicts.statistics`) passes on its
+    statistics. A verdict over zero cases or zero checks cannot be built."""
+
+    run_id: str
+    checks: tuple         # every Check, in run order
+    case_ids: tuple
+    families: tuple = ()  # FamilyStatistics of each statistical family
+
+    def __post_init__(self):
+        if not self.case_ids or not (self.checks or self.families):
+            raise RunError("a gate over zero cases or zero checks never passes; run at least one case")
+
+    @property
+    def statistical(self):
+        """The names of the families judged on their statistics."""
+        return {f.family for f in self.families}
+
+    @property
+    def passed(self):
+        return not self.failing and all(f.passed for f in self.families)
+
+    @property
+    def failing(self):
+        """The failing checks of cases judged one by one."""
+        stat = self.statistical
+        return [c for c in self.checks if not c.passed and c.family not in stat]
+
+    @property
+    def failed_cases(self):
+        bad = {c.case_id for c in self.failing}
+        return [i for i in self.case_ids if i in bad] if bad else []
+
+    @property
+    def failed_families(self):
+        return [f.family for f in self.families if not f.passed]
+
+    def __bool__(self):
+        return self.passed
+
+    def __repr__(self):
+        n, f = len(self.case_ids), len(self.failed_cases)
+        fam = f", {len(self.failed_families)} of {len(self.families)} statistical families fail" \
+            if self.families else ""
+        return f"<Verdict {'PASSED' if self.passed else 'FAILED'}: {n - f} of {n} cases pass{fam}>"
+
+
+def _verdict(run_id, case_ids, checks_by_case, families, thresholds=None, max_errors=None):
+    from vtxo_validate.pipeline.comparator import passes
+    out = []
+    for cid in case_ids:
+        for ch in checks_by_case[cid]:
+            v, thr = float(ch["value"]), float(ch["threshold"])
+            out.append(Check(cid, families[cid], ch["check"], float(ch["t"]), v, thr, passes(v, thr)))
+    return Verdict(run_id, tuple(out), tuple(case_ids),
+                   _family_statistics(case_ids, out, families, thresholds or {}, max_errors or {}))
+
+
+def _family_statistics(case_ids, checks, families, thresholds, max_errors):
+    """FamilyStatistics of every family whose cases carry a percentile."""
+    from vtxo_validate.verdicts.statistics import family_statistics
+    ok = {}
+    for c in checks:
+        ok[c.case_id] = ok.get(c.case_id, True) and c.passed
+    by_fam = {}
+    for cid in case_ids:
+        t = thresholds.get(cid) or {}
+        if t.get("percentile") is not None:
+            by_fam.setdefault(families[cid], (t["percentile"], t.get("confidence"), []))[2].append(cid)
+    return tuple(family_statistics(fam, pct, conf, ids, [ok.get(i, False) for i in ids],
+                                   [max_errors.get(i, float("nan")) for i in ids])
+                 for fam, (pct, conf, ids) in by_fam.items())
+
+
+class Run:
+    """A finished run: its summary, checks, time series and verdict.
+
+    Built by :func:`run` or :func:`open_run`; ``path`` is None for a run kept
+    in memory. A run read from disk is verified against its manifest on
+    opening (summary and checks) and on every time series read.
+    """
+
+    def __init__(self, path, manifest, summary_rows, checks_by_case, results=None):
+        self.path = None if path is None else Path(path)
+        self.manifest = manifest
+        self._rows = summary_rows
+        self._checks = checks_by_case
+        self._results = results  # in memory: {case_id: engine result}
+        self._summary = self._checks_df = None
+
+    def __repr__(self):
+        where = self.path or "in memory"
+        return f"<Run {self.run_id} ({len(self.case_ids)} cases, {where})>"
+
+    @property
+    def summary_rows(self):
+        """summary.csv's rows as dicts (strings as read from disk)."""
+        return list(self._rows)
+
+    @property
+    def run_id(self):
+        return self.manifest.get("run_id", "?")
+
+    @property
+    def case_ids(self):
+        return list(self.manifest["case_ids"])
+
+    @property
+    def summary(self):
+        """pandas DataFrame with summary.csv's columns, one row per case."""
+        if self._summary is None:
+            import pandas as pd
+
+            from vtxo_validate.store import SUMMARY_COLUMNS, multi_model, summary_columns
+            df = pd.DataFrame(self._rows, columns=summary_columns(multi_model(self._rows)))
+            for c in SUMMARY_COLUMNS[3:-1]:
+                df[c] = df[c].astype(float)
+            df["passed"] = df["passed"].map(lambda x: x is True or x == "True")
+            self._summary = df
+        return self._summary
+
+    @property
+    def checks(self):
+        """pandas DataFrame with checks.csv's columns, one row per threshold check."""
+        if self._checks_df is None:
+            import pandas as pd
+
+            from vtxo_validate.store import CHECK_COLUMNS
+            rows = [{"case_id": c.case_id, "family": c.family, "check": c.check, "t_s": c.t_s,
+                     "value_percent": c.value_percent, "threshold_percent": c.threshold_percent,
+                     "margin_percent": c.margin_percent, "passed": c.passed} for c in self.gate().checks]
+            self._checks_df = pd.DataFrame(rows, columns=CHECK_COLUMNS)
+        return self._checks_df
+
+    def gate_rows(self):
+        """The summary rows a gate lists case by case (every case here; a
+        streamed run past CSV_MAX_ROWS lists its statistical families'
+        cases by their statistics only)."""
+        return self.summary_rows
+
+    def family_errors(self, family):
+        """(max error of each case of ``family``, the family's most common
+        max-error threshold): what its empirical CDF draws."""
+        rows = [r for r in self._rows if r["family"] == family]
+        thr = [self.manifest["thresholds"][r["case_id"]]["max_error_percent"] for r in rows]
+        return [float(r["max_error_percent"]) for r in rows], max(set(thr), key=thr.count)
+
+    def timeseries(self, case_id):
+        """pandas DataFrame with the timeseries columns of one case."""
+        if case_id not in self._checks:
+            import difflib
+            near = difflib.get_close_matches(str(case_id), self.case_ids, n=1)
+            raise InputError(f"no case {case_id!r} in this run" + (f" (did you mean {near[0]!r}?)" if near else ""))
+        if self._results is not None:
+            from vtxo_validate.store import timeseries_table
+            return timeseries_table(self._results[case_id]).to_pandas()
+        from vtxo_validate.store import read_timeseries
+        return read_timeseries(self.path, case_id, self.manifest)
+
+    def gate(self):
+        """The :class:`Verdict`: every check recomputed from the summary and
+        the resolved thresholds."""
+        fams = {r["case_id"]: r["family"] for r in self._rows}
+        errs = {r["case_id"]: float(r["max_error_percent"]) for r in self._rows}
+        return _verdict(self.run_id, self.case_ids, self._checks, fams, self.manifest.get("thresholds"), errs)
+
+
+def open_run(path):
+    """The :class:`Run` in a run directory. Raises
+    :class:`vtxo_validate.errors.RunError` for a missing, incomplete or
+    altered run (a file whose digest differs from the manifest's, a check
+    that does not match its case's thresholds)."""
+    from vtxo_validate.store import load_run, read_manifest, verify_files
+    man = read_manifest(path)
+    if man["case_ids"] is None:  # a streamed run of more than CSV_MAX_ROWS cases
+        verify_files(path, man)
+        return DatasetRun(path, man)
+    man, summary, checks = load_run(path)
+    return Run(path, man, summary, checks)
+
+
+class DatasetRun(Run):
+    """A streamed run of more than :data:`~vtxo_validate.pipeline.dataset.CSV_MAX_ROWS`
+    cases, read from its summary dataset (Parquet, one file per batch) by
+    columns: ``summary`` and ``checks`` are DataFrames, ``gate()`` is
+    computed on the columns (:func:`vtxo_validate.pipeline.dataset.load`).
+    It keeps no time series (such a run is summary-only)."""
+
+    def __init__(self, path, manifest):
+        from vtxo_validate.pipeline import dataset
+        super().__init__(path, manifest, None, {})
+        self._cols = dataset.load(path, manifest)
+        self._verdict = None
+
+    @property
+    def case_ids(self):
+        return self._cols["summary"]["case_id"].to_pylist()
+
+    @property
+    def summary_rows(self):
+        return self.summary.to_dict("records")
+
+    def _read(self, sub):
+        import pandas as pd
+        import pyarrow.parquet as pq
+        rels = [sub + r[len("summary"):] for r in self._cols["rels"]]
+        return pd.concat([pq.read_table(self.path / r).to_pandas() for r in rels], ignore_index=True)
+
+    @property
+    def summary(self):
+        if self._summary is None:
+            from vtxo_validate.store import summary_columns
+            self._summary = self._read("summary")[summary_columns(True)]
+        return self._summary
+
+    @property
+    def checks(self):
+        if self._checks_df is None:
+            self._checks_df = self._read("checks")
+        return self._checks_df
+
+    def gate_rows(self):
+        import numpy as np
+        import pyarrow as pa
+        s = self._cols["summary"]
+        plain = ~np.isfinite(s["percentile"])
+        if not plain.any():
+            return []
+        ids = set(s["case_id"].filter(pa.array(plain)).to_pylist())
+        return [r for r in self.summary_rows if r["case_id"] in ids]
+
+    def family_errors(self, family):
+        import numpy as np
+        s = self._cols["summary"]
+        sel = s["family"] == family
+        vals, counts = np.unique(s["threshold_percent"][sel], return_counts=True)
+        return s["max_error_percent"][sel], float(vals[np.argmax(counts)])
+
+    def timeseries(self, case_id):
+        raise InputError(f"{self.path}: a streamed run of {len(self._cols['ok']):,} cases is summary-only; run "
+                         f"the case on its own for its time series (vtxo-validate run {case_id})")
+
+    def gate(self):
+        """The verdict on the columns: each statistical family on its
+        statistics, each other case on its checks."""
+        if self._verdict is None:
+            self._verdict = _column_verdict(self.run_id, self._cols)
+        return self._verdict
+
+
+class _Ids(Sequence):
+    """A run's case ids as a sequence over their Arrow column: 10^6 ids
+    cost about 20 MB there, against 100 MB as Python strings."""
+
+    def __init__(self, arr):
+        self._arr = arr
+
+    def __len__(self):
+        return len(self._arr)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return self._arr[i].to_pylist()
+        return self._arr[i].as_py()
+
+    def __iter__(self):
+        for chunk in range(0, len(self._arr), 65_536):
+            yield from self._arr[chunk:chunk + 65_536].to_pylist()
+
+
+def _column_verdict(run_id, cols):
+    """The Verdict of a DatasetRun, on its columns: each statistical family
+    by :func:`~vtxo_validate.verdicts.statistics.family_statistics` on its
+    rows, each other case by its checks (materialized for those cases only)."""
+    import numpy as np
+    import pyarrow as pa
+
+    from vtxo_validate.verdicts.statistics import family_statistics
+    s, c, ok = cols["summary"], cols["checks"], cols["ok"]
+    stat = np.isfinite(s["percentile"])
+    fams = []
+    for code in dict.fromkeys(s["family"].codes[stat].tolist()):
+        sel = stat & (s["family"].codes == code)
+        rows = np.flatnonzero(sel)
+        conf = s["confidence"][rows[0]]
+        fams.append(family_statistics(s["family"].values[code], float(s["percentile"][rows[0]]),
+                                      None if np.isnan(conf) else float(conf), _Ids(s["case_id"].take(pa.array(rows))),
+                                      ok[sel], s["max_error_percent"][sel]))
+    # The checks of the cases judged one by one (a statistical family's are in checks()).
+    k = s["n_checks"].astype(np.int64)
+    plain = np.flatnonzero(np.repeat(~stat, k))
+    family = s["family"][np.repeat(np.arange(len(k)), k)[plain]] if len(plain) else []
+    ids = c["case_id"].take(pa.array(plain)).to_pylist() if len(plain) else []
+    names = c["check"][plain] if len(plain) else []
+    checks = [Check(ids[i], str(family[i]), str(names[i]), float(c["t_s"][j]), float(c["value_percent"][j]),
+                    float(c["threshold_percent"][j]), bool(c["value_percent"][j] <= c["threshold_percent"][j]))
+              for i, j in enumerate(plain)]
+    return Verdict(run_id, tuple(checks), _Ids(s["case_id"]), tuple(fams))
