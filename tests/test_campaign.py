@@ -165,17 +165,16 @@ def test_unreachable_scheduler_is_a_usage_error(sweep_dir, tmp_path, capsys):
 def test_progress_bar_draws_on_a_stream_and_stays_quiet_when_off():
     import io
 
-    from vtxo_validate.pipeline.campaign import Progress
+    from vtxo_validate.pipeline.campaign import progress_bar
     s = io.StringIO()
-    p = Progress(10, True, s)
-    p.advance(5)
-    p.advance(5)
+    p = progress_bar(10, True, s)
+    p.update(5)
+    p.update(5)
     p.close()
-    assert "\r[###############               ] 5/10 cases" in s.getvalue()
-    assert "10/10 cases" in s.getvalue() and s.getvalue().endswith("\n")
+    assert "5/10" in s.getvalue() and "10/10" in s.getvalue() and "case" in s.getvalue()
     q = io.StringIO()
-    p = Progress(10, False, q)
-    p.advance(10)
+    p = progress_bar(10, False, q)
+    p.update(10)
     p.close()
     assert q.getvalue() == ""
 

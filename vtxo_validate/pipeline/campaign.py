@@ -143,30 +143,12 @@ def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None):
     return {"results": out, "rejected": rejected}
 
 
-class Progress:
-    """A one-line progress bar on stderr; silent unless enabled."""
-
-    def __init__(self, total, enabled, stream=None):
-        self.total, self.enabled = total, enabled
-        self.stream = stream or sys.stderr
-        self.done = 0
-        self.t0 = time.perf_counter()
-
-    def advance(self, n):
-        self.done += n
-        if not self.enabled:
-            return
-        el = time.perf_counter() - self.t0
-        frac = self.done / max(self.total, 1)
-        eta = el / frac - el if frac > 0 else float("nan")
-        bar = "#" * int(30 * frac)
-        self.stream.write(f"\r[{bar:<30}] {self.done}/{self.total} cases  {el:6.1f} s  ETA {eta:6.1f} s")
-        self.stream.flush()
-
-    def close(self):
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
+def progress_bar(total, enabled, stream=None):
+    """A tqdm bar of cases on stderr (or ``stream``); silent unless enabled
+    (see :func:`progress_default`)."""
+    from tqdm import tqdm
+    return tqdm(total=total, disable=not enabled, file=stream or sys.stderr, unit="case", unit_scale=True,
+                dynamic_ncols=True, smoothing=0.1)
 
 
 def progress_default():
@@ -224,9 +206,9 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     keys = [batch_key(b, summary_only, code) for b in batches]
     todo = [i for i, k in enumerate(keys) if not _finished(out, i, k)]
     reused = len(batches) - len(todo)
-    bar = Progress(count(cases), progress)
+    bar = progress_bar(count(cases), progress)
     todo_set = set(todo)
-    bar.advance(sum(len(b) for i, b in enumerate(batches) if i not in todo_set))
+    bar.update(sum(len(b) for i, b in enumerate(batches) if i not in todo_set))
 
     keep = set(keep)
 
@@ -254,7 +236,7 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
             part.update(case_ids=[c.case_id for c in batches[i]], rows=[r["row"] for r in results],
                         checks=[ch for r in results for ch in r["checks"]])
         atomic_write_text(_part_path(out, i, keys[i]), _seal_part(part))
-        bar.advance(len(batches[i]))
+        bar.update(len(batches[i]))
 
     t0 = time.perf_counter()
     if executor is None:
