@@ -171,7 +171,7 @@ def test_progress_bar_draws_on_a_stream_and_stays_quiet_when_off():
     p.update(5)
     p.update(5)
     p.close()
-    assert "5/10" in s.getvalue() and "10/10" in s.getvalue() and "case" in s.getvalue()
+    assert "10/10" in s.getvalue() and "case/s" in s.getvalue() and s.getvalue().endswith("\n")
     q = io.StringIO()
     p = progress_bar(10, False, q)
     p.update(10)

@@ -147,7 +147,7 @@ def progress_bar(total, enabled, stream=None):
     """A tqdm bar of cases on stderr (or ``stream``); silent unless enabled
     (see :func:`progress_default`)."""
     from tqdm import tqdm
-    return tqdm(total=total, disable=not enabled, file=stream or sys.stderr, unit="case", unit_scale=True,
+    return tqdm(total=total, disable=not enabled, file=stream or sys.stderr, unit="case",
                 dynamic_ncols=True, smoothing=0.1)
 
 
