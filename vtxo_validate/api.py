@@ -67,9 +67,10 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
     Returns a :class:`Run`.
     """
     from vtxo_validate.cases.draws import is_draws
-    from vtxo_validate.pipeline.campaign import make_executor, plan, run_campaign
+    from vtxo_validate.pipeline.campaign import plan, run_campaign
     from vtxo_validate.pipeline.dataset import CSV_MAX_ROWS
     from vtxo_validate.pipeline.engine import BATCH_SIZE
+    from vtxo_validate.pipeline.executors import make_executor
     from vtxo_validate.store import manifest, now_utc
     cases = list(cases)
     if not cases:
@@ -187,7 +188,8 @@ def _kill(executor):
 def _run_in_memory(cases, jobs, scheduler, batch_size, started):
     from concurrent.futures import FIRST_COMPLETED, wait
 
-    from vtxo_validate.pipeline.campaign import compute_batch, make_executor, plan
+    from vtxo_validate.pipeline.campaign import compute_batch, plan
+    from vtxo_validate.pipeline.executors import make_executor
     from vtxo_validate.store import manifest, now_utc
     batches = plan(cases, batch_size)
     executor, workers, close = make_executor(jobs, scheduler, n_batches=len(batches))

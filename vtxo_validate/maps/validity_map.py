@@ -200,7 +200,7 @@ class _Errors:
         if len(chunks) < 2 or (self.jobs <= 1 and not self.scheduler):
             return max_errors(items, orbits)
         if self.ex is None:
-            from vtxo_validate.pipeline.campaign import make_executor
+            from vtxo_validate.pipeline.executors import make_executor
             self.ex, _, self.close = make_executor(self.jobs, self.scheduler, n_batches=self.jobs)
         if self.ex is None:
             return max_errors(items, orbits)
