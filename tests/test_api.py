@@ -1,4 +1,4 @@
-"""The Python API: the README's example runs as written, a library-written
+"""The Python API: the manual's example (docs/manual/api.md) runs as written, a library-written
 run passes the CLI's gate, in-memory runs equal written ones."""
 
 import re
@@ -12,15 +12,15 @@ from vtxo_validate.cli import main
 
 from .campaign_cases import PAIR, write_cases
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+API_PAGE = Path(__file__).resolve().parent.parent / "docs" / "manual" / "api.md"
 
 
 def test_the_readme_example_runs_as_written(tmp_path, monkeypatch, capsys):
-    text = README.read_text()
-    block = re.search(r"## Python API.*?```python\n(.*?)```", text, re.S).group(1)
+    text = API_PAGE.read_text()
+    block = re.search(r"```python\n(.*?)```", text, re.S).group(1)
     monkeypatch.chdir(tmp_path)
     ns = {}
-    exec(compile(block, "README.md (Python API)", "exec"), ns)
+    exec(compile(block, "docs/manual/api.md", "exec"), ns)
     run, again, verdict = ns["run"], ns["again"], ns["verdict"]
     assert list(run.summary.case_id) == ["drift-1000m-gto", "drift-100m-gto"]  # registry order
     assert verdict.passed and not verdict.failing and bool(verdict)
