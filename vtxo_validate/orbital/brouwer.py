@@ -39,6 +39,7 @@ has any leading shape and its elements on the last axis.
 import numpy as np
 
 from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
+from vtxo_validate.orbital.newton import FLOOR, newton
 
 #: |1 - 5 cos^2 i| below which the long-period terms are refused (within
 #: 1.3 deg of 63.43 deg, where they are amplified more than twentyfold).
@@ -52,36 +53,31 @@ def wrap(x):
 
 
 def eccentric_anomaly(M, e, start=None, trig=False):
-    """E of Kepler's equation M = E - e sin E by Newton's method, to
-    round-off (the residual below 1e-8 (1 - e), then one last step), from ``start``
-    (any branch: M is moved by whole turns to the start's, so E lands on
-    it) or from M + e sin M (pi for e > 0.8). ``trig``: also sin E and cos
-    E, of the E returned."""
+    """E of Kepler's equation M = E - e sin E by
+    :func:`~vtxo_validate.orbital.newton.newton`, to round-off, from
+    ``start`` (any branch: M is moved by whole turns to the start's, so E
+    lands on it) or from M + e sin M (pi for e > 0.8). ``trig``: also sin E
+    and cos E of the E returned, carried from the solver's last evaluation
+    through its last step d to second order in d (the error is |d|^3 / 6, and
+    the last step is at round-off), not evaluated again."""
     M = np.asarray(M, dtype=float)
     if start is None:
         M = wrap(M)
         E = np.where(e > 0.8, np.pi * np.sign(M + 1e-300), M + e * np.sin(M))
     else:
         E = np.array(start, dtype=float)
-    live = np.ones(np.shape(E), dtype=bool)
-    for k in range(60):  # each element stops on its own: its value never depends on its batch
-        sE, cE = np.sin(E), np.cos(E)
-        res = E - e * sE - M
-        if k == 0:
-            turns = np.round(res / TWO_PI) * TWO_PI
-            M = M + turns
-            res = res - turns
-        # Below 1e-8 one more step, taken without new sines, lands at round-off.
-        live &= np.abs(res) >= 1e-8 * (1.0 - e)
-        if not live.any():
-            break
-        E = np.where(live, E - res / (1.0 - e * cE), E)
-    # The last step d (|d| < 1e-8: Newton leaves e |d|^2 / 2 ~ 1e-17), with
-    # sin and cos carried to second order in d (|d|^3 ~ 1e-24).
-    d = res / (1.0 - e * cE)
-    E = E - d
+        M = M + np.round((E - e * np.sin(E) - M) / TWO_PI) * TWO_PI  # the start's branch
+    bound = FLOOR * (1.0 + np.abs(M))
+
+    def evaluate(x):
+        sE, cE = np.sin(x), np.cos(x)
+        res = x - e * sE - M
+        return res / (1.0 - e * cE), np.abs(res) <= bound + FLOOR * np.abs(x), (sE, cE)
+    E, (sE, cE), d = newton(E, evaluate, "eccentric_anomaly")
+    if not trig:
+        return E
     h = 1.0 - 0.5 * d * d
-    return (E, sE * h - cE * d, cE * h + sE * d) if trig else E
+    return E, sE * h - cE * d, cE * h + sE * d
 
 
 def true_from_mean(M, e):

@@ -3,18 +3,19 @@ hundred knots a case: the polynomial's coefficients in s = (x - x0) / h per
 panel, gathered onto the samples case by case (the gathered rows stay in
 cache) and summed by Horner's rule.
 
-Used by the Kepler start on dense grids (:func:`vtxo_validate.orbital.kepler.
-anomaly_guess`) and the second-order model's output. The controlled model's
-``linear._hermite_samples`` is the same interpolant in basis form, with its
-derivative."""
+The harness's one quintic Hermite: the Kepler start on dense grids
+(:func:`vtxo_validate.orbital.kepler.anomaly_guess`), the second-order
+model's output, and the controlled linear model's dense output (values and
+derivative) all use it."""
 
 import numpy as np
 
 
-def quintic_on_panels(knots, panels, p, v, a, x):
+def quintic_on_panels(knots, panels, p, v, a, x, derivative=False):
     """The quintic through values p, first derivatives v and second
     derivatives a (N, K, d) at knots (N, K), nondecreasing, evaluated at
-    x (N, T): (N, d, T).
+    x (N, T): (N, d, T); with ``derivative``, also its derivative in x,
+    ((N, d, T), (N, d, T)).
 
     Case i uses its first ``panels[i]`` panels only; knots past them are
     padding and never read, so a case's values never depend on the batch.
@@ -34,6 +35,7 @@ def quintic_on_panels(knots, panels, p, v, a, x):
     coef = np.concatenate([knots[:, :-1, None], 1.0 / np.where(h > 0.0, h, 1.0), poly], axis=-1)
     coef = np.ascontiguousarray(np.moveaxis(coef, -1, 1))                 # (N, 2 + 6d, K-1): x0, 1/h, c5 ... c0
     out = np.empty((N, d, T))
+    dout = np.empty((N, d, T)) if derivative else None
     for i in range(N):
         k = np.clip(np.searchsorted(knots[i, :panels[i] + 1], x[i], side="right") - 1, 0, panels[i] - 1)
         c = np.take(coef[i], k, axis=1)                                    # (2 + 6d, T)
@@ -44,4 +46,12 @@ def quintic_on_panels(knots, panels, p, v, a, x):
             o += c[j:j + d]
             o *= s
         o += c[2 + 5 * d:2 + 6 * d]
-    return out
+        if derivative:  # d/dx = (1/h) (5 c5 s^4 + 4 c4 s^3 + 3 c3 s^2 + 2 c2 s + c1), by Horner's rule
+            q = dout[i]
+            np.multiply(c[2:2 + d], 5.0 * s, out=q)
+            for j, m in zip(range(2 + d, 2 + 4 * d, d), (4.0, 3.0, 2.0)):
+                q += m * c[j:j + d]
+                q *= s
+            q += c[2 + 4 * d:2 + 5 * d]
+            q *= c[1]
+    return (out, dout) if derivative else out

@@ -22,8 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from vtxo_validate.orbital.hermite import quintic_on_panels
-
-_MAX_NEWTON = 60  # universal-variable Newton converges in < 10 steps once the period is removed
+from vtxo_validate.orbital.newton import FLOOR, newton
 
 
 def elements_to_state(sma_km, ecc, inc, raan, aop, ta, mu):
@@ -87,26 +86,20 @@ def anomaly_constants(state0, mu, who="anomaly_constants"):
                             1.0 - r0 / a)
 
 
-#: Newton iterations of Kepler's equation: from Danby's start it converges
-#: in under 6 for e < 0.99; the bound only guards against a bad input.
-_MAX_KEPLER = 60
-
-
 def kepler_increment(M, esinE0, ecosE0, iterations=None, start=None):
     """The eccentric-anomaly increment dE reached after a mean-anomaly
     increment M, from Kepler's equation written in the increment,
 
     .. math:: \\Delta E + e\\sin E_0\\,(1 - \\cos\\Delta E) - e\\cos E_0 \\sin\\Delta E = M,
 
-    by Newton's method from Danby's start E = M_abs + 0.85 e sgn(sin M_abs)
-    (Vallado, sec. 2.2), on M less its whole revolutions (each adds 2 pi to
-    dE exactly). With ``iterations`` it takes exactly that many steps (a
-    starter); otherwise each element stops once its own step is below 1e-15
-    of itself or its residual is at the round-off of its evaluation,
+    by :func:`~vtxo_validate.orbital.newton.newton` from Danby's start
+    E = M_abs + 0.85 e sgn(sin M_abs) (Vallado, sec. 2.2), on M less its
+    whole revolutions (each adds 2 pi to dE exactly). With ``iterations``
+    it takes exactly that many steps (a starter); otherwise each element
+    stops at its root, its residual at the round-off of its evaluation,
     8 eps (1 + |dE| + |M|) (near perigee of e >~ 0.9 orbits the step cannot
-    get below 1e-15: it is the residual over 1 - e cos E), so it never
-    depends on the other elements. ``start``, an increment near the root
-    (shaped as M), replaces Danby's.
+    get below 1e-15: it is the residual over 1 - e cos E). ``start``, an
+    increment near the root (shaped as M), replaces Danby's.
     """
     M = np.asarray(M, dtype=float)
     k = np.floor(M / (2.0 * np.pi))
@@ -119,31 +112,14 @@ def kepler_increment(M, esinE0, ecosE0, iterations=None, start=None):
     else:
         x = np.asarray(start, dtype=float) - 2.0 * np.pi * k
 
-    def residual(x):
+    bound = FLOOR * (1.0 + np.abs(M))
+
+    def evaluate(x):
         s, c = np.sin(x), np.cos(x)
-        return x + esinE0 * (1.0 - c) - ecosE0 * s - M, 1.0 + esinE0 * s - ecosE0 * c
-    if iterations is not None:
-        for _ in range(iterations):
-            f, fp = residual(x)
-            x = x - f / fp
-        return x + 2.0 * np.pi * k
-    floor = 8.0 * np.finfo(float).eps
-    bound = floor * (1.0 + np.abs(M))
-    done = None
-    for _ in range(_MAX_KEPLER):
-        f, fp = residual(x)
-        d = f / fp
-        ax = np.abs(x)
-        conv = (np.abs(f) <= bound + floor * ax) | (np.abs(d) < 1e-15 * (1.0 + ax))
-        if done is None:  # the first step: nothing is done yet
-            x = x - d
-            done = conv
-        else:
-            x = np.where(done, x, x - d)
-            done |= conv
-        if np.all(done):
-            return x + 2.0 * np.pi * k
-    raise RuntimeError(f"kepler_increment: Newton did not converge in {_MAX_KEPLER} steps")
+        f = x + esinE0 * (1.0 - c) - ecosE0 * s - M
+        return f / (1.0 + esinE0 * s - ecosE0 * c), np.abs(f) <= bound + FLOOR * np.abs(x), ()
+    x = newton(x, evaluate, "kepler_increment", iterations)[0]
+    return x + 2.0 * np.pi * k
 
 
 #: Panels an orbit of :func:`anomaly_guess` (and of the second-order model's
@@ -198,29 +174,6 @@ def anomaly_guess(M, esinE0, ecosE0, base=PANELS_PER_ORBIT):
     d1 = 1.0 / (1.0 - (ec * cd - es * sd))
     d2 = -(es * cd + ec * sd) * d1 ** 3
     return quintic_on_panels(Mb, J, Eb[..., None], d1[..., None], d2[..., None], M)[:, 0]
-
-
-def _newton(x, step, tol, iterations, max_iterations, who):
-    """Newton's method, x <- x - step(x), elementwise. With ``iterations``:
-    exactly that many steps. Otherwise each element stops once its own step
-    is below ``tol (1 + |x|)``, so its root never depends on which other
-    elements share the array; RuntimeError after ``max_iterations``."""
-    if iterations is not None:
-        for _ in range(iterations):
-            x = x - step(x)
-        return x
-    d = step(x)
-    x = x - d  # the first step: nothing is done yet
-    done = np.abs(d) < tol * (1.0 + np.abs(x))
-    for _ in range(max_iterations - 1):
-        if np.all(done):
-            return x
-        d = step(x)
-        x = np.where(done, x, x - d)
-        done |= np.abs(d) < tol * (1.0 + np.abs(x))
-    if np.all(done):
-        return x
-    raise RuntimeError(f"{who}: Newton did not converge in {max_iterations} steps")
 
 
 #: Below this |psi| the Stumpff functions come from their Taylor series, which
@@ -289,32 +242,36 @@ def _orbit(state0, t, mu, who="kepler_states"):
     return _Orbit(r0v, v0v, r0, smu, sig0, alpha, mu, P, k, t - P * k)
 
 
-def _solve_chi(o, chi=None, newton=_MAX_NEWTON):
+def _solve_chi(o, chi=None, steps=None):
     """Universal anomaly at the times of ``o`` by Newton's method.
 
-    With ``chi`` given (the converged root of the real problem), ``newton``
-    steps refine it in the arithmetic of ``o``, which is how the complex-step
-    tangent gets the implicit derivative of Kepler's equation.
+    With ``chi`` given (the converged root of the real problem), ``steps``
+    Newton steps refine it in the arithmetic of ``o``, which is how the
+    complex-step tangent gets the implicit derivative of Kepler's equation.
     """
     if chi is None:
         chi = _starter(o.r0, o.sig0, o.alpha, o.mu, o.tr)
+    t_term = o.smu * o.tr
 
-    def step(x):
+    def evaluate(x):
         psi = o.alpha * x * x
         c2, c3 = _stumpff(psi)
         x2 = x * x
+        terms = (o.sig0 * x2 * c2, (1.0 - o.r0 * o.alpha) * x2 * x * c3, o.r0 * x)
         r = x2 * c2 + o.sig0 * x * (1.0 - psi * c3) + o.r0 * (1.0 - psi * c2)
-        return (o.sig0 * x2 * c2 + (1.0 - o.r0 * o.alpha) * x2 * x * c3 + o.r0 * x - o.smu * o.tr) / r
-    return _newton(chi, step, 1e-13, None if newton == _MAX_NEWTON else newton, _MAX_NEWTON,
-                   "kepler_states: universal-variable")
+        F = terms[0] + terms[1] + terms[2] - t_term
+        floor = np.abs(F) <= FLOOR * (np.abs(terms[0]) + np.abs(terms[1]) + np.abs(terms[2]) + np.abs(t_term))
+        return F / r, floor, ()
+    return newton(chi, evaluate, "kepler_states: universal-variable", steps)[0]
 
 
-def _fg(o, chi, positions_only=False):
+def _fg(o, chi, positions_only=False, stumpff=None):
     """psi, c2, c3, r and the Lagrange coefficients f, g, f_dot, g_dot at chi
-    (f_dot and g_dot None with ``positions_only``)."""
+    (f_dot and g_dot None with ``positions_only``); ``stumpff``, (c2, c3)
+    already evaluated at chi, is used as given."""
     chi2 = chi * chi
     psi = o.alpha * chi2
-    c2, c3 = _stumpff(psi)
+    c2, c3 = _stumpff(psi) if stumpff is None else stumpff
     r = chi2 * c2 + o.sig0 * chi * (1.0 - psi * c3) + o.r0 * (1.0 - psi * c2)
     f = 1.0 - chi2 * c2 / o.r0
     g = o.tr - chi2 * chi * c3 / o.smu
@@ -333,11 +290,11 @@ def _combine_fg(f, g, fd, gd, a, b):
     return out
 
 
-def _kepler(state0, t, mu, chi=None, newton=_MAX_NEWTON):
+def _kepler(state0, t, mu, chi=None, steps=None):
     """f and g propagation in universal variables; real or complex state0.
-    Returns (states (N, ..., 6), chi); ``chi`` and ``newton`` as :func:`_solve_chi`."""
+    Returns (states (N, ..., 6), chi); ``chi`` and ``steps`` as :func:`_solve_chi`."""
     o = _orbit(state0, t, mu)
-    chi = _solve_chi(o, chi, newton)
+    chi = _solve_chi(o, chi, steps)
     _, _, _, _, f, g, fd, gd = _fg(o, chi)
     return _combine_fg(f, g, fd, gd, o.r0v, o.v0v), chi
 
@@ -431,9 +388,9 @@ def kepler_tangent_at_anomaly(state0, dstate0, dE, mu, positions_only=False):
     dstate0 = np.asarray(dstate0, dtype=float)
     dE = np.asarray(dE, dtype=float)
     many = dstate0.ndim == 3
-    o, chi = _orbit_at_anomaly(state0, dE[..., None] if many else dE, mu, "kepler_tangent_at_anomaly")
+    o, chi, stumpff = _orbit_at_anomaly(state0, dE[..., None] if many else dE, mu, "kepler_tangent_at_anomaly")
     t = o.tr + o.k * o.P
-    x, d = _tangent(o, chi, dstate0, many, positions_only)
+    x, d = _tangent(o, chi, dstate0, many, positions_only, stumpff)
     return (t[..., 0] if many else t), x, d
 
 
@@ -447,7 +404,7 @@ def _orbit_at_anomaly(state0, dE, mu, who):
     psi = o.alpha * chi * chi
     c2, c3 = _stumpff(psi)
     tr = (o.sig0 * chi * chi * c2 + (1.0 - o.r0 * o.alpha) * chi ** 3 * c3 + o.r0 * chi) / o.smu
-    return o._replace(k=k, tr=tr), chi
+    return o._replace(k=k, tr=tr), chi, (c2, c3)
 
 
 def _sum_of_products(scalars, vectors):
@@ -462,7 +419,7 @@ def _sum_of_products(scalars, vectors):
     return np.stack(out, axis=-1)
 
 
-def _tangent(o, chi, dstate0, many, positions_only):
+def _tangent(o, chi, dstate0, many, positions_only, stumpff=None):
     """The body of :func:`kepler_tangent` at the converged anomaly chi of ``o``."""
     r0v, v0v, r0, smu = o.r0v, o.v0v, o.r0, o.smu
     if many:
@@ -474,7 +431,8 @@ def _tangent(o, chi, dstate0, many, positions_only):
     d_r0 = dot(r0v, dr0v) / r0
     d_sig0 = (dot(dr0v, v0v) + dot(r0v, dv0v)) / smu
     d_alpha = -2.0 * d_r0 / (r0 * r0) - 2.0 * dot(v0v, dv0v) / o.mu
-    (f, g, fd, gd), (d_f, d_g, d_fd, d_gd) = _partials(o, chi, d_r0, d_sig0, d_alpha, positions_only)
+    (f, g, fd, gd), (d_f, d_g, d_fd, d_gd) = _partials(o, chi, d_r0, d_sig0, d_alpha, positions_only,
+                                                       stumpff=stumpff)
     if not many:
         # d(f r0 + g v0) = df r0 + dg v0 + f dr0 + g dv0, and the same for the
         # velocity, a component at a time on contiguous arrays (a (..., 1) x
@@ -497,7 +455,7 @@ def _tangent(o, chi, dstate0, many, positions_only):
             _combine_fg(d_f, d_g, d_fd, d_gd, r0v, v0v) + _combine_fg(f, g, fd, gd, dr0v, dv0v))
 
 
-def _partials(o, chi, d_r0, d_sig0, d_alpha, positions_only=False, extra=False):
+def _partials(o, chi, d_r0, d_sig0, d_alpha, positions_only=False, extra=False, stumpff=None):
     """f, g, f_dot, g_dot at chi and their changes for changes d_r0, d_sig0,
     d_alpha of the three invariants of the initial state (|r0|, r0.v0 /
     sqrt(mu), 1/a) at fixed time: through chi by the implicit-function
@@ -507,7 +465,7 @@ def _partials(o, chi, d_r0, d_sig0, d_alpha, positions_only=False, extra=False):
     d f_dot and d g_dot (returned as None)."""
     r0, smu, sig0, alpha, P, k = o.r0, o.smu, o.sig0, o.alpha, o.P, o.k
     chi2 = chi * chi
-    psi, c2, c3, r, f, g, fd, gd = _fg(o, chi, positions_only)
+    psi, c2, c3, r, f, g, fd, gd = _fg(o, chi, positions_only, stumpff)
     c2p, c3p = _stumpff_prime(psi, c2, c3)
     base = (f, g, fd, gd)
     if extra:
@@ -608,9 +566,9 @@ def kepler_stm_at_anomaly(state0, dE, mu, positions_only=False):
     the work. Tests compare it with the columns of :func:`kepler_tangent`."""
     state0 = np.asarray(state0, dtype=float)
     dE = np.asarray(dE, dtype=float)
-    o, chi = _orbit_at_anomaly(state0, dE, mu, "kepler_stm_at_anomaly")
+    o, chi, stumpff = _orbit_at_anomaly(state0, dE, mu, "kepler_stm_at_anomaly")
     eye = np.eye(3)
-    base, parts = _partials(o, chi, eye[0], eye[1], eye[2], positions_only, extra=True)
+    base, parts = _partials(o, chi, eye[0], eye[1], eye[2], positions_only, extra=True, stumpff=stumpff)
     f, g, fd, gd = base
     if positions_only:
         base, parts = base[:2], parts[:2]
@@ -639,5 +597,5 @@ def kepler_tangent_complex_step(state0, dstate0, t, mu, h=1e-100):
     nr = lambda v: np.sqrt(np.sum(v * v, axis=1, keepdims=True))  # noqa: E731
     s = np.maximum(nr(dstate0[:, 0:3]) / nr(state0[:, 0:3]), nr(dstate0[:, 3:6]) / nr(state0[:, 3:6]))
     hs = h / np.where(s > 0.0, s, 1.0)  # (N, 1): the perturbation is h of the state
-    xc, _ = _kepler(state0 + 1j * hs * dstate0, t, mu, chi=chi.astype(complex), newton=2)
+    xc, _ = _kepler(state0 + 1j * hs * dstate0, t, mu, chi=chi.astype(complex), steps=2)
     return x, xc.imag / hs.reshape((-1,) + (1,) * (t.ndim - 1) + (1,))

@@ -48,6 +48,7 @@ delta_ddot at the two nodes.
 
 import numpy as np
 
+from vtxo_validate.orbital.hermite import quintic_on_panels
 from vtxo_validate.orbital.kepler import anomaly_constants, anomaly_guess, kepler_increment, kepler_tangent
 
 _S15 = np.sqrt(15.0)
@@ -341,36 +342,18 @@ def _dE_at_time(consts, t):
 
 
 def _hermite_samples(tn, Xp, Xv, Xa, t_eval, n_eval, velocity=True):
-    """Quintic Hermite interpolation of (p, v, a) node data onto the samples."""
+    """The quintic Hermite (:func:`vtxo_validate.orbital.hermite.quintic_on_panels`)
+    of (p, v, a) node data onto the samples: (N, T, 6), positions and, with
+    ``velocity``, their derivative; NaN past each case's samples."""
     N, T = t_eval.shape
-    idx = np.empty((N, T), dtype=int)
-    for i in range(N):
-        # Padded zero-length steps sit at the end; searching the strictly
-        # increasing part keeps every sample in a real interval.
-        n_real = int(np.searchsorted(tn[i], tn[i, -1], side="left")) + 1
-        idx[i] = np.clip(np.searchsorted(tn[i, :n_real], t_eval[i], side="right") - 1, 0, n_real - 2)
-    rows = np.arange(N)[:, None]
-    t0, t1 = tn[rows, idx], tn[rows, idx + 1]
-    hs = (t1 - t0)[..., None]
-    s = ((t_eval - t0) / (t1 - t0))[..., None]
-    p0, v0, a0 = Xp[rows, idx], Xv[rows, idx], Xa[rows, idx]
-    p1, v1, a1 = Xp[rows, idx + 1], Xv[rows, idx + 1], Xa[rows, idx + 1]
-    s2, s3 = s * s, s * s * s
-    s4, s5 = s3 * s, s3 * s2
-    H0 = 1 - 10 * s3 + 15 * s4 - 6 * s5
-    H1 = s - 6 * s3 + 8 * s4 - 3 * s5
-    H2 = 0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5
-    H3 = 10 * s3 - 15 * s4 + 6 * s5
-    H4 = -4 * s3 + 7 * s4 - 3 * s5
-    H5 = 0.5 * s3 - s4 + 0.5 * s5
+    # Padded zero-length steps sit at the end: each case's panels are its
+    # strictly increasing part.
+    panels = np.array([int(np.searchsorted(tn[i], tn[i, -1], side="left")) for i in range(N)])
     out = np.full((N, T, 6), np.nan)
-    out[..., 0:3] = H0 * p0 + hs * H1 * v0 + hs ** 2 * H2 * a0 + H3 * p1 + hs * H4 * v1 + hs ** 2 * H5 * a1
+    res = quintic_on_panels(tn, panels, Xp, Xv, Xa, t_eval, derivative=velocity)
+    pos, vel = res if velocity else (res, None)
+    out[..., 0:3] = np.moveaxis(pos, 1, 2)
     if velocity:
-        dH0 = -30 * s2 + 60 * s3 - 30 * s4
-        dH1 = 1 - 18 * s2 + 32 * s3 - 15 * s4
-        dH2 = s - 4.5 * s2 + 6 * s3 - 2.5 * s4
-        dH4 = -12 * s2 + 28 * s3 - 15 * s4
-        dH5 = 1.5 * s2 - 4 * s3 + 2.5 * s4
-        out[..., 3:6] = dH0 * (p0 - p1) / hs + dH1 * v0 + dH4 * v1 + hs * (dH2 * a0 + dH5 * a1)
+        out[..., 3:6] = np.moveaxis(vel, 1, 2)
     out[np.arange(T)[None, :] >= n_eval[:, None]] = np.nan
     return out
