@@ -36,7 +36,7 @@ sets = {}
 gen = generated_cases(200, 1)
 sets["bench-200 calhoun-shah"] = gen
 for m in ("koenig-j2", "gim-alfriend", "schweighart-sedwick"):
-    sets[f"bench-50 {m}"] = with_models(gen[:50], [m])
+    sets[f"bench-50 {m}"] = with_models([dataclasses.replace(c, base_id=None) for c in gen[:50]], [m])
 reg = vv.load_cases()
 base = [c for c in reg if c.case_id == "drift-100m-gto"][0]
 eye = (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0)
