@@ -88,3 +88,13 @@ def test_the_readme_tour_runs_as_written(tmp_path, monkeypatch, capsys):
 def test_each_python_example_runs(page, line, text, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     exec(compile(text, f"{page}:{line}", "exec"), {})
+
+
+def test_every_relative_link_resolves():
+    bad = []
+    for page in PAGES:
+        for m in re.finditer(r"\]\(([^)#\s]+)(#[^)]*)?\)", page.read_text()):
+            target = m.group(1)
+            if not target.startswith(("http://", "https://")) and not (page.parent / target).exists():
+                bad.append(f"{page.relative_to(ROOT)}: {target}")
+    assert not bad, "\n".join(bad)
