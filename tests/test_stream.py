@@ -301,3 +301,20 @@ def test_a_lost_or_damaged_dataset_file_is_recomputed_on_resume(tmp_path):
     assert again.manifest["settings"]["computed_batches"] == 2
     assert again.manifest["settings"]["reused_batches"] == len(files) - 2
     assert _frame(again).equals(ref)
+
+
+def test_models_on_a_streamed_family_and_in_memory(tmp_path):
+    """--model re-expands each draw for every model (ids <case>@<model>,
+    the truth once per draw), and a streamed run kept in memory equals the
+    written one."""
+    d = _cases(tmp_path, n=5)
+    assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o"), "--summary-only", "--no-progress",
+                 "--model", "calhoun-shah", "--model", "hcw"]) in (0, 1)
+    r = vv.open_run(tmp_path / "o")
+    ids = set(r.summary["case_id"])
+    assert len(ids) == 20 and "mc-gto-heo-mc3@hcw" in ids and "mc-gto-heo-mc3" in ids
+    assert set(r.summary["model"]) == {"calhoun-shah", "hcw"}
+    lazy = vv.load_cases(d, lazy=True)
+    mem = vv.run(lazy, jobs=1)
+    disk = vv.run(lazy, out=tmp_path / "disk", summary_only=True, jobs=1)
+    assert mem.path is None and _frame(mem).equals(_frame(disk))
