@@ -34,6 +34,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench_campaign import _WRAP  # the run's own peak RSS, through a wrapper process
+
 CASE = """\
 family = "mc-gto"
 description = "the paper's GTO: insertion errors and a separation dispersion"
@@ -64,8 +66,6 @@ aop_deg = 0.0
 ta_deg = 0.0
 """
 
-_WRAP = ("import resource, subprocess, sys; r = subprocess.run(sys.argv[1:]); "
-         "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); sys.exit(r.returncode)")
 
 
 def _free_port():

@@ -318,3 +318,21 @@ def test_models_on_a_streamed_family_and_in_memory(tmp_path):
     mem = vv.run(lazy, jobs=1)
     disk = vv.run(lazy, out=tmp_path / "disk", summary_only=True, jobs=1)
     assert mem.path is None and _frame(mem).equals(_frame(disk))
+
+
+@pytest.mark.parametrize("csv_rows", [10_000, 10])
+def test_plain_cases_beside_a_dispersed_family_stream_with_it(tmp_path, monkeypatch, csv_rows):
+    """A registry of a plain family and a dispersed one streams as one
+    campaign: the plain cases are gated case by case, the family on its
+    statistics, in both layouts (a plain case's dataset row once raised
+    KeyError, exit 3)."""
+    monkeypatch.setattr(dataset, "CSV_MAX_ROWS", csv_rows)
+    d = _cases(tmp_path, n=6)
+    plain = CASE.format(n=1, thr=0.05).replace('family = "mc-gto"', 'family = "plain"').replace(
+        "percentile = 90\nconfidence = 0.9\n", "")
+    (d / "plain.toml").write_text(plain[:plain.index("[dispersion]")] + plain[plain.index("[[orbit]]"):])
+    out = tmp_path / "o"
+    assert main(["run", "--cases", str(d), "--out", str(out), "--summary-only", "--no-progress", "--jobs", "1"]) == 1
+    v = vv.open_run(out).gate()
+    assert [f.family for f in v.families] == ["mc-gto"] and v.families[0].cases == 12
+    assert {c.case_id for c in v.failing} <= {"plain-gto", "plain-heo"} and v.failing

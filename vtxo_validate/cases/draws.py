@@ -17,8 +17,6 @@ per family (manifest ``families``, and a line from ``run``).
 
 import dataclasses
 import functools
-import hashlib
-import json
 import re
 
 #: Most cases one file may draw when loaded lazily (the eager registry
@@ -44,8 +42,6 @@ class Draws:
     text: str
     suffix: str
     given: tuple
-    family: str
-    orbits: tuple         # the orbit names (with the sweep suffix) of each draw's cases
     samples: int
     seed: int
     start: int
@@ -53,11 +49,23 @@ class Draws:
     centre: tuple         # Case objects
     only: frozenset | None = None
     models: tuple | None = None
-    gate_percentile: float | None = None
 
     def __repr__(self):
         only = f", {len(self.only)} ids" if self.only is not None else ""
         return f"<Draws {self.label} of {self.samples:,} ({self.per_draw} cases a draw{only}), {self.source_file}>"
+
+    @property
+    def family(self):
+        return self.centre[0].family
+
+    @property
+    def gate_percentile(self):
+        return self.centre[0].gate_percentile
+
+    @property
+    def orbits(self):
+        """The orbit names (with the sweep suffix) of each draw's cases."""
+        return tuple(dict.fromkeys(c.orbit for c in self.centre))
 
     @property
     def per_draw(self):
@@ -85,16 +93,13 @@ class Draws:
         return [dataclasses.replace(self, start=i, stop=min(i + size, self.stop))
                 for i in range(self.start, self.stop, size)]
 
-    def build(self, start=None, stop=None):
-        """(cases, rejected) of draws ``start`` to ``stop`` (default: all of
-        them): the valid draws' cases in draw order, and [(index, problem)]
-        of the draws that made a case invalid."""
+    def build(self):
+        """(cases, rejected) of these draws: the valid draws' cases in draw
+        order, and [(index, problem)] of the draws that made a case invalid."""
         from vtxo_validate.cases import dispersion, variants
-        start = self.start if start is None else start
-        stop = self.stop if stop is None else stop
         path, doc, disp = _parsed(self.source_file, self.text, self.suffix)
         cases, rejected = dispersion.draw_cases(path, self.source_sha256, doc, self.suffix, self.given, disp,
-                                              range(start, stop))
+                                              range(self.start, self.stop))
         if self.models is not None:
             cases = variants.with_models(cases, list(self.models))
         if self.only is not None:
@@ -104,17 +109,16 @@ class Draws:
     def selected(self, ids):
         """These draws narrowed to the case ids ``ids`` it holds (None when
         it holds none of them)."""
-        idx, keep = [], set()
+        by_index = {}
         prefixes = {f"{self.family}-{o}" for o in self.orbits}
         for i in ids:
             m = _MC_ID.fullmatch(i)
             if m and m["prefix"] in prefixes and self.start <= int(m["index"]) < self.stop \
                     and str(int(m["index"])) == m["index"]:
-                idx.append(int(m["index"]))
-                keep.add(i)
-        if not idx:
+                by_index.setdefault(int(m["index"]), set()).add(i)
+        if not by_index:
             return None
-        return [dataclasses.replace(self, start=k, stop=k + 1, only=frozenset(keep)) for k in sorted(set(idx))]
+        return [dataclasses.replace(self, start=k, stop=k + 1, only=frozenset(by_index[k])) for k in sorted(by_index)]
 
     def with_models(self, names):
         from vtxo_validate.cases.variants import with_models
@@ -129,10 +133,6 @@ def is_draws(x):
 def count(items):
     """Cases in a list of cases and Draws (before rejections)."""
     return sum(len(x) if is_draws(x) else 1 for x in items)
-
-
-def key_of(draws):
-    return hashlib.sha256(json.dumps(draws.identity(), sort_keys=True).encode()).hexdigest()[:16]
 
 
 @functools.lru_cache(maxsize=16)

@@ -136,10 +136,8 @@ def _file_cases(path, lazy=False):
                 from vtxo_validate.cases.draws import Draws
                 cases.append(Draws(
                     source_file=str(path), source_sha256=sha, text=raw.decode("utf-8"), suffix=suffix,
-                    given=tuple(given), family=centre[0].family,
-                    orbits=tuple(dict.fromkeys(c.orbit for c in centre)), samples=disp.samples,
-                    seed=disp.seed, start=0, stop=disp.samples, centre=tuple(centre),
-                    gate_percentile=centre[0].gate_percentile))
+                    given=tuple(given), samples=disp.samples, seed=disp.seed, start=0, stop=disp.samples,
+                    centre=tuple(centre)))
             elif not p:
                 c, p = dispersed_cases(path, sha, d, suffix, given, disp)
                 cases += c

@@ -118,9 +118,9 @@ def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None):
 
     ``batch`` is a list of cases or a Draws slice, whose cases are built
     here. Returns ``{"results": [...], "rejected": [(index, problem)]}``,
-    one result per case: ``row`` (summary.csv), ``checks`` and, unless
-    ``summary_only``, ``result`` (the arrays for the case files); a streamed
-    batch's results carry ``record`` (its dataset row) in place of the case.
+    one result per case: ``row`` (summary.csv), ``checks``, ``record`` (its
+    row of a streamed run's dataset, with the case's resolved thresholds)
+    and, unless ``summary_only``, ``result`` (the arrays for the case files).
     With ``write_to`` (a run directory on a file system this worker shares,
     as a local pool does), the worker writes the case files itself, in
     parallel with the other workers, and returns their digests under
@@ -132,8 +132,7 @@ def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None):
     out = []
     for r in (run_batch(cases) if cases else []):
         res = {"row": summary_row(r), "checks": check_rows(r), "result": None if summary_only else r}
-        if is_draws(batch):
-            res["record"] = summary_record({"case": r["case"], "row": res["row"], "checks": res["checks"]})
+        res["record"] = summary_record(r["case"], res["row"], res["checks"])
         if write_to is not None and not summary_only:
             res["files"] = write_case(write_to, r)
             if r["case"].case_id not in keep:
@@ -224,8 +223,7 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
         part = {"batch": i, "key": keys[i], "code": code, "summary_only": bool(summary_only), "files": files}
         if stream:
             name = _part_path(out, i, keys[i]).stem
-            part.update(tables=dataset.write_batch(out, name, [r["record"] if "record" in r else
-                                                               dataset.summary_record(r) for r in results],
+            part.update(tables=dataset.write_batch(out, name, [r["record"] for r in results],
                                                    [ch for r in results for ch in r["checks"]]),
                         cases=len(results), failed=sum(not r["row"]["passed"] for r in results),
                         draws=(batches[i].stop - batches[i].start) if is_draws(batches[i]) else 0,

@@ -45,13 +45,12 @@ _BOOLS = {"passed"}
 _INTS = {"n_checks", "mc_index"}
 
 
-def summary_record(res):
-    """A dataset summary row of one compute_batch result."""
-    c = res["case"]
-    row = dict(res["row"])
-    row.update(final_threshold_percent=c.final_error_percent, percentile=c.gate_percentile,
-               confidence=c.gate_confidence, n_checks=len(res["checks"]),
-               mc_index=c.mc[0] if c.mc else -1)
+def summary_record(case, row, checks):
+    """A case's dataset summary row: its summary row, its resolved
+    thresholds and how many checks it has."""
+    row = dict(row)
+    row.update(final_threshold_percent=case.final_error_percent, percentile=case.gate_percentile,
+               confidence=case.gate_confidence, n_checks=len(checks), mc_index=case.mc[0] if case.mc else -1)
     return row
 
 
