@@ -60,6 +60,6 @@ def test_a_statistical_family_is_one_item_judged_on_its_statistics(tmp_path):
         (d / "mc.toml").write_text(text)
         r = _pytest(str(d), "-v", cwd=tmp_path)
         assert r.returncode == code, r.stdout + r.stderr
-        assert f"mc.toml::mc-gto (percentile {pct})" in r.stdout and "mc-gto-gto-mc0" not in r.stdout
+        assert f"mc.toml::mc-gto ({pct}th percentile)" in r.stdout and "mc-gto-gto-mc0" not in r.stdout
         if code:
             assert "of 20 cases pass" in r.stdout

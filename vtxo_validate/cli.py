@@ -337,8 +337,9 @@ def _cmd_run(args):
           f"({stats['compute_s']:.2f} s compute{reuse}); results in {args.out}/")
     if any(c.gate_percentile is not None for c in cases):  # statistical families: the verdict decides
         v = r.gate()
+        from vtxo_validate.verdicts.statistics import ordinal
         for f in v.families:
-            print(f"family {f.family} ({f.percentile:g}th percentile): {'pass' if f.passed else 'FAIL'}: "
+            print(f"family {f.name} ({ordinal(f.percentile)} percentile): {'pass' if f.passed else 'FAIL'}: "
                   f"{f.description}")
         return EXIT_OK if v.passed else EXIT_FAILED
     return EXIT_FAILED if n_fail else EXIT_OK

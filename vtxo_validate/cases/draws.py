@@ -111,10 +111,11 @@ class Draws:
         it holds none of them)."""
         by_index = {}
         prefixes = {f"{self.family}-{o}" for o in self.orbits}
+        models = {c.model for c in self.centre}
         for i in ids:
             m = _MC_ID.fullmatch(i)
             if m and m["prefix"] in prefixes and self.start <= int(m["index"]) < self.stop \
-                    and str(int(m["index"])) == m["index"]:
+                    and str(int(m["index"])) == m["index"] and (m["model"] is None or m["model"] in models):
                 by_index.setdefault(int(m["index"]), set()).add(i)
         if not by_index:
             return None

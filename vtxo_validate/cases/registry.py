@@ -101,12 +101,20 @@ def _file_cases(path, lazy=False):
                     f"{MAX_DEPTH} (a 3x3 gain is 2, a sweep of vectors 3): flatten it"]
     chk = Checker(path)
     disp_spec = doc.pop("dispersion", None) if isinstance(doc, dict) else None
+    swept = set(doc["sweep"]) if isinstance(doc, dict) and isinstance(doc.get("sweep"), dict) else set()
     variants = expand_sweep(chk, doc)
     disp = None
     if disp_spec is not None:
         from vtxo_validate.cases import dispersion
         from vtxo_validate.cases.draws import MAX_STREAM_CASES
         disp = dispersion.parse(chk, disp_spec, dispersion_keys())
+        for key in [k for k, _, _ in (disp.keys if disp else ()) if k in swept]:
+            # The draw would replace the sweep value, while the ids and
+            # case.json recorded the sweep value, never flown.
+            chk.bad(f'dispersion.keys."{key}"', "is also a [sweep] key: the draw would replace the swept value "
+                    "while the case ids record it", "sweep it or draw it, not both: remove it from [sweep] or "
+                    "from [dispersion.keys]")
+            disp = None
         orbits_ = doc.get("orbit")
         total = len(variants) * (len(orbits_) if isinstance(orbits_, list) else 1) * (disp.samples if disp else 0)
         if disp is not None and total > (MAX_STREAM_CASES if lazy else MAX_SWEEP_CASES):
@@ -195,9 +203,70 @@ def load_registry(cases_dir=None, analysis=False, lazy=False):
             else:
                 seen[case.case_id] = f
                 cases.append(case)
+    if not problems:
+        problems += gate_conflicts(cases) + id_collisions(cases)
     if problems:
         raise RegistryError(problems)
     return [c for c in cases if analysis is None or (getattr(c, "analysis", None) is not None) == analysis]
+
+
+def _gate_setting(c):
+    return (c.gate_percentile, c.gate_confidence)
+
+
+def _describe_setting(setting):
+    pct, conf = setting
+    if pct is None:
+        return "no percentile (each case gated on its own)"
+    return f"percentile = {pct:g}" + (f", confidence = {conf:g}" if conf is not None else ", no confidence")
+
+
+def gate_conflicts(cases):
+    """One line per family whose files disagree on its statistical gate
+    (``[gate] percentile`` and ``confidence``): a family is judged by one
+    rule, so such a selection is refused before any work. ``cases`` may
+    hold :class:`~vtxo_validate.cases.draws.Draws` (judged by their median
+    cases, whose gate every draw shares)."""
+    from vtxo_validate.cases.draws import is_draws
+    seen, out = {}, []
+    for c in cases:
+        for x in (c.centre if is_draws(c) else (c,)):
+            if getattr(x, "analysis", None) is not None:
+                continue
+            fam = seen.setdefault(x.family, {})
+            fam.setdefault(_gate_setting(x), x.source_file)
+    for family, settings in seen.items():
+        if len(settings) > 1:
+            (s0, f0), (s1, f1) = list(settings.items())[:2]
+            out.append(f"{f1}: [gate] gives family {family!r} {_describe_setting(s1)}, but {f0} gives it "
+                       f"{_describe_setting(s0)}; a family is judged by one rule: give every file of the family "
+                       "the same [gate] percentile and confidence, or give one file another `family`")
+    return out
+
+
+def id_collisions(cases):
+    """One line per plain case whose id is also a draw's id
+    (``<family>-<orbit>-mc<i>`` of a dispersed family's sample i): every
+    case id of a selection is unique, checked before any work."""
+    from vtxo_validate.cases.draws import _MC_ID, is_draws
+    drawn = {}
+    for c in cases:
+        if is_draws(c):
+            for o in c.orbits:
+                drawn[f"{c.family}-{o}"] = (c.samples, c.source_file)
+    if not drawn:
+        return []
+    out = []
+    for c in cases:
+        if is_draws(c):
+            continue
+        m = _MC_ID.fullmatch(c.base_case_id)
+        if m and m["model"] is None and m["prefix"] in drawn and int(m["index"]) < drawn[m["prefix"]][0] \
+                and str(int(m["index"])) == m["index"]:
+            out.append(f"{c.source_file}: orbit ({c.orbit}): case id {c.base_case_id!r} is also the id of draw "
+                       f"{int(m['index'])} of the dispersed family in {drawn[m['prefix']][1]}; rename the orbit "
+                       "(or the family) so that no id ends in -mc<number>")
+    return out
 
 
 def select(cases, ids):

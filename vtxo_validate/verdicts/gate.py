@@ -14,34 +14,56 @@ from vtxo_validate.store import RunError, atomic_write_text  # noqa: F401 (RunEr
 
 
 def evaluate(verdict, summary):
-    """[(case_id, family, passed, [(passed, description)], max_error)] in run
-    order, from a :class:`vtxo_validate.api.Verdict` and the summary rows."""
-    by_case = {}
+    """[(case_id, family, passed, [(passed, description)], max_error, statistical)]
+    in run order, from a :class:`vtxo_validate.api.Verdict` and the summary
+    rows; ``statistical``: the case is judged on its family's statistics
+    (its own thresholds carry a percentile), so its checks alone never fail
+    the gate."""
+    by_case, stat = {}, {}
     for c in verdict.checks:
         by_case.setdefault(c.case_id, []).append((c.passed, c.description))
+        stat[c.case_id] = c.statistical
     return [(r["case_id"], r["family"], all(p for p, _ in by_case[r["case_id"]]), by_case[r["case_id"]],
-             float(r["max_error_percent"])) for r in summary]
+             float(r["max_error_percent"]), stat[r["case_id"]]) for r in summary]
 
 
-def junit_xml(verdicts, run_id, families=()):
-    """One testcase per case id, and one per statistical family (whose cases
-    then report without failing: the family's testcase is the verdict)."""
-    stat = {f.family for f in families}
-    n_fail = sum(not v[2] for v in verdicts if v[1] not in stat) + sum(not f.passed for f in families)
+def _gate_label(f):
+    from vtxo_validate.verdicts.statistics import ordinal
+    return f"{ordinal(f.percentile)} percentile" + (f", {100 * f.confidence:g} % confidence"
+                                                     if f.confidence is not None else "")
+
+
+def _rejected(f, rejections):
+    """", 6 of 20 draws rejected" for a family that lost draws, else ""."""
+    r = (rejections or {}).get(f.family) or {}
+    return f"; {r['rejected']:,} of {r['draws']:,} draws rejected as invalid (not counted)" \
+        if r.get("rejected") else ""
+
+
+def _failures(verdicts, families):
+    return sum(not v[2] for v in verdicts if not v[5]) + sum(not f.passed for f in families)
+
+
+def junit_xml(verdicts, run_id, families=(), rejections=None):
+    """One testcase per case id, and one per statistical family and model
+    variant (whose cases then report without failing: the family's
+    testcase is the verdict)."""
+    n_fail = _failures(verdicts, families)
     n = len(verdicts) + len(families)
     suites = ET.Element("testsuites", name="vtxo-validate", tests=str(n), failures=str(n_fail), errors="0")
     suite = ET.SubElement(suites, "testsuite", name=f"vtxo-validate gate {run_id}",
                           tests=str(n), failures=str(n_fail), errors="0", skipped="0")
     for f in families:
         tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{f.family}",
-                           name=f"{f.family} (percentile {f.percentile:g})", time="0")
+                           name=f"{f.name} ({_gate_label(f)})", time="0")
+        text = f.description + _rejected(f, rejections)
         if not f.passed:
-            ET.SubElement(tc, "failure", message=f"{f.family}: {f.description}", type="PercentileGate")
+            ET.SubElement(tc, "failure", message=f"{f.name}: {text}", type="PercentileGate")
         else:
-            ET.SubElement(tc, "system-out").text = f.description
-    for case_id, family, passed, cs, _ in verdicts:
+            ET.SubElement(tc, "system-out").text = text
+    for case_id, family, passed, cs, _, stat in verdicts:
         tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{family}", name=case_id, time="0")
-        if not passed and family not in stat:
+        if not passed and not stat:
             bad = [d for p, d in cs if not p]
             f = ET.SubElement(tc, "failure", message=f"{case_id}: " + "; ".join(bad), type="ThresholdExceeded")
             f.text = "\n".join(("FAIL " if not p else "ok   ") + d for p, d in cs)
@@ -52,22 +74,25 @@ def junit_xml(verdicts, run_id, families=()):
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
 
 
-def markdown(verdicts, run_id, families=()):
-    stat = {f.family for f in families}
-    n_fail = sum(not v[2] for v in verdicts if v[1] not in stat) + sum(not f.passed for f in families)
-    lines = [f"### vtxo-validate gate: {'PASSED' if not n_fail else 'FAILED'} "
-             f"({sum(v[2] for v in verdicts)}/{len(verdicts)} cases pass)", "",
+def markdown(verdicts, run_id, families=(), rejections=None):
+    n_fail = _failures(verdicts, families)
+    ordinary = [v for v in verdicts if not v[5]]
+    head = []
+    if ordinary or not families:
+        head.append(f"{sum(v[2] for v in ordinary)}/{len(ordinary)} cases pass")
+    if families:
+        head.append(f"{sum(f.passed for f in families)}/{len(families)} statistical families pass")
+    lines = [f"### vtxo-validate gate: {'PASSED' if not n_fail else 'FAILED'} ({'; '.join(head)})", "",
              f"Run `{run_id}`", ""]
     if families:
         lines += ["| family | gate | result | statistics |", "| --- | --- | --- | --- |"]
-        lines += [f"| `{f.family}` | {f.percentile:g}th percentile"
-                  + (f", {100 * f.confidence:g} % confidence" if f.confidence is not None else "")
-                  + f" | {'pass' if f.passed else '**FAIL**'} | {f.description} |" for f in families]
+        lines += [f"| `{f.name}` | {_gate_label(f)} | {'pass' if f.passed else '**FAIL**'} | "
+                  f"{f.description}{_rejected(f, rejections)} |" for f in families]
         lines.append("")
     lines += ["| case | result | max error (%) | checks |", "| --- | --- | ---: | --- |"]
-    for case_id, _, passed, cs, mx in verdicts:
-        lines.append(f"| `{case_id}` | {'pass' if passed else '**FAIL**'} | {mx:.4f} | "
-                     + "<br>".join(d for _, d in cs) + " |")
+    for case_id, _, passed, cs, mx, stat in verdicts:
+        mark = ("pass" if passed else "fail (statistical)") if stat else ("pass" if passed else "**FAIL**")
+        lines.append(f"| `{case_id}` | {mark} | {mx:.4f} | " + "<br>".join(d for _, d in cs) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -88,24 +113,23 @@ def gate(run_dir, junit=None, summary_md=None, stream=None):
     verdict = run.gate()
     verdicts = evaluate(verdict, run.gate_rows())
     run_id = run.run_id
+    rejections = run.manifest.get("families")
     if junit:
-        atomic_write_text(junit, junit_xml(verdicts, run_id, verdict.families))
+        atomic_write_text(junit, junit_xml(verdicts, run_id, verdict.families, rejections))
     if summary_md:
-        atomic_write_text(summary_md, markdown(verdicts, run_id, verdict.families))
+        atomic_write_text(summary_md, markdown(verdicts, run_id, verdict.families, rejections))
     w = max([len(v[0]) for v in verdicts] + [1])
-    stat = verdict.statistical
-    for case_id, family, passed, cs, _ in verdicts:
-        mark = ("pass" if passed else "fail") if family in stat else ("pass" if passed else "FAIL")
+    for case_id, _, passed, cs, _, stat in verdicts:
+        mark = ("pass" if passed else "fail") if stat else ("pass" if passed else "FAIL")
         print(f"{mark}  {case_id:<{w}}  " + "; ".join(d for _, d in cs), file=stream)
     for f in verdict.families:
-        print(f"{'pass' if f.passed else 'FAIL'}  family {f.family}, gated at the {f.percentile:g}th percentile"
-              + (f" with {100 * f.confidence:g} % confidence" if f.confidence is not None else "")
-              + f": {f.description}", file=stream)
-    ordinary = [v for v in verdicts if v[1] not in stat]
+        print(f"{'pass' if f.passed else 'FAIL'}  family {f.name}, gated at the {_gate_label(f).replace(', ', ' with ')}"
+              f": {f.description}{_rejected(f, rejections)}", file=stream)
+    n_ord = verdict.ordinary_cases
     n_fail, n_fam = len(verdict.failed_cases), len(verdict.failed_families)
     parts = []
-    if ordinary:
-        parts.append(f"{len(ordinary) - n_fail} of {len(ordinary)} cases pass" + (f", {n_fail} fail" if n_fail else ""))
+    if n_ord:
+        parts.append(f"{n_ord - n_fail} of {n_ord} cases pass" + (f", {n_fail} fail" if n_fail else ""))
     if verdict.families:
         parts.append(f"{len(verdict.families) - n_fam} of {len(verdict.families)} statistical families pass")
     print("gate: " + "; ".join(parts), file=stream)

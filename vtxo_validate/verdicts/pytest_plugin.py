@@ -32,7 +32,10 @@ def pytest_configure(config):
 
 
 def pytest_collection_modifyitems(session, config, items):
-    """Add the items of every --vtxo-cases directory not already collected."""
+    """Add the items of every --vtxo-cases directory not already collected,
+    then make one item of each statistical family and model variant across
+    every collected file (the grouping of ``vtxo-validate gate``), refusing
+    a family whose files disagree on its gate."""
     have = {str(getattr(i, "path", "")) for i in items}
     for d in config.getoption("vtxo_cases"):
         for f in sorted(Path(d).resolve().glob("*.toml")):
@@ -43,6 +46,40 @@ def pytest_collection_modifyitems(session, config, items):
                 items.extend(cf.collect())
             except CaseFileError as exc:
                 raise pytest.UsageError(f"bad case file {f}:\n{exc}") from None
+    _merge_families(items)
+
+
+def _merge_families(items):
+    from vtxo_validate.cases.registry import gate_conflicts
+    from vtxo_validate.verdicts.statistics import groups, ordinal
+    fam_items = [i for i in items if isinstance(i, FamilyItem)]
+    cases = [c for i in items if isinstance(i, (CaseItem, FamilyItem)) for _, c in i.members]
+    problems = gate_conflicts(cases)
+    if problems:
+        raise pytest.UsageError("\n".join(problems))
+    if not fam_items:
+        return
+    members = [m for i in fam_items for m in i.members]
+    g = groups([c.family for _, c in members], [c.model for _, c in members],
+               [c.gate_percentile for _, c in members], [c.gate_confidence for _, c in members])
+    keep = []
+    for (fam, model), (pct, _, rows) in g.items():
+        first = next(i for i in fam_items if i.members[0][1].family == fam
+                     and (model is None or i.members[0][1].model == model))
+        name = fam if model is None else f"{fam}@{model}"
+        item = FamilyItem.from_parent(first.parent, name=f"{name} ({ordinal(pct)} percentile)",
+                                      members=[members[r] for r in rows], model=model)
+        keep.append((first, item))
+    firsts = {id(f): it for f, it in keep}
+    out = []
+    for i in items:
+        if isinstance(i, FamilyItem):
+            if id(i) in firsts:
+                out.append(firsts.pop(id(i)))
+            continue
+        out.append(i)
+    out += list(firsts.values())
+    items[:] = out
 
 
 #: TOML files of other tools, never taken for case files.
@@ -84,10 +121,11 @@ class CaseFile(pytest.File):
             if c.gate_percentile is None:
                 yield CaseItem.from_parent(self, name=c.case_id, case=c)
             else:  # a statistical family ([gate] percentile) is one item: its statistics are the verdict
-                families.setdefault(c.family, []).append(c)
-        for fam, members in families.items():
-            yield FamilyItem.from_parent(self, name=f"{fam} (percentile {members[0].gate_percentile:g})",
-                                         cases=members)
+                families.setdefault((c.family, c.model), []).append((self, c))
+        # Provisional: pytest_collection_modifyitems makes one item per family
+        # and model variant across every collected file.
+        for (fam, model), members in families.items():
+            yield FamilyItem.from_parent(self, name=f"{fam}@{model}", members=members, model=model)
 
     def results(self):
         if self._results is None:
@@ -115,6 +153,10 @@ class CaseItem(_Item):
         super().__init__(**kw)
         self.case = case
 
+    @property
+    def members(self):
+        return [(self.parent, self.case)]
+
     def runtest(self):
         from vtxo_validate.pipeline.comparator import describe_check, passes
         r = self.parent.results()[self.case.case_id]
@@ -128,25 +170,28 @@ class CaseItem(_Item):
 
 
 class FamilyItem(_Item):
-    """A statistical family: its cases judged together
-    (:mod:`vtxo_validate.verdicts.statistics`)."""
+    """A statistical family (or one model variant of it): its cases judged
+    together (:mod:`vtxo_validate.verdicts.statistics`), from every file of
+    the family that pytest collected. ``members``: (case file, case)."""
 
-    def __init__(self, *, cases, **kw):
+    def __init__(self, *, members, model, **kw):
         super().__init__(**kw)
-        self.cases = cases
+        self.members = members
+        self.model = model  # None for a family of one model
 
     def runtest(self):
         from vtxo_validate.pipeline.comparator import passes
         from vtxo_validate.verdicts.statistics import family_statistics
-        res = self.parent.results()
-        c0 = self.cases[0]
-        rs = [res[c.case_id] for c in self.cases]
-        st = family_statistics(c0.family, c0.gate_percentile, c0.gate_confidence, [c.case_id for c in self.cases],
+        c0 = self.members[0][1]
+        rs = [f.results()[c.case_id] for f, c in self.members]
+        st = family_statistics(c0.family, c0.gate_percentile, c0.gate_confidence,
+                               [c.case_id for _, c in self.members],
                                [all(passes(v, thr) for _, _, v, thr in r["checks"]) for r in rs],
-                               [float(r["summary"]["max_error_percent"]) for r in rs])
+                               [float(r["summary"]["max_error_percent"]) for r in rs], self.model)
         self.user_properties.append(("pass_fraction", st.fraction))
         if not st.passed:
-            raise ThresholdFailure(f"{c0.family}: {st.description}")
+            raise ThresholdFailure(f"{st.name}: {st.description}")
 
     def reportinfo(self):
-        return self.path, None, f"vtxo family {self.cases[0].family}"
+        c0 = self.members[0][1]
+        return self.path, None, f"vtxo family {c0.family if self.model is None else f'{c0.family}@{self.model}'}"

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from vtxo_validate.store import SUMMARY_COLUMNS, atomic_write_text, read_verified
 from vtxo_validate.verdicts.gate import evaluate
+from vtxo_validate.verdicts.statistics import ordinal
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
@@ -49,25 +50,27 @@ def render(run_dir):
              f"<title>vtxo-validate report {e(man.get('run_id', ''))}</title><style>{_CSS}</style></head><body>",
              f"<h1>vtxo-validate report: run <code>{e(man.get('run_id', '?'))}</code></h1>",
              f"<p id='verdict' class='{'pass' if not n_fail else 'failtxt'}'>"
-             f"{'PASSED' if not n_fail else 'FAILED'}: {sum(v[2] for v in verdicts)} of {len(verdicts)} "
-             f"cases within their thresholds.{fams}</p>" if verdicts else
+             f"{'PASSED' if not n_fail else 'FAILED'}: {sum(v[2] for v in verdicts if not v[5])} of "
+             f"{sum(not v[5] for v in verdicts)} cases within their thresholds.{fams}</p>"
+             if any(not v[5] for v in verdicts) else
              f"<p id='verdict' class='{'pass' if not n_fail else 'failtxt'}'>{'PASSED' if not n_fail else 'FAILED'}:"
              f"{fams}</p>"]
     if verdict.families:
         parts.append("<h2>Statistical families</h2>")
         for f in verdict.families:
-            png = _ecdf_png(f, *run.family_errors(f.family))
-            parts.append(f"<p class='{'pass' if f.passed else 'failtxt'}'>{e(f.family)}: "
-                         f"{'pass' if f.passed else 'FAIL'} at the {f.percentile:g}th percentile"
+            png = _ecdf_png(f, *run.family_errors(f.family, f.model))
+            parts.append(f"<p class='{'pass' if f.passed else 'failtxt'}'>{e(f.name)}: "
+                         f"{'pass' if f.passed else 'FAIL'} at the {ordinal(f.percentile)} percentile"
                          + (f" with {100 * f.confidence:g} % confidence" if f.confidence is not None else "")
-                         + f"</p><p>{e(f.description)}</p><figure><img alt='{e(f.family)} ECDF' "
+                         + f"</p><p>{e(f.description)}</p><figure><img alt='{e(f.name)} ECDF' "
                          f"src='data:image/png;base64,{base64.b64encode(png).decode('ascii')}'>"
-                         f"<figcaption>{e(f.family)}: the empirical CDF of the cases' max error</figcaption></figure>")
+                         f"<figcaption>{e(f.name)}: the empirical CDF of the cases' max error</figcaption></figure>")
     parts.append("<h2>Gate</h2><table id='gate'><tr><th class='l'>case</th><th class='l'>result</th>"
                  "<th class='l'>checks</th></tr>")
-    for case_id, _, passed, cs, _ in verdicts:
+    for case_id, _, passed, cs, _, stat in verdicts:
+        mark = "pass" if passed else ("fail (judged with its family)" if stat else "FAIL")
         parts.append(f"<tr class='{'pass' if passed else 'fail'}'><td class='l'>{e(case_id)}</td>"
-                     f"<td class='l'>{'pass' if passed else 'FAIL'}</td><td class='l'>"
+                     f"<td class='l'>{mark}</td><td class='l'>"
                      + "<br>".join(e(d) for _, d in cs) + "</td></tr>")
     parts.append("</table>")
     parts.append("<h2>Summary</h2><table id='summary'><tr>"
@@ -122,7 +125,7 @@ def _ecdf_png(f, errors, threshold):
     lo, hi = f.interval
     ax.axhspan(lo, hi, color="C1", alpha=0.25, label="pass fraction's interval")
     ax.axvline(threshold, color="C3", ls="--", label=f"threshold {threshold:g} %")
-    ax.axhline(f.percentile / 100.0, color="k", ls=":", label=f"{f.percentile:g}th percentile")
+    ax.axhline(f.percentile / 100.0, color="k", ls=":", label=f"{ordinal(f.percentile)} percentile")
     if f.lower_bound is not None:
         ax.axhline(f.lower_bound, color="C2", ls="-.", label=f"lower bound at {100 * f.confidence:g} %")
     ax.set_xlabel("max error over the run (% of separation)")

@@ -24,6 +24,7 @@ class Check:
     value_percent: float
     threshold_percent: float
     passed: bool
+    statistical: bool = False  # the case is judged on its family's statistics, not on this check
 
     @property
     def margin_percent(self):
@@ -53,8 +54,9 @@ class Verdict:
 
     @property
     def statistical(self):
-        """The names of the families judged on their statistics."""
-        return {f.family for f in self.families}
+        """The names of the statistical groups (a family, or ``family@model``
+        when the family has several model variants)."""
+        return {f.name for f in self.families}
 
     @property
     def passed(self):
@@ -62,9 +64,14 @@ class Verdict:
 
     @property
     def failing(self):
-        """The failing checks of cases judged one by one."""
-        stat = self.statistical
-        return [c for c in self.checks if not c.passed and c.family not in stat]
+        """The failing checks of cases judged one by one (a case whose own
+        thresholds carry no percentile), whatever their family."""
+        return [c for c in self.checks if not c.passed and not c.statistical]
+
+    @property
+    def ordinary_cases(self):
+        """How many cases are judged one by one."""
+        return len(self.case_ids) - sum(f.cases for f in self.families)
 
     @property
     def failed_cases(self):
@@ -73,43 +80,44 @@ class Verdict:
 
     @property
     def failed_families(self):
-        return [f.family for f in self.families if not f.passed]
+        return [f.name for f in self.families if not f.passed]
 
     def __bool__(self):
         return self.passed
 
     def __repr__(self):
-        n, f = len(self.case_ids), len(self.failed_cases)
-        fam = f", {len(self.failed_families)} of {len(self.families)} statistical families fail" \
-            if self.families else ""
-        return f"<Verdict {'PASSED' if self.passed else 'FAILED'}: {n - f} of {n} cases pass{fam}>"
+        n, f = self.ordinary_cases, len(self.failed_cases)
+        parts = [f"{n - f} of {n} cases pass"] if n else []
+        if self.families:
+            k = len(self.families) - len(self.failed_families)
+            parts.append(f"{k} of {len(self.families)} statistical families pass "
+                         f"({sum(x.passing for x in self.families)} of {sum(x.cases for x in self.families)} "
+                         "of their cases)")
+        return f"<Verdict {'PASSED' if self.passed else 'FAILED'}: {'; '.join(parts)}>"
 
 
-def _verdict(run_id, case_ids, checks_by_case, families, thresholds=None, max_errors=None):
+def _verdict(run_id, case_ids, checks_by_case, families, thresholds=None, max_errors=None, models=None):
+    """The Verdict of an eager run: ``families`` and ``models`` map each
+    case id to its family and model (None for the paper's model alone),
+    ``thresholds`` to its resolved thresholds (the manifest's)."""
     from vtxo_validate.pipeline.comparator import passes
-    out = []
-    for cid in case_ids:
+    thresholds, max_errors, models = thresholds or {}, max_errors or {}, models or {}
+    pct = [(thresholds.get(cid) or {}).get("percentile") for cid in case_ids]
+    conf = [(thresholds.get(cid) or {}).get("confidence") for cid in case_ids]
+    out, ok = [], []
+    for cid, p in zip(case_ids, pct):
+        good = True
         for ch in checks_by_case[cid]:
             v, thr = float(ch["value"]), float(ch["threshold"])
-            out.append(Check(cid, families[cid], ch["check"], float(ch["t"]), v, thr, passes(v, thr)))
-    return Verdict(run_id, tuple(out), tuple(case_ids),
-                   _family_statistics(case_ids, out, families, thresholds or {}, max_errors or {}))
-
-
-def _family_statistics(case_ids, checks, families, thresholds, max_errors):
-    """FamilyStatistics of every family whose cases carry a percentile."""
-    from vtxo_validate.verdicts.statistics import family_statistics
-    ok = {}
-    for c in checks:
-        ok[c.case_id] = ok.get(c.case_id, True) and c.passed
-    by_fam = {}
-    for cid in case_ids:
-        t = thresholds.get(cid) or {}
-        if t.get("percentile") is not None:
-            by_fam.setdefault(families[cid], (t["percentile"], t.get("confidence"), []))[2].append(cid)
-    return tuple(family_statistics(fam, pct, conf, ids, [ok.get(i, False) for i in ids],
-                                   [max_errors.get(i, float("nan")) for i in ids])
-                 for fam, (pct, conf, ids) in by_fam.items())
+            out.append(Check(cid, families[cid], ch["check"], float(ch["t"]), v, thr, passes(v, thr), p is not None))
+            good = good and out[-1].passed
+        ok.append(good)
+    from vtxo_validate.verdicts.statistics import family_statistics, groups
+    g = groups([families[c] for c in case_ids], [models.get(c) for c in case_ids], pct, conf)
+    stats = tuple(family_statistics(fam, p, cf, [case_ids[i] for i in rows], [ok[i] for i in rows],
+                                    [max_errors.get(case_ids[i], float("nan")) for i in rows], model)
+                  for (fam, model), (p, cf, rows) in g.items())
+    return Verdict(run_id, tuple(out), tuple(case_ids), stats)
 
 
 class Run:
@@ -178,10 +186,13 @@ class Run:
         cases by their statistics only)."""
         return self.summary_rows
 
-    def family_errors(self, family):
-        """(max error of each case of ``family``, the family's most common
-        max-error threshold): what its empirical CDF draws."""
-        rows = [r for r in self._rows if r["family"] == family]
+    def family_errors(self, family, model=None):
+        """(max error of each case of ``family`` (of its variant ``model``, when
+        given), the family's most common max-error threshold): what its
+        empirical CDF draws."""
+        from vtxo_validate.store import MODEL_COLUMN
+        rows = [r for r in self._rows if r["family"] == family and (model is None or r.get(MODEL_COLUMN) == model)
+                and (self.manifest["thresholds"][r["case_id"]].get("percentile") is not None)]
         thr = [self.manifest["thresholds"][r["case_id"]]["max_error_percent"] for r in rows]
         return [float(r["max_error_percent"]) for r in rows], max(set(thr), key=thr.count)
 
@@ -200,9 +211,11 @@ class Run:
     def gate(self):
         """The :class:`Verdict`: every check recomputed from the summary and
         the resolved thresholds."""
+        from vtxo_validate.store import MODEL_COLUMN
         fams = {r["case_id"]: r["family"] for r in self._rows}
         errs = {r["case_id"]: float(r["max_error_percent"]) for r in self._rows}
-        return _verdict(self.run_id, self.case_ids, self._checks, fams, self.manifest.get("thresholds"), errs)
+        models = {r["case_id"]: r.get(MODEL_COLUMN) for r in self._rows}
+        return _verdict(self.run_id, self.case_ids, self._checks, fams, self.manifest.get("thresholds"), errs, models)
 
 
 def open_run(path):
@@ -269,10 +282,12 @@ class DatasetRun(Run):
         ids = set(s["case_id"].filter(pa.array(plain)).to_pylist())
         return [r for r in self.summary_rows if r["case_id"] in ids]
 
-    def family_errors(self, family):
+    def family_errors(self, family, model=None):
         import numpy as np
         s = self._cols["summary"]
-        sel = s["family"] == family
+        sel = (s["family"] == family) & np.isfinite(s["percentile"])
+        if model is not None:
+            sel &= s["model"] == model
         vals, counts = np.unique(s["threshold_percent"][sel], return_counts=True)
         return s["max_error_percent"][sel], float(vals[np.argmax(counts)])
 
@@ -309,23 +324,37 @@ class _Ids(Sequence):
 
 
 def _column_verdict(run_id, cols):
-    """The Verdict of a DatasetRun, on its columns: each statistical family
-    by :func:`~vtxo_validate.verdicts.statistics.family_statistics` on its
+    """The Verdict of a DatasetRun, on its columns: each statistical group
+    (family and model variant) by
+    :func:`~vtxo_validate.verdicts.statistics.family_statistics` on its
     rows, each other case by its checks (materialized for those cases only)."""
     import numpy as np
     import pyarrow as pa
 
-    from vtxo_validate.verdicts.statistics import family_statistics
+    from vtxo_validate.verdicts.statistics import family_statistics, groups
     s, c, ok = cols["summary"], cols["checks"], cols["ok"]
     stat = np.isfinite(s["percentile"])
     fams = []
-    for code in dict.fromkeys(s["family"].codes[stat].tolist()):
-        sel = stat & (s["family"].codes == code)
-        rows = np.flatnonzero(sel)
-        conf = s["confidence"][rows[0]]
-        fams.append(family_statistics(s["family"].values[code], float(s["percentile"][rows[0]]),
-                                      None if np.isnan(conf) else float(conf), _Ids(s["case_id"].take(pa.array(rows))),
-                                      ok[sel], s["max_error_percent"][sel]))
+    rows = np.flatnonzero(stat)
+    if len(rows):
+        # Group the statistical rows by (family code, model code, percentile,
+        # confidence), in first-seen order, without a Python object per row.
+        f, m = s["family"].codes[rows], s["model"].codes[rows]
+        p, cf = s["percentile"][rows], s["confidence"][rows]
+        keys = np.stack([f.astype(float), m.astype(float), p, np.where(np.isnan(cf), -1.0, cf)], axis=1)
+        uniq, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        order = np.argsort(first, kind="stable")
+        fam_names = [s["family"].values[int(u[0])] for u in uniq[order]]
+        model_names = [s["model"].values[int(u[1])] for u in uniq[order]]
+        g = groups(fam_names, model_names, [u[2] for u in uniq[order]],
+                   [None if u[3] < 0 else u[3] for u in uniq[order]])
+        rank = np.empty(len(order), dtype=np.int64)
+        rank[order] = np.arange(len(order))
+        member = rank[inv.reshape(-1)]
+        for (fam, model), (pct, conf, ks) in g.items():
+            sel = rows[np.isin(member, ks)]
+            fams.append(family_statistics(fam, pct, conf, _Ids(s["case_id"].take(pa.array(sel))), ok[sel],
+                                          s["max_error_percent"][sel], model))
     # The checks of the cases judged one by one (a statistical family's are in checks()).
     k = s["n_checks"].astype(np.int64)
     plain = np.flatnonzero(np.repeat(~stat, k))

@@ -18,6 +18,17 @@ its cases together, not case by case.
   counts as the worst.
 
 A family of zero cases has no statistics: its gate fails.
+
+**One rule a case.** A case is judged on its family's statistics when its
+own resolved thresholds carry a percentile, and on its own checks
+otherwise; never both, never neither. The statistics are kept per family
+*and per model variant* (:func:`groups`): with ``[model] names = ["a",
+"b"]`` each model is judged on its own draws, so one model's failures can
+neither hide in nor be excused by another's passes. The registry refuses a
+family whose files disagree on ``percentile`` or ``confidence``
+(:func:`vtxo_validate.cases.registry.gate_conflicts`); a run whose cases of
+one group still disagree (written by hand, or by an older version) is
+refused here rather than judged at whichever setting came first.
 """
 
 import dataclasses
@@ -42,6 +53,12 @@ class FamilyStatistics:
     max_error_percentiles: tuple  # ((50, value), (90, value), (99, value), (100, max))
     worst: tuple             # ((case_id, max_error), ...) worst first
     passed: bool
+    model: str | None = None  # the model variant judged, when the family has several
+
+    @property
+    def name(self):
+        """The family, with its model variant when it has several (``mc-gto@hcw``)."""
+        return self.family if self.model is None else f"{self.family}@{self.model}"
 
     @property
     def description(self):
@@ -60,6 +77,15 @@ class FamilyStatistics:
         return f"{'; '.join(parts)}; max error {pcts}; worst {worst}"
 
 
+def ordinal(p):
+    """``99th``, ``1st``, ``2nd``, ``3rd``, ``11th``, ``99.5th`` of a percentile."""
+    text = f"{p:g}"
+    if not float(p).is_integer():
+        return text + "th"
+    n = int(p)
+    return text + ("th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th"))
+
+
 def clopper_pearson(k, n, confidence):
     """(two-sided interval at ``confidence``, one-sided lower bound at it)
     of k successes in n trials, exact (Clopper and Pearson, 1934)."""
@@ -69,13 +95,42 @@ def clopper_pearson(k, n, confidence):
     return (float(ci.low), float(ci.high)), lower
 
 
-def family_statistics(family, percentile, confidence, case_ids, passed, max_errors):
-    """The :class:`FamilyStatistics` of one family: its cases' ids, whether
-    each passes, and each one's max error (%)."""
+def groups(families, models, percentiles, confidences):
+    """The statistical groups of a run's cases, in first-seen order:
+    ``{(family, model or None): (percentile, confidence, [row, ...])}``,
+    one per family and model variant among the rows whose percentile is
+    set (not None, not NaN). ``model`` is None for a family of one model,
+    so a single-model family keeps its plain name.
+
+    Raises :class:`vtxo_validate.errors.RunError` when two rows of one
+    group carry different settings: such a run has no single rule to judge
+    the group by."""
+    from vtxo_validate.errors import RunError
+
+    def unset(x):
+        return x is None or (isinstance(x, float) and math.isnan(x))
+    out, per_family = {}, {}
+    for i, (fam, model, pct, conf) in enumerate(zip(families, models, percentiles, confidences)):
+        if unset(pct):
+            continue
+        conf = None if unset(conf) else float(conf)
+        g = out.setdefault((fam, model), (float(pct), conf, []))
+        if (g[0], g[1]) != (float(pct), conf):
+            raise RunError(f"family {fam}: its cases carry two statistical gates (percentile {g[0]:g}, confidence "
+                           f"{g[1]} and percentile {float(pct):g}, confidence {conf}); give every file of the "
+                           "family the same [gate] percentile and confidence and re-run")
+        g[2].append(i)
+        per_family.setdefault(fam, set()).add(model)
+    return {(fam, model if len(per_family[fam]) > 1 else None): g for (fam, model), g in out.items()}
+
+
+def family_statistics(family, percentile, confidence, case_ids, passed, max_errors, model=None):
+    """The :class:`FamilyStatistics` of one family (or one model variant of
+    it): its cases' ids, whether each passes, and each one's max error (%)."""
     n = len(case_ids)
     if n == 0:
         return FamilyStatistics(family, percentile, confidence, 0, 0, math.nan, (math.nan, math.nan), None, (), (),
-                                False)
+                                False, model)
     k = int(sum(bool(p) for p in passed))
     interval, lower = clopper_pearson(k, n, confidence if confidence is not None else 0.95)
     err = np.asarray(max_errors, dtype=float)
@@ -89,4 +144,4 @@ def family_statistics(family, percentile, confidence, case_ids, passed, max_erro
     need = percentile / 100.0
     ok = k / n >= need and (confidence is None or lower >= need)
     return FamilyStatistics(family, percentile, confidence, n, k, k / n, interval,
-                            lower if confidence is not None else None, pcts, worst, bool(ok))
+                            lower if confidence is not None else None, pcts, worst, bool(ok), model)

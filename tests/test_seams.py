@@ -1,0 +1,207 @@
+"""Verdicts at the seams of the statistics: every case judged by exactly
+one rule, a family's gate one setting, each model variant judged on its own
+draws, and the same verdict from `run`, `gate`, JUnit, the step summary,
+the report, the API and the pytest plugin, eager and streamed."""
+
+import subprocess
+import sys
+from xml.etree import ElementTree as ET
+
+import pytest
+
+import vtxo_validate as vv
+from vtxo_validate.cli import main
+from vtxo_validate.pipeline import dataset
+from vtxo_validate.verdicts.run import _verdict
+
+from .test_dispersion import GTO, _file
+
+PLAIN = """family = "mc-gto"
+description = "a plain case of the family"
+[formation]
+separation_km = [0.1, 0.02, -0.03]
+[run]
+orbits = 1
+sample_step_s = 600.0
+[gate]
+max_error_percent = {thr}
+[[orbit]]
+name = "fixed"
+perigee_radius_km = 6778.0
+apogee_radius_km = 42164.0
+inc_deg = 3.0
+raan_deg = 0.0
+aop_deg = 0.0
+ta_deg = 0.0
+"""
+DISP = """[dispersion]
+samples = {n}
+seed = 5
+[dispersion.keys]
+"orbit.inc_deg" = { truncnorm = [2.0, 1.0, 0.0, 5.0] }
+"formation.separation_km" = { uniform = [[0.05, -0.01, -0.01], [0.2, 0.01, 0.01]] }
+"""
+
+
+def _disp(tmp_path, pct, n=10, extra="", name="mc.toml"):
+    d = _file(tmp_path, DISP.replace("{n}", str(n)), extra=f"percentile = {pct}\n{extra}", name=name)
+    return d
+
+
+def test_plain_and_percentile_files_of_one_family_are_refused_at_load(tmp_path, capsys):
+    """Another file giving the family a percentile once excused this
+    file's failing case (gate exit 0, the plugin failing it): now the
+    selection is refused before any work, naming both files and the key."""
+    d = _disp(tmp_path, 50)
+    (d / "plain.toml").write_text(PLAIN.format(thr=1e-6))
+    for cmd in (["cases", "--cases", str(d)], ["run", "--cases", str(d), "--out", str(tmp_path / "o")]):
+        assert main(cmd) == 2
+        err = capsys.readouterr().err
+        assert "mc.toml" in err and "plain.toml" in err and "[gate] percentile" in err, err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("names", [("a.toml", "b.toml"), ("b.toml", "a.toml")])
+def test_two_percentiles_of_one_family_are_refused_whatever_the_file_order(tmp_path, capsys, names):
+    """The family was gated at its first file's percentile, so the verdict
+    flipped with the files' alphabetical order."""
+    d = _disp(tmp_path, 50, name=names[0])
+    text = (d / names[0]).read_text().replace("percentile = 50", "percentile = 99").replace("seed = 5", "seed = 6")
+    (d / names[1]).write_text(text.replace('name = "gto"', 'name = "gto2"'))
+    assert main(["cases", "--cases", str(d)]) == 2
+    err = capsys.readouterr().err
+    assert "percentile = 50" in err and "percentile = 99" in err and "a.toml" in err and "b.toml" in err
+
+
+def test_a_case_without_a_percentile_is_judged_on_its_checks_whatever_its_family():
+    """A run written by hand (or by an older version) with a plain case
+    beside a percentile family of the same name: the plain case's failure
+    fails the verdict; it was excused by the family's name."""
+    ids = ["f-a", "f-mc0", "f-mc1"]
+    checks = {i: [{"check": "max_error", "t": 0.0, "value": v, "threshold": 1.0}]
+              for i, v in zip(ids, (5.0, 0.5, 0.5))}
+    thr = {"f-a": {}, "f-mc0": {"percentile": 50.0}, "f-mc1": {"percentile": 50.0}}
+    v = _verdict("r", ids, checks, dict.fromkeys(ids, "f"), thr, {"f-a": 5.0, "f-mc0": 0.5, "f-mc1": 0.5})
+    assert not v.passed and v.failed_cases == ["f-a"] and v.families[0].passed
+    assert v.families[0].cases == 2 and v.ordinary_cases == 1
+    assert "0 of 1 cases pass; 1 of 1 statistical families pass" in repr(v)
+
+
+def test_a_group_whose_cases_disagree_on_the_gate_is_refused():
+    ids = ["f-mc0", "f-mc1"]
+    checks = {i: [{"check": "max_error", "t": 0.0, "value": 0.5, "threshold": 1.0}] for i in ids}
+    thr = {"f-mc0": {"percentile": 50.0}, "f-mc1": {"percentile": 99.0}}
+    with pytest.raises(vv.RunError, match="two statistical gates"):
+        _verdict("r", ids, checks, dict.fromkeys(ids, "f"), thr, {})
+
+
+def _pytest(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", *args],
+                          capture_output=True, text=True, timeout=600, cwd=cwd)
+
+
+@pytest.mark.parametrize("csv_rows", [10_000, 5])
+def test_each_model_variant_of_a_percentile_family_is_judged_on_its_own_draws(tmp_path, monkeypatch, capsys,
+                                                                              csv_rows):
+    """[model] names = ["calhoun-shah", "hcw"] at the 50th percentile: the
+    paper's model passes every draw and hcw fails every one (on this GTO it
+    errs by tens of percent). Pooled, 10 of 20 passed the 50th percentile;
+    per variant, hcw's 0 of 10 fails, in the run, the gate, JUnit, the step
+    summary, the report and the API, eager and past CSV_MAX_ROWS."""
+    monkeypatch.setattr(dataset, "CSV_MAX_ROWS", csv_rows)
+    d = _disp(tmp_path, 50, extra='[model]\nnames = ["calhoun-shah", "hcw"]\n')
+    text = (d / "mc.toml").read_text().replace("max_error_percent = 50.0", "max_error_percent = 5.0")
+    (d / "mc.toml").write_text(text)
+    out = tmp_path / "o"
+    assert main(["run", "--cases", str(d), "--out", str(out), "--summary-only", "--no-progress", "--jobs", "1"]) == 1
+    said = capsys.readouterr().out
+    assert "family mc-gto@hcw (50th percentile): FAIL: 0 of 10 cases pass" in said, said
+    assert "family mc-gto@calhoun-shah (50th percentile): pass: 10 of 10 cases pass" in said
+    junit, md = tmp_path / "j.xml", tmp_path / "g.md"
+    assert main(["gate", str(out), "--junit", str(junit), "--summary-md", str(md)]) == 1
+    said = capsys.readouterr().out
+    assert "FAIL  family mc-gto@hcw, gated at the 50th percentile: 0 of 10 cases pass" in said
+    assert "gate: 1 of 2 statistical families pass" in said
+    root = ET.parse(junit).getroot()
+    # Past CSV_MAX_ROWS the statistical cases are listed by their statistics only.
+    assert root.get("failures") == "1" and root.get("tests") == ("22" if csv_rows > 100 else "2")
+    fails = [t.get("name") for t in root.iter("testcase") if t.find("failure") is not None]
+    assert fails == ["mc-gto@hcw (50th percentile)"]
+    assert "FAILED (1/2 statistical families pass)" in md.read_text()
+    v = vv.open_run(out).gate()
+    assert not v.passed and v.failed_families == ["mc-gto@hcw"]
+    st = {f.name: f for f in v.families}
+    assert st["mc-gto@hcw"].max_error_percentiles[0][1] > 5.0 > st["mc-gto@calhoun-shah"].max_error_percentiles[-1][1]
+    if csv_rows > 100:  # the pytest plugin on the same files, and the report
+        r = _pytest(str(d), "-v", cwd=tmp_path)
+        assert r.returncode == 1, r.stdout + r.stderr
+        assert "mc-gto@hcw (50th percentile) FAILED" in r.stdout and "mc-gto@calhoun-shah (50th percentile) PASSED" \
+            in r.stdout, r.stdout
+    assert main(["report", str(out)]) == 0          # a report is written whatever the verdict
+    page = (out / "report.html").read_text()
+    assert "mc-gto@hcw: FAIL at the 50th percentile" in page and "mc-gto@calhoun-shah: pass" in page
+
+
+def test_the_plugin_judges_a_family_over_all_its_files(tmp_path):
+    """Two files of one percentile family are one item, judged on both
+    files' draws, as `gate` judges them."""
+    d = _disp(tmp_path, 60, n=5)
+    text = (d / "mc.toml").read_text().replace('name = "gto"', 'name = "gto2"').replace("seed = 5", "seed = 9")
+    (d / "mc2.toml").write_text(text)
+    r = _pytest(str(d), "-v", cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.count("mc-gto (60th percentile) PASSED") == 1 and "1 passed" in r.stdout, r.stdout
+    assert GTO  # the orbit both files fly
+
+
+@pytest.mark.parametrize("p,word", [(1, "1st"), (2, "2nd"), (3, "3rd"), (11, "11th"), (21, "21st"), (99.5, "99.5th"),
+                                    (100, "100th"), (50, "50th")])
+def test_ordinals(p, word):
+    from vtxo_validate.verdicts.statistics import ordinal
+    assert ordinal(p) == word
+
+
+def test_a_key_both_swept_and_drawn_is_refused(tmp_path, capsys):
+    """The draw replaced the sweep value while the ids and case.json
+    recorded sweep values never flown."""
+    d = _disp(tmp_path, 50)
+    text = (d / "mc.toml").read_text().replace("[dispersion]", '[sweep]\n"orbit.inc_deg" = [0.0, 3.0]\n[dispersion]')
+    (d / "mc.toml").write_text(text)
+    assert main(["cases", "--cases", str(d)]) == 2
+    err = capsys.readouterr().err
+    assert 'dispersion.keys."orbit.inc_deg": is also a [sweep] key' in err and "sweep it or draw it" in err, err
+
+
+@pytest.mark.parametrize("lazy", [False, True])
+def test_a_plain_id_that_is_a_draws_id_is_refused_before_any_work(tmp_path, capsys, lazy):
+    """An orbit named gto-mc3 in a plain file of family mc-gto beside the
+    dispersed family's orbit gto: both are mc-gto-gto-mc3. Streamed, this
+    overwrote one case folder and ended in exit 2 with a re-run hint that
+    failed again."""
+    d = _disp(tmp_path, 50)
+    (d / "plain.toml").write_text(PLAIN.format(thr=50.0).replace('name = "fixed"', 'name = "gto-mc3"')
+                                  .replace("[gate]\n", "[gate]\npercentile = 50\n"))
+    if lazy:
+        assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o"), "--summary-only"]) == 2
+        assert not (tmp_path / "o").exists()
+        err = capsys.readouterr().err
+    else:
+        with pytest.raises(vv.RegistryError) as exc:
+            vv.load_cases(d)                        # the eager registry: every draw built
+        err = str(exc.value)
+    assert "'mc-gto-gto-mc3'" in err and "plain.toml" in err, err
+    # Ids that only look like draws do not collide: past the samples, or a zero-padded index.
+    for name in ("gto-mc10", "gto-mc03"):
+        (d / "plain.toml").write_text(PLAIN.format(thr=50.0).replace('name = "fixed"', f'name = "{name}"')
+                                      .replace("[gate]\n", "[gate]\npercentile = 50\n"))
+        assert main(["cases", "--cases", str(d)]) == 0
+        capsys.readouterr()
+
+
+def test_a_draw_id_with_a_model_it_does_not_run_is_an_unknown_id(tmp_path, capsys):
+    """mc-gto-gto-mc3@hcw of a family that runs the paper's model alone
+    selected nothing and wrote a zero-case run."""
+    d = _disp(tmp_path, 50)
+    assert main(["run", "mc-gto-gto-mc3@hcw", "--cases", str(d), "--out", str(tmp_path / "o")]) == 2
+    assert "no case 'mc-gto-gto-mc3@hcw'" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
