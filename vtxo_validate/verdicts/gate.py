@@ -123,8 +123,9 @@ def gate(run_dir, junit=None, summary_md=None, stream=None):
         mark = ("pass" if passed else "fail") if stat else ("pass" if passed else "FAIL")
         print(f"{mark}  {case_id:<{w}}  " + "; ".join(d for _, d in cs), file=stream)
     for f in verdict.families:
-        print(f"{'pass' if f.passed else 'FAIL'}  family {f.name}, gated at the {_gate_label(f).replace(', ', ' with ')}"
-              f": {f.description}{_rejected(f, rejections)}", file=stream)
+        label = _gate_label(f).replace(", ", " with ")
+        print(f"{'pass' if f.passed else 'FAIL'}  family {f.name}, gated at the {label}: "
+              f"{f.description}{_rejected(f, rejections)}", file=stream)
     n_ord = verdict.ordinary_cases
     n_fail, n_fam = len(verdict.failed_cases), len(verdict.failed_families)
     parts = []
