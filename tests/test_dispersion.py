@@ -120,9 +120,12 @@ def test_more_samples_keep_the_first_ones(tmp_path):
 
 
 def test_a_dispersion_sits_on_a_sweep(tmp_path):
-    d = _file(tmp_path, DISP.replace("samples = 12", "samples = 3"), extra='[sweep]\n"run.orbits" = [1, 2]\n')
-    ids = [c.case_id for c in vv.load_cases(d)]
-    assert ids == [f"mc-gto-gto-orbits{o}-mc{i}" for o in (1, 2) for i in range(3)]
+    """A sweep of a key the dispersion does not draw (a key both swept and
+    drawn is refused: tests/test_seams.py)."""
+    d = _file(tmp_path, DISP.replace("samples = 12", "samples = 3"), extra='[sweep]\n"orbit.aop_deg" = [10, 20]\n')
+    cases = vv.load_cases(d)
+    assert [c.case_id for c in cases] == [f"mc-gto-gto-aop_deg{o}-mc{i}" for o in (10, 20) for i in range(3)]
+    assert [c.elements["aop_deg"] for c in cases] == [10] * 3 + [20] * 3
 
 
 def test_a_draw_outside_a_keys_range_is_rejected_and_counted_never_clipped(tmp_path):

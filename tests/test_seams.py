@@ -205,3 +205,97 @@ def test_a_draw_id_with_a_model_it_does_not_run_is_an_unknown_id(tmp_path, capsy
     assert main(["run", "mc-gto-gto-mc3@hcw", "--cases", str(d), "--out", str(tmp_path / "o")]) == 2
     assert "no case 'mc-gto-gto-mc3@hcw'" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_dispersed_step_cannot_escape_the_batch_memory_check(tmp_path, capsys):
+    """run.sample_step_s ~ U(1, 600) s over four orbits of the paper's GTO:
+    the median (300.5 s, about 510 samples a case) fits any batch, but a
+    draw near 1 s has about 153,000 samples, and a batch of 1,000 such
+    cases about 46 GiB. The check looked at the median only (a batch of
+    1,000 then ended in MemoryError, exit 3); it now bounds every draw and
+    names the batch size that fits."""
+    from vtxo_validate.pipeline.limits import _BYTES_PER_SAMPLE, MAX_BATCH_BYTES, check_memory
+    text = DISP.replace("{n}", "1000").replace('"orbit.inc_deg"', '"run.sample_step_s" = { uniform = [1.0, 600.0] }\n'
+                                                                 '"orbit.inc_deg"')
+    d = _file(tmp_path, text, extra="percentile = 50")
+    (d / "mc.toml").write_text((d / "mc.toml").read_text().replace("orbits = 1\n", "orbits = 4\n"))
+    cases = vv.load_cases(d, lazy=True)
+    (n, why), = cases[0].max_samples()
+    period = cases[0].centre[0].period_s
+    assert n == pytest.approx(4 * period / 1.0 + 2, rel=1e-9) and "run.sample_step_s down to 1 s" in why
+    with pytest.raises(vv.InputError) as exc:
+        check_memory(cases, 1000)
+    fit = int(MAX_BATCH_BYTES // (n * _BYTES_PER_SAMPLE))
+    assert f"give --batch-size {fit} or less" in str(exc.value) and "mc.toml" in str(exc.value)
+    check_memory(cases, fit)                          # the size it names fits
+    assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o"), "--batch-size", "1000",
+                 "--summary-only"]) == 2
+    assert f"--batch-size {fit} or less" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_value_bounds_hold_every_draw():
+    """The values at the extreme uniforms bound 20,000 draws of each law."""
+    from vtxo_validate.cases.dispersion import Dispersion, _params, value_bounds
+
+    class Chk:
+        def bad(self, *a):
+            raise AssertionError(a)
+    specs = {"a": {"normal": [5.0, 2.0]}, "b": {"uniform": [1.0, 3.0]}, "c": {"lognormal": [0.0, 0.5]},
+             "d": {"truncnorm": [0.0, 1.0, -0.5, 2.0]}}
+    disp = Dispersion(20_000, 11, [(k, *_params(Chk(), k, v, False)) for k, v in specs.items()])
+    b = value_bounds(disp)
+    draws = disp.draw(range(20_000))
+    for j, k in enumerate(specs):
+        vals = [d[j][1] for d in draws]
+        assert b[k][0] <= min(vals) and max(vals) <= b[k][1]
+    assert b["d"] == pytest.approx((-0.5, 2.0), abs=1e-9) and b["b"] == pytest.approx((1.0, 3.0), abs=1e-12)
+
+
+def test_a_degenerate_truncnorm_outside_its_bounds_is_refused(tmp_path, capsys):
+    """sd = 0 held the mean, drawn outside [low, high]."""
+    text = DISP.replace("{n}", "4").replace("truncnorm = [2.0, 1.0, 0.0, 5.0]", "truncnorm = [7.0, 0.0, 0.0, 5.0]")
+    d = _file(tmp_path, text)
+    assert main(["cases", "--cases", str(d)]) == 2
+    assert "truncnorm with sd = 0 holds its mean, which lies outside [low, high]" in capsys.readouterr().err
+
+
+def test_map_estimates_its_work_and_takes_max_steps(tmp_path, capsys):
+    """A 20,000-point, 100-orbit map started (no estimate at all) while
+    breakdown refused past 1e8 steps; now the map is refused before any
+    work, and --max-steps raises the limit."""
+    from vtxo_validate.maps.validity_map import work_estimate
+    runs, steps = work_estimate(4, 2, [0.001, 0.01, 0.1], 1, 3, 4.0)
+    # 24 grid points, then 4 x 2 x 1 x 3 brackets of log2(ln 10 / ln 1.001) -> 12 bisections each.
+    assert runs == 24 + 24 * 12 and steps == runs * 400 * 4.0
+    out = tmp_path / "m"
+    assert main(["map", "--ecc", ",".join(str(0.001 * k) for k in range(50)), "--inc", "0,10,20,30",
+                 "--separation", "0.001..10", "--separation-num", "100", "--orbits", "100", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "more than the limit of 1e+08" in err and "--max-steps" in err, err
+    assert not out.exists()
+
+
+def test_map_blames_its_flags_not_its_generated_file(tmp_path, capsys):
+    out = tmp_path / "m"
+    assert main(["map", "--perigee-km", "6000", "--ecc", "0", "--inc", "0", "--separation", "0.1",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "the flags give an invalid grid" in err and "--perigee-km" in err and "map.toml" not in err, err
+
+
+def test_map_eccentricities_that_agree_to_six_digits_stay_apart():
+    from vtxo_validate.maps.validity_map import _name
+    assert _name(0.1234561, 0.0) != _name(0.1234562, 0.0)
+    assert _name(0.5, 28.5) == "e0.5-i28.5" and _name(0.0, 0.0) == "e0-i0"
+
+
+def test_map_truth_keys_are_quoted(tmp_path):
+    """A quoted key broke the generated file, and a crafted key added a table."""
+    import tomllib
+
+    from vtxo_validate.maps.validity_map import _truth_tables
+    f = tmp_path / "t.toml"
+    f.write_text('[truth]\nbackend = "satkit"\n"a\\"b" = 1\n"x]\\n[gate" = 2\n')
+    doc = tomllib.loads(_truth_tables(str(f)))
+    assert set(doc) == {"truth"} and doc["truth"] == {"backend": "satkit", 'a"b': 1, "x]\n[gate": 2}

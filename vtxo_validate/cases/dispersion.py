@@ -195,7 +195,27 @@ def _params(chk, where, d, vector):
     if name == "truncnorm" and np.any(p[3] <= p[2]):
         chk.bad(where, f"truncnorm's high must be above its low ({raw!r})", "give low < high")
         return None
+    if name == "truncnorm" and np.any((p[1] == 0) & ((p[0] < p[2]) | (p[0] > p[3]))):
+        # A zero spread holds the value at the mean: outside [low, high] the
+        # distribution has no mass, and the mean would be drawn outside it.
+        chk.bad(where, f"truncnorm with sd = 0 holds its mean, which lies outside [low, high] ({raw!r})",
+                "give a mean within [low, high], or a positive sd")
+        return None
     return name, p
+
+
+#: The smallest and largest uniforms a draw can use that give a finite value
+#: of every distribution: numpy's ``random()`` is on a grid of 2^-53 in
+#: [0, 1) (a uniform of exactly 0 maps a normal to -inf, a rejected draw).
+U_EXTREMES = (2.0 ** -53, 1.0 - 2.0 ** -53)
+
+
+def value_bounds(disp):
+    """{key: (lowest, highest)} that any valid draw of ``disp`` can take:
+    each inverse CDF is monotone in its uniform, so its values at the
+    extreme uniforms bound every draw (componentwise for a vector key)."""
+    lo, hi = (disp._values(np.full((1, disp.width), u))[0] for u in U_EXTREMES)
+    return {k: (a, b) for (k, a), (_, b) in zip(lo, hi)}
 
 
 def rejections(cases):

@@ -17,6 +17,7 @@ per family (manifest ``families``, and a line from ``run``).
 
 import dataclasses
 import functools
+import math
 import re
 
 #: Most cases one file may draw when loaded lazily (the eager registry
@@ -120,6 +121,49 @@ class Draws:
         if not by_index:
             return None
         return [dataclasses.replace(self, start=k, stop=k + 1, only=frozenset(by_index[k])) for k in sorted(by_index)]
+
+    def max_samples(self):
+        """((bound on the samples of any draw's case, what drives it), ...):
+        the samples of each median case scaled by the draws' extreme
+        values (:func:`vtxo_validate.cases.dispersion.value_bounds`) of the
+        keys that set them: more orbits, a longer period (semi-major axis,
+        perigee and apogee radii, a smaller mu), a shorter step. Capped at
+        the registry's per-case MAX_SAMPLES, above which a draw is
+        rejected. What the batch memory check looks at for streamed
+        families."""
+        from vtxo_validate.cases.dispersion import value_bounds
+        from vtxo_validate.cases.schema import MAX_SAMPLES
+        _, _, disp = _parsed(self.source_file, self.text, self.suffix)
+        b = value_bounds(disp)
+        out = []
+        for c in self.centre:
+            el, why = c.elements, []
+            ratio = 1.0
+            if "run.orbits" in b:
+                ratio *= b["run.orbits"][1] / c.orbits
+                why.append(f"run.orbits up to {b['run.orbits'][1]:.4g}")
+            if "run.sample_step_s" in b:
+                lo = b["run.sample_step_s"][0]
+                ratio *= c.sample_step_s / lo if lo > 0 else math.inf
+                why.append(f"run.sample_step_s down to {lo:.4g} s")
+            if "run.mu_km3_s2" in b:
+                lo = b["run.mu_km3_s2"][0]
+                ratio *= math.sqrt(c.mu_km3_s2 / lo) if lo > 0 else math.inf
+                why.append(f"run.mu_km3_s2 down to {lo:.6g}")
+            sma = None
+            if "orbit.sma_km" in b:
+                sma = b["orbit.sma_km"][1]
+            elif "orbit.perigee_radius_km" in b or "orbit.apogee_radius_km" in b:
+                rp = b.get("orbit.perigee_radius_km", (None, el.get("perigee_radius_km")))[1]
+                ra = b.get("orbit.apogee_radius_km", (None, el.get("apogee_radius_km")))[1]
+                sma = (rp + ra) / 2.0 if rp is not None and ra is not None else math.inf
+            if sma is not None:
+                ratio *= (sma / el["sma_km"]) ** 1.5 if math.isfinite(sma) else math.inf
+                why.append(f"semi-major axis up to {sma:.6g} km")
+            n = c.duration_s / c.sample_step_s + 2
+            bound = (n - 2) * ratio + 2 if math.isfinite(ratio) else math.inf
+            out.append((min(float(MAX_SAMPLES), max(n, bound)), ", ".join(why)))
+        return out
 
     def with_models(self, names):
         from vtxo_validate.cases.variants import with_models

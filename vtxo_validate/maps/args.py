@@ -32,6 +32,9 @@ def add_parser(sub):
     pv.add_argument("--jobs", type=positive_int, default=None, metavar="N", help="local worker processes")
     pv.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler address")
     pv.add_argument("--batch-size", type=positive_int, default=None, metavar="N", help="cases per batch")
+    pv.add_argument("--max-steps", type=positive_number, default=1e8, metavar="N",
+                    help="refuse a map whose estimated truth integrator steps, grid and bisections together, exceed "
+                         "N (default 1e8, as breakdown)")
     return pv
 
 
@@ -55,7 +58,7 @@ def run(args):
                              separation_km=parse_separations(args.separation, args.separation_num),
                              orbits=args.orbits, thresholds=_floats("--threshold-percent", args.threshold_percent),
                              perigee_km=args.perigee_km, sample_step_s=args.sample_step_s, jobs=args.jobs,
-                             scheduler=args.scheduler, batch_size=args.batch_size)
+                             scheduler=args.scheduler, batch_size=args.batch_size, max_steps=args.max_steps)
     print(f"map: {len(rows)} grid points x models in {time.perf_counter() - tic:.1f} s; breakdown separations "
           "(largest separation within the threshold):")
     w = max(len(r["model"]) for r in brk)

@@ -94,12 +94,17 @@ def _truth_tables(truth):
     for sec in ("truth", "leader", "follower"):
         if isinstance(doc.get(sec), dict):
             out.append(f"[{sec}]")
-            out += [f"{k} = {_value(v)}" for k, v in doc[sec].items()]
+            # Every key quoted (a TOML basic string is JSON's): a key with a
+            # quote, a dot or a bracket stays one key of this table.
+            out += [f"{_value(str(k))} = {_value(v)}" for k, v in doc[sec].items()]
     return "\n".join(out) + "\n"
 
 
 def _name(e, i):
-    return f"e{e:g}-i{i:g}".replace("+", "")
+    """An orbit name of the grid: the shortest text that round-trips each
+    value, so eccentricities that agree to six digits stay apart."""
+    from vtxo_validate.cases.sweep import value_label
+    return f"e{value_label(e, 0)}-i{value_label(i, 0)}"
 
 
 def case_file(ecc, inc, seps, orbits, truth, perigee_km=PERIGEE_KM, sample_step_s=60.0, threshold=1e3):
@@ -135,12 +140,57 @@ def _check(models, ecc, inc, seps, orbits, thresholds):
                          "eccentricities, inclinations, separations or models")
 
 
+def work_estimate(n_ecc, n_inc, seps, n_models, n_thresholds, orbits):
+    """(propagations, truth steps) a map takes at most, before it runs, on
+    the estimate ``breakdown`` uses (engine._FREE_STEPS_PER_ORBIT steps an
+    orbit): the truth once per grid point, then for every (eccentricity,
+    inclination, model, threshold) the bisection of its bracket on the
+    separation grid down to breakdown.REL_TOL, one truth and model run a
+    step."""
+    from vtxo_validate.pipeline.engine import _FREE_STEPS_PER_ORBIT
+    from vtxo_validate.verdicts.breakdown import REL_TOL
+    ratio = max([b / a for a, b in zip(seps[:-1], seps[1:])] or [1.0])
+    bisect = math.ceil(math.log2(math.log(ratio) / math.log1p(REL_TOL))) if ratio > 1 + REL_TOL else 0
+    runs = n_ecc * n_inc * len(seps) + n_ecc * n_inc * n_models * n_thresholds * bisect
+    return runs, runs * _FREE_STEPS_PER_ORBIT * orbits
+
+
+def check_work(ecc, inc, seps, models, thresholds, orbits, max_steps):
+    runs, steps = work_estimate(len(ecc), len(inc), seps, len(models), len(thresholds), orbits)
+    if steps > max_steps:
+        raise InputError(f"the map takes an estimated {runs:,} runs of {orbits:g} orbits, {steps:.3g} truth integrator "
+                         f"steps in all, more than the limit of {max_steps:.3g}; give fewer eccentricities, "
+                         "inclinations, separations, models or thresholds, fewer --orbits, or raise the limit "
+                         "with --max-steps")
+    return runs, steps
+
+
+#: Where a problem of the generated case file comes from: the map's flags.
+_FLAGS = (("run.sample_step_s", "--sample-step-s"), ("run.orbits", "--orbits"),
+          ("formation.separation_km", "--separation"), ("perigee", "--perigee-km"), ("sma_km", "--perigee-km/--ecc"),
+          (".ecc", "--ecc"), ("inc_deg", "--inc"), ("truth", "--truth"), ("leader", "--truth"),
+          ("follower", "--truth"))
+
+
+def _flag_problems(exc, cfile):
+    """A RegistryError on the generated case file, told as the flags that
+    made it (the user wrote no case file)."""
+    lines = []
+    for p in exc.problems:
+        flags = sorted({f for key, f in _FLAGS if key in p})
+        text = p.replace(f"{cfile}: ", "").replace(str(cfile), "the map's grid")
+        lines.append(f"the map's grid: {text}" + (f" (from {', '.join(flags)})" if flags else ""))
+    return InputError("vtxo-validate map: the flags give an invalid grid:\n  " + "\n  ".join(lines))
+
+
 def validity_map(models, out, *, truth="two-body", ecc=(0.0, 0.3, 0.6, 0.724), inc=(0.0, 28.5),
                  separation_km=(0.001, 0.01, 0.1, 1.0, 10.0), orbits=4.0, thresholds=(1.0, 2.0, 10.0),
                  perigee_km=PERIGEE_KM, sample_step_s=60.0, jobs=None, scheduler=None, batch_size=None,
-                 progress=False):
+                 progress=False, max_steps=None):
     """Run the map into ``out`` and write its tables and figures; returns
-    (map rows, breakdown rows) as lists of dicts."""
+    (map rows, breakdown rows) as lists of dicts. ``max_steps`` (default
+    breakdown.MAX_STEPS) bounds the estimated truth steps of the whole map
+    (:func:`work_estimate`), checked before anything runs."""
     from vtxo_validate import api
     from vtxo_validate import models as zoo
     from vtxo_validate.pipeline import limits
@@ -151,12 +201,22 @@ def validity_map(models, out, *, truth="two-body", ecc=(0.0, 0.3, 0.6, 0.724), i
     seps = sorted({float(s) for s in separation_km})
     thresholds = sorted({float(t) for t in thresholds})
     _check(models, ecc, inc, seps, orbits, thresholds)
+    from vtxo_validate.verdicts.breakdown import MAX_STEPS
+    max_steps = MAX_STEPS if max_steps is None else max_steps
+    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, float)) or not max_steps > 0 \
+            or not math.isfinite(max_steps):
+        raise InputError(f"--max-steps {max_steps!r}: give a positive number")
+    check_work(ecc, inc, seps, models, thresholds, float(orbits), max_steps)
     out = check_output_dir(out, "--out")
     cdir = out / "cases"
     text = case_file(ecc, inc, seps, float(orbits), truth, perigee_km, sample_step_s, threshold=max(thresholds))
     if not (cdir / "map.toml").is_file() or (cdir / "map.toml").read_text() != text:
         atomic_write_text(cdir / "map.toml", text)
-    cases = api.load_cases(cdir)
+    from vtxo_validate.errors import RegistryError
+    try:
+        cases = api.load_cases(cdir)
+    except RegistryError as exc:  # the user wrote no case file: name the flags that made it
+        raise _flag_problems(exc, cdir / "map.toml") from None
     run = api.run(cases, out=out / "run", models=models, jobs=jobs, scheduler=scheduler, batch_size=batch_size,
                   summary_only=True, figures=False, progress=progress, cases_dir=cdir)
     # The grid's own values, bit for bit, by case.

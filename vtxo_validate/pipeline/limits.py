@@ -59,16 +59,25 @@ MAX_BATCH_BYTES = 4 * 2 ** 30
 
 def check_memory(cases, batch_size):
     """Refuse a batch whose estimated peak memory exceeds MAX_BATCH_BYTES,
-    with the estimate and the batch size that fits."""
-    from vtxo_validate.cases.draws import count
-    samples = max(c.duration_s / c.sample_step_s + 2 for c, _ in _weighted(cases))
+    with the estimate and the batch size that fits. A dispersed family is
+    estimated on its draws: on a bound that holds for every draw
+    (:meth:`vtxo_validate.cases.draws.Draws.max_samples`), not on its
+    median, so a dispersed step or number of orbits cannot escape it."""
+    from vtxo_validate.cases.draws import count, is_draws
+    samples, why, where = 0.0, "", ""
+    for c in cases:
+        for n, drives in (c.max_samples() if is_draws(c) else [(c.duration_s / c.sample_step_s + 2, "")]):
+            if n > samples:
+                samples, why, where = n, drives, c.source_file
     per_case = samples * _BYTES_PER_SAMPLE
     need = min(batch_size, count(cases)) * per_case
     if need > MAX_BATCH_BYTES:
         fit = max(1, int(MAX_BATCH_BYTES // per_case))
-        raise InputError(f"--batch-size {batch_size}: batches of cases with up to {samples:,.0f} samples need about "
-                         f"{need / 2 ** 30:.1f} GiB each, more than the {MAX_BATCH_BYTES / 2 ** 30:.0f} GiB limit; "
-                         f"give --batch-size {fit} or less (API: batch_size=), or raise run.sample_step_s")
+        drawn = f" (the draws of {where}: {why})" if why else ""
+        raise InputError(f"--batch-size {batch_size}: batches of cases with up to {samples:,.0f} samples{drawn} need "
+                         f"about {need / 2 ** 30:.1f} GiB each, more than the {MAX_BATCH_BYTES / 2 ** 30:.0f} GiB "
+                         f"limit; give --batch-size {fit} or less (API: batch_size=), or raise run.sample_step_s"
+                         + (" or bound its distribution (truncnorm, uniform)" if why else ""))
 
 
 def check_work(cases, max_steps=MAX_STEPS_PER_CASE):
