@@ -76,7 +76,7 @@ def test_process_pool_equals_in_process_bit_for_bit(sweep_dir, reference, tmp_pa
 def test_dask_cluster_equals_local_run(sweep_dir, reference, tmp_path):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
+                                  dashboard_address="127.0.0.1:0") as cluster:  # a free port: None still binds 8787
         out = tmp_path / "dask"
         assert _run(sweep_dir, out, "--scheduler", cluster.scheduler_address, "--batch-size", "2",
                     "--no-figures") == 0
@@ -154,12 +154,12 @@ def test_bad_jobs_is_a_usage_error(sweep_dir, tmp_path, capsys):
     assert "must be >= 1" in capsys.readouterr().err
 
 
-def test_unreachable_scheduler_is_a_usage_error(sweep_dir, tmp_path, capsys):
+def test_unreachable_scheduler_is_a_usage_error(sweep_dir, tmp_path, capsys, monkeypatch):
     pytest.importorskip("distributed")
-    import dask
-    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
-        assert _run(sweep_dir, tmp_path / "o", "--scheduler", "tcp://127.0.0.1:1") == 2
-    assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+    from vtxo_validate.pipeline import executors
+    monkeypatch.setattr(executors, "SCHEDULER_ANSWER_S", 1.0)
+    assert _run(sweep_dir, tmp_path / "o", "--scheduler", "tcp://127.0.0.1:1") == 2
+    assert "--scheduler tcp://127.0.0.1:1: no Dask scheduler answered within 1 s" in capsys.readouterr().err
 
 
 def test_progress_bar_draws_on_a_stream_and_stays_quiet_when_off():

@@ -136,13 +136,16 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
                 figs = drawer.finish(lambda i: load_result(out, i, {"files": files}))
                 for f in figs:
                     files[f] = sha256_hex((out / f).read_bytes())
-        except BaseException:
+        except BaseException as exc:
             _kill(executor)
             if drawer:
                 drawer.abort()
+            from vtxo_validate.pipeline.executors import lost_scheduler, lost_scheduler_error
+            if scheduler and lost_scheduler(exc):
+                raise lost_scheduler_error(scheduler) from None
             raise
         finally:
-            close()
+            _close_quietly(close, scheduler)
         written = {rel.split("/")[1] for rel in files if rel.startswith("cases/")}
         remove_stale(out, written, figs, set(stats["parts"]), keep_csv="summary.csv" in files)
         settings = {"cases_dir": str(Path(cases_dir).resolve()) if cases_dir else "built-in",
@@ -169,6 +172,16 @@ def _all_rejected(stats):
     for fam, f in (stats.get("families") or {}).items():
         if f["draws"] and f["rejected"] == f["draws"]:
             raise InputError(all_rejected(f"family {fam}", f["draws"], tuple(f["first_rejection"])))
+
+
+def _close_quietly(close, scheduler):
+    """Close the executor; a cluster that is already gone cannot be closed
+    cleanly, and that is no second error."""
+    try:
+        close()
+    except Exception:
+        if not scheduler:
+            raise
 
 
 def _kill(executor):
@@ -204,11 +217,15 @@ def _run_in_memory(cases, jobs, scheduler, batch_size, started):
                 fin, _ = wait(list(pending), return_when=FIRST_COMPLETED)
                 for f in fin:
                     done[pending.pop(f)] = f.result()["results"]
-    except BaseException:
+    except BaseException as exc:
         _kill(executor)
+        from vtxo_validate.pipeline.executors import lost_scheduler
+        if scheduler and lost_scheduler(exc):
+            raise InputError(f"--scheduler {scheduler}: the Dask scheduler was lost mid-run; start it and its "
+                             "workers again and run again (a run kept in memory saves no batches)") from None
         raise
     finally:
-        close()
+        _close_quietly(close, scheduler)
     rows, checks, results = [], {}, {}
     for i in range(len(batches)):
         for res in done[i]:
