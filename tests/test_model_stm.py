@@ -365,7 +365,7 @@ def test_their_options_are_checked_when_the_case_file_loads():
 def test_a_leader_near_the_retrograde_equator_is_refused_naming_the_fix(name):
     """Past 176 deg tan(i/2) grows without bound (the models hold at 175,
     measured); a retrograde orbit short of it flies."""
-    with pytest.raises(InputError, match="near the retrograde equator.*use calhoun-shah-j2 there"):
+    with pytest.raises(InputError, match="near the retrograde equator.*use calhoun-shah-j2 for this case"):
         models.get(name).propagate(batch(24471.0, 0.724, inc=179.0, orbits=0.5))
     assert np.all(np.isfinite(models.get(name).propagate(batch(24471.0, 0.724, inc=150.0, orbits=0.5))))
 

@@ -102,7 +102,15 @@ class Draws:
         cases, rejected = dispersion.draw_cases(path, self.source_sha256, doc, self.suffix, self.given, disp,
                                               range(self.start, self.stop))
         if self.models is not None:
-            cases = variants.with_models(cases, list(self.models))
+            # A draw a selected model refuses is rejected, like any invalid draw.
+            cases = variants.with_models(cases, list(self.models), check=False)
+            bad = variants.refused(cases)
+            if bad:
+                first = {}
+                for k in sorted(bad):
+                    first.setdefault(cases[k].mc[0], f"{path}: {bad[k][0]}: {bad[k][1]}; {bad[k][2]}")
+                rejected = sorted(rejected + list(first.items()))
+                cases = [c for c in cases if c.mc[0] not in first]
         if self.only is not None:
             cases = [c for c in cases if c.case_id in self.only or c.base_case_id in self.only]
         return cases, rejected

@@ -19,7 +19,7 @@ from vtxo_validate.cases.schema import (
     backend_lib,
 )
 from vtxo_validate.cases.settings import doc_settings
-from vtxo_validate.cases.variants import model_variant
+from vtxo_validate.cases.variants import model_variant, refusals
 from vtxo_validate.constants import R_EARTH_EQ_km
 from vtxo_validate.orbital.kepler import elements_to_state, period_s, semi_major_axis
 
@@ -205,4 +205,6 @@ def doc_cases(path, sha, doc, suffix="", given=()):
     if st["model_settings"] and analysis is None:
         cases = [model_variant(c, name, opts, gate, spec) for c in cases
                  for name, opts, gate, spec in st["model_settings"]]
+        if not chk.problems:
+            cases = refusals(chk, cases)
     return cases, chk.problems

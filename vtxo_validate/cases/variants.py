@@ -5,7 +5,10 @@ and ``[gate.model.<name>]``, and a case's variant per model
 import dataclasses
 import re
 
-from vtxo_validate.errors import InputError
+import numpy as np
+
+from vtxo_validate import models
+from vtxo_validate.errors import InputError, RegistryError
 
 MODEL_GATE_KEYS = {"max_error_percent", "final_error_percent"}
 VARIANT_RE = re.compile(r"[a-z0-9][a-z0-9._-]*")
@@ -101,11 +104,12 @@ def model_variant(case, name, options=(), gate=(), spec=None):
         final_error_percent=g.get("final_error_percent", fin), file_gate=(mx, fin))
 
 
-def with_models(cases, names):
+def with_models(cases, names, check=True):
     """The cases re-expanded for the models ``names`` (the CLI's --model, the
     API's models=): one variant per case and model, with the options and
-    gates the case file gives that model (defaults otherwise)."""
-    from vtxo_validate import models
+    gates the case file gives that model (defaults otherwise). ``check``:
+    a case a model refuses is a RegistryError naming its file and case
+    (draws pass False and reject such a draw instead)."""
     seen, out = set(), []
     found = []
     for n in names:
@@ -129,4 +133,59 @@ def with_models(cases, names):
             st = settings.get(n) or settings.get(m.name)
             opts = st[1] if st else tuple(sorted(models.check_options(m, {}).items()))
             out.append(model_variant(c, m.name, opts, st[2] if st else (), spec=n))
+    if check:  # the models' own refusals, one line per case, before any truth runs
+        from vtxo_validate.cases.checker import Checker
+        problems, by_file = [], {}
+        for c in out:
+            by_file.setdefault(c.source_file, []).append(c)
+        for f, cs in by_file.items():
+            chk = Checker(f)
+            refusals(chk, cs)
+            problems += chk.problems
+        if problems:
+            raise RegistryError(problems)
     return out
+
+
+def refused(cases):
+    """{index in ``cases``: (key, problem, fix)} of every case a model under
+    test refuses, before any truth runs: each model with a
+    ``case_problems(batch, **options)`` (returning ``[(case index, problem,
+    fix)]``) is asked once for all its variants among ``cases``, on a batch
+    of their initial states."""
+    from vtxo_validate.models.batch import ModelBatch
+    groups = {}
+    for k, c in enumerate(cases):
+        groups.setdefault((c.model_spec or c.model, c.model_options), []).append(k)
+    out = {}
+    for (spec, opts), ks in groups.items():
+        ask = getattr(models.get(spec), "case_problems", None)
+        if ask is None:
+            continue
+        sub = [cases[k] for k in ks]
+        batch = ModelBatch(leader0=np.array([c.leader_state0_km_kms for c in sub]),
+                           sep0=np.array([c.separation_km for c in sub]),
+                           relv0=np.array([c.relative_velocity_km_s for c in sub]),
+                           t=np.zeros((len(sub), 1)), n=None, mu=np.array([c.mu_km3_s2 for c in sub]),
+                           kp=None, kd=None, case_ids=tuple(c.case_id for c in sub),
+                           epochs=tuple(c.epoch_utc for c in sub))
+        try:
+            found = ask(batch, **dict(opts))
+        except Exception as exc:  # a user's model: its check is its own
+            for k in ks:
+                out[k] = (f"model.{cases[k].model}", f"model {cases[k].model!r}: case_problems raised "
+                          f"{type(exc).__name__}: {exc}", "fix the model's case_problems")
+            continue
+        for i, problem, fix in found:
+            out[ks[i]] = (f"model.{sub[i].model}", f"{problem} (orbit {sub[i].orbit})", fix)
+    return out
+
+
+def refusals(chk, cases):
+    """The cases no model refuses (:func:`refused`), each refusal reported
+    to ``chk``, one line per case. In a dispersed family the line makes the
+    draw a rejected one (:func:`vtxo_validate.cases.dispersion.draw_cases`)."""
+    bad = refused(cases)
+    for k in sorted(bad):
+        chk.bad(*bad[k])
+    return [c for k, c in enumerate(cases) if k not in bad]

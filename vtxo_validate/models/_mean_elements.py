@@ -33,6 +33,56 @@ from vtxo_validate.orbital import brouwer
 MAX_INC_DEG = 176.0
 
 
+def _cid(batch, i):
+    return batch.case_ids[i] if batch.case_ids else str(i)
+
+
+def _pole_states(batch, model, axis, j2):
+    """(R, chief, deputy) of a batch in its J2 pole's frame."""
+    k = poles(batch, axis, model) if j2 else np.tile([0.0, 0.0, 1.0], (len(batch), 1))
+    R = pole_frames(k)
+    x0 = batch.leader0
+
+    def rot(x):
+        return np.einsum("nij,nj->ni", R, x)
+    chief = np.concatenate([rot(x0[:, :3]), rot(x0[:, 3:])], axis=1)
+    deputy = chief + np.concatenate([rot(batch.sep0), rot(batch.relv0)], axis=1)
+    return R, chief, deputy
+
+
+def start_problems(batch, model, axis="auto", j2=True, long_period=False, states=None):
+    """[(case index, problem, fix)] of the cases this batch's mean-element
+    start cannot take: a craft's orbit not elliptic, a craft inclined past
+    MAX_INC_DEG, or (with ``long_period``) a leader within 1.3 deg of the
+    critical inclination. The models call it on each case at load
+    (``case_problems``), so a case they refuse is refused, or a draw
+    rejected, before any truth runs; ``propagate`` raises the first."""
+    R, chief, deputy = states or _pole_states(batch, model, axis, j2)
+    out = []
+    oc = brouwer.to_equinoctial(chief[:, :3], chief[:, 3:], batch.mu)
+    od = brouwer.to_equinoctial(deputy[:, :3], deputy[:, 3:], batch.mu)
+    bad = np.zeros(len(batch), dtype=bool)
+    for el, who in ((oc, "leader"), (od, "follower")):
+        ell = ~((el[:, 0] > 0) & (np.hypot(el[:, 2], el[:, 3]) < 1.0))
+        retro = 2.0 * np.degrees(np.arctan(np.hypot(el[:, 4], el[:, 5]))) > MAX_INC_DEG
+        for i in np.flatnonzero((ell | retro) & ~bad):
+            if ell[i]:
+                out.append((int(i), f"model {model}: case {_cid(batch, i)}: the {who}'s orbit is not elliptic",
+                            "give a bound orbit"))
+            else:
+                out.append((int(i), f"model {model}: case {_cid(batch, i)}: the {who} is inclined more than "
+                            f"{MAX_INC_DEG:g} deg, near the retrograde equator, where the model's equinoctial "
+                            "elements are singular", "use calhoun-shah-j2 for this case"))
+        bad |= ell | retro
+    if long_period and j2:
+        crit = brouwer.critical(oc) & ~bad
+        for i in np.flatnonzero(crit):
+            out.append((int(i), f"model {model}: case {_cid(batch, i)} is within 1.3 deg of the critical inclination "
+                        "(63.43 deg), where Brouwer's long-period terms diverge",
+                        f"set long_period = false in [model.{model}]"))
+    return sorted(out), (oc, od)
+
+
 class MeanStart:
     """A batch's chief and deputy in the pole frame: ``R`` (N, 3, 3),
     ``chief``/``deputy`` (N, 6) Cartesian, their mean equinoctial elements
@@ -43,29 +93,11 @@ class MeanStart:
         self.mu = batch.mu
         self.j2 = brouwer.J2_EARTH if j2 else 0.0
         self.long_period = bool(long_period) and bool(j2)
-        k = poles(batch, axis, model) if j2 else np.tile([0.0, 0.0, 1.0], (len(batch), 1))
-        self.R = pole_frames(k)
-        rot = self.rotate
-        x0 = batch.leader0
-        self.chief = np.concatenate([rot(x0[:, :3]), rot(x0[:, 3:])], axis=1)
-        self.deputy = self.chief + np.concatenate([rot(batch.sep0), rot(batch.relv0)], axis=1)
-        oc = brouwer.to_equinoctial(self.chief[:, :3], self.chief[:, 3:], self.mu)
-        od = brouwer.to_equinoctial(self.deputy[:, :3], self.deputy[:, 3:], self.mu)
-        for el, who in ((oc, "leader"), (od, "follower")):
-            if np.any(el[:, 0] <= 0) or np.any(np.hypot(el[:, 2], el[:, 3]) >= 1.0):
-                raise InputError(f"model {model}: the {who}'s orbit is not elliptic")
-            retro = 2.0 * np.degrees(np.arctan(np.hypot(el[:, 4], el[:, 5]))) > MAX_INC_DEG
-            if np.any(retro):
-                i = int(np.flatnonzero(retro)[0])
-                raise InputError(f"model {model}: case {batch.case_ids[i] if batch.case_ids else i}: the {who} "
-                                 f"is inclined more than {MAX_INC_DEG:g} deg, near the retrograde equator, where "
-                                 "the model's equinoctial elements are singular; use calhoun-shah-j2 there")
-        crit = brouwer.critical(oc) if self.long_period else np.zeros(len(oc), dtype=bool)
-        if np.any(crit):
-            bad = [batch.case_ids[i] if batch.case_ids else str(i) for i in np.flatnonzero(crit)]
-            raise InputError(f"model {model}: case {bad[0]} is within 1.3 deg of the critical inclination "
-                             "(63.43 deg), where Brouwer's long-period terms diverge; set long_period = false "
-                             f"in [model.{model}]")
+        self.R, self.chief, self.deputy = _pole_states(batch, model, axis, j2)
+        problems, (oc, od) = start_problems(batch, model, axis, j2, self.long_period,
+                                            (self.R, self.chief, self.deputy))
+        if problems:  # checked at load (case_problems): reached only by a batch built by hand
+            raise InputError(f"{problems[0][1]}; {problems[0][2]}")
         self.mc = brouwer.osc_to_mean(oc, self.mu, self.long_period, self.j2)
         self.md = brouwer.osc_to_mean(od, self.mu, self.long_period, self.j2)
         self.tau = batch.t - batch.t[:, :1]

@@ -37,7 +37,7 @@ false, the long-period terms left out, as there).
 
 import numpy as np
 
-from vtxo_validate.models._mean_elements import MeanStart, absolute, nonsingular_apply, time_blocks
+from vtxo_validate.models._mean_elements import MeanStart, absolute, nonsingular_apply, start_problems, time_blocks
 from vtxo_validate.models._pole import AXES, requires_epoch
 from vtxo_validate.orbital import brouwer
 
@@ -61,6 +61,11 @@ class GimAlfriend:
     options = {"j2": True, "axis": "auto", "long_period": False}
     option_choices = {"axis": AXES}
     requires_epoch = staticmethod(requires_epoch)
+
+    def case_problems(self, batch, j2=True, axis="auto", long_period=False):
+        """[(case index, problem, fix)] of the cases this model refuses,
+        checked at load: the mean-element start's."""
+        return start_problems(batch, self.name, axis, j2, bool(long_period) and bool(j2))[0]
 
     def propagate(self, batch, j2=True, axis="auto", long_period=False):
         N = len(batch)

@@ -47,7 +47,14 @@ inclination (63.43 deg), where a case with them is refused.
 import numpy as np
 
 from vtxo_validate.errors import InputError
-from vtxo_validate.models._mean_elements import MeanStart, absolute, nonsingular_apply, relative, time_blocks
+from vtxo_validate.models._mean_elements import (
+    MeanStart,
+    absolute,
+    nonsingular_apply,
+    relative,
+    start_problems,
+    time_blocks,
+)
 from vtxo_validate.models._pole import AXES, requires_epoch
 from vtxo_validate.orbital import brouwer
 
@@ -158,6 +165,25 @@ class KoenigJ2:
     option_choices = {"axis": AXES, "state": STATES}
     requires_epoch = staticmethod(requires_epoch)
 
+    def case_problems(self, batch, j2=True, axis="auto", state="auto", long_period=False):
+        """[(case index, problem, fix)] of the cases this model refuses,
+        checked at load (:func:`vtxo_validate.cases.variants.refusals`):
+        the mean-element start's (:func:`~vtxo_validate.models._mean_elements.start_problems`)
+        and, with ``state = "quasi-nonsingular"``, an equatorial leader."""
+        out, (oc, _) = start_problems(batch, self.name, axis, j2, bool(long_period) and bool(j2))
+        if state == "quasi-nonsingular":
+            bad = {i for i, _, _ in out}
+            ok = np.array([i not in bad for i in range(len(batch))])
+            if ok.any():
+                mc = brouwer.osc_to_mean(oc[ok], batch.mu[ok], bool(long_period) and bool(j2),
+                                         brouwer.J2_EARTH if j2 else 0.0)
+                flat = np.sin(2.0 * np.arctan(np.hypot(mc[:, 4], mc[:, 5]))) < 1e-9
+                for i in np.flatnonzero(ok)[flat]:
+                    out.append((int(i), f"model {self.name}: case {batch.case_ids[i] if batch.case_ids else i} is "
+                                "equatorial, where the quasi-nonsingular state is singular",
+                                'use state = "nonsingular" or "auto"'))
+        return sorted(out)
+
     def propagate(self, batch, j2=True, axis="auto", state="auto", long_period=False):
         N = len(batch)
         if N == 0:
@@ -167,6 +193,7 @@ class KoenigJ2:
         inc = 2.0 * np.degrees(np.arctan(np.hypot(st.mc[:, 4], st.mc[:, 5])))
         qns = np.full(N, state == "quasi-nonsingular") | ((state == "auto") & (inc >= AUTO_MIN_INC_DEG))
         if state == "quasi-nonsingular" and np.any(np.sin(np.radians(inc)) < 1e-9):
+            # Checked at load (case_problems): reached only by a batch built by hand.
             i = int(np.flatnonzero(np.sin(np.radians(inc)) < 1e-9)[0])
             raise InputError(f"model {self.name}: case {batch.case_ids[i] if batch.case_ids else i} is equatorial, "
                              "where the quasi-nonsingular state is singular; use state = \"nonsingular\" or \"auto\"")

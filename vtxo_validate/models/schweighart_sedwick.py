@@ -89,6 +89,19 @@ class SchweighartSedwick:
     option_choices = {"axis": AXES}
     requires_epoch = staticmethod(requires_epoch)
 
+    def case_problems(self, batch, j2=True, axis="auto"):
+        """[(case index, problem, fix)] of the cases this model refuses,
+        checked at load: a leader inclined past MAX_INC_DEG (its reference's
+        mean elements are singular there)."""
+        R = pole_frames(poles(batch, axis, self.name) if j2 else np.tile([0.0, 0.0, 1.0], (len(batch), 1)))
+        r0, v0 = (np.einsum("nij,nj->ni", R, x) for x in (batch.leader0[:, :3], batch.leader0[:, 3:]))
+        hn = np.cross(r0, v0)
+        inc = np.degrees(np.arccos(np.clip(hn[:, 2] / np.linalg.norm(hn, axis=1), -1.0, 1.0)))
+        return [(int(i), f"model {self.name}: case {batch.case_ids[i] if batch.case_ids else i}: the leader is "
+                 f"inclined more than {MAX_INC_DEG:g} deg, near the retrograde equator, where its reference's mean "
+                 "elements are singular", "use calhoun-shah-j2 for this case")
+                for i in np.flatnonzero(inc > MAX_INC_DEG)]
+
     def propagate(self, batch, j2=True, axis="auto"):
         N = len(batch)
         if N == 0:
@@ -102,12 +115,10 @@ class SchweighartSedwick:
         hv = np.cross(r0, v0)
         hn = hv / np.linalg.norm(hv, axis=1, keepdims=True)
         inc = np.arccos(np.clip(hn[:, 2], -1.0, 1.0))
-        if np.any(np.degrees(inc) > MAX_INC_DEG):
+        bad = self.case_problems(batch, j2, axis)
+        if bad:  # checked at load: reached only by a batch built by hand
             from vtxo_validate.errors import InputError
-            i = int(np.flatnonzero(np.degrees(inc) > MAX_INC_DEG)[0])
-            raise InputError(f"model {self.name}: case {batch.case_ids[i] if batch.case_ids else i}: the leader is "
-                             f"inclined more than {MAX_INC_DEG:g} deg, near the retrograde equator, where its "
-                             "reference's mean elements are singular; use calhoun-shah-j2 there")
+            raise InputError(f"{bad[0][1]}; {bad[0][2]}")
         r_ref = reference_radius(r0, v0, mu, J)
         n = np.sqrt(mu / r_ref ** 3)
         g = 1.5 * n * J * R_EARTH_J2_km ** 2 / r_ref ** 2            # 3 n J2 Re^2 / (2 r_ref^2)

@@ -54,9 +54,10 @@ def wrap(x):
 
 def eccentric_anomaly(M, e, start=None, trig=False):
     """E of Kepler's equation M = E - e sin E by
-    :func:`~vtxo_validate.orbital.newton.newton`, to round-off, from
-    ``start`` (any branch: M is moved by whole turns to the start's, so E
-    lands on it) or from M + e sin M (pi for e > 0.8). ``trig``: also sin E
+    :func:`~vtxo_validate.orbital.newton.newton`, safeguarded by the
+    bracket [M - e, M + e], to round-off, from ``start`` (any branch: M is
+    moved by whole turns to the start's, so E lands on it; a start outside
+    the bracket is clipped into it) or from M + e sin M (pi for e > 0.8). ``trig``: also sin E
     and cos E of the E returned, carried from the solver's last evaluation
     through its last step d to second order in d (the error is |d|^3 / 6, and
     the last step is at round-off), not evaluated again."""
@@ -68,12 +69,17 @@ def eccentric_anomaly(M, e, start=None, trig=False):
         E = np.array(start, dtype=float)
         M = M + np.round((E - e * np.sin(E) - M) / TWO_PI) * TWO_PI  # the start's branch
     bound = FLOOR * (1.0 + np.abs(M))
+    # E - M = e sin E: the root lies in [M - e, M + e] on M's branch, and a
+    # start outside it (another craft's anomaly, radians away after a drift)
+    # is brought into it; Newton is safeguarded by the bracket.
+    lo, hi = M - e, M + e
+    E = np.clip(E, lo, hi)
 
     def evaluate(x):
         sE, cE = np.sin(x), np.cos(x)
         res = x - e * sE - M
         return res / (1.0 - e * cE), np.abs(res) <= bound + FLOOR * np.abs(x), (sE, cE)
-    E, (sE, cE), d = newton(E, evaluate, "eccentric_anomaly")
+    E, (sE, cE), d = newton(E, evaluate, "eccentric_anomaly", bracket=(lo, hi))
     if not trig:
         return E
     h = 1.0 - 0.5 * d * d
@@ -297,18 +303,40 @@ def _osc_position(el, long_period, j2, re, E):
     return (rr * np.cos(L))[..., None] * fh + (rr * np.sin(L))[..., None] * gh
 
 
-def osc_to_mean(el, mu, long_period=True, j2=J2_EARTH, re=R_EARTH_J2_km, tol=1e-13):
-    """Mean equinoctial elements whose :func:`mean_to_osc` is ``el``."""
+def osc_to_mean(el, mu, long_period=True, j2=J2_EARTH, re=R_EARTH_J2_km, tol=1e-13, floor=1e-10):
+    """Mean equinoctial elements whose :func:`mean_to_osc` is ``el``, by
+    the fixed-point iteration mean += el - mean_to_osc(mean).
+
+    Each set of elements stops on its own (as in eccentric_anomaly), when
+    its residual, each component scaled by its own size (a by a, the others
+    by 1 + |element|: ix, iy = tan(i/2) (cos, sin) Omega reach 25 near the
+    retrograde equator, and their round-off with them), is below ``tol``;
+    or, once below ``floor``, when three more iterations have not lowered
+    it: it is then at the round-off of the map's own evaluation, and the
+    best iterate is kept. An absolute 1e-13 on ix, iy of 10-25 was never
+    met between 170 and 176 deg, and those valid orbits were refused.
+    ArithmeticError if a set is still above ``floor`` after 40 iterations."""
     el = np.asarray(el, dtype=float)
     mean = el.copy()
-    live = np.ones(el.shape[:-1], dtype=bool)
-    for _ in range(40):  # each set of elements stops on its own, as in eccentric_anomaly
+    shape = el.shape[:-1]
+    scale = np.concatenate([np.abs(el[..., :1]), 1.0 + np.abs(el[..., 1:])], axis=-1)
+    live = np.ones(shape, dtype=bool)
+    best, best_err = mean.copy(), np.full(shape, np.inf)
+    stale = np.zeros(shape, dtype=int)
+    for _ in range(40):
         r = el - mean_to_osc(mean, mu, long_period, j2, re)
         r[..., 1] = wrap(r[..., 1])
-        mean = np.where(live[..., None], mean + r, mean)
-        live &= (np.abs(r[..., 0] / el[..., 0]) >= tol) | np.any(np.abs(r[..., 1:]) >= tol, axis=-1)
+        err = np.max(np.abs(r) / scale, axis=-1)
+        better = live & (err < best_err)
+        best = np.where(better[..., None], mean, best)
+        best_err = np.where(better, err, best_err)
+        stale = np.where(better, 0, stale + live)
+        live &= ~((err < tol) | ((best_err < floor) & (stale >= 3)))
         if not live.any():
-            return mean
+            return best
+        mean = np.where(live[..., None], mean + r, mean)
+    if np.all(best_err < floor):
+        return best
     raise ArithmeticError("the osculating-to-mean iteration did not converge")
 
 

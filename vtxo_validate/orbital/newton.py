@@ -16,7 +16,7 @@ MAX_ITERATIONS = 60
 FLOOR = 8.0 * np.finfo(float).eps
 
 
-def newton(x, evaluate, who, iterations=None, max_iterations=MAX_ITERATIONS):
+def newton(x, evaluate, who, iterations=None, max_iterations=MAX_ITERATIONS, bracket=None):
     """The roots of ``evaluate``'s residual, elementwise.
 
     ``evaluate(x)`` returns ``(step, at_floor, values)``: the Newton step at
@@ -33,14 +33,33 @@ def newton(x, evaluate, who, iterations=None, max_iterations=MAX_ITERATIONS):
     sin and cos to second order in the step). With ``iterations``: exactly
     that many steps, then ``(x, None, None)`` (a starter). RuntimeError
     naming ``who`` after ``max_iterations``.
+
+    ``bracket``: ``(lo, hi)`` arrays that hold each root, of a residual
+    that increases with x (Kepler's equation: its derivative 1 - e cos E is
+    positive). The bracket shrinks to x at every evaluation by the sign of
+    the step, and a Newton step that would leave it is replaced by its
+    midpoint (a safeguarded Newton, as Numerical Recipes' rtsafe): from a
+    start radians off, where plain Newton can cycle at high eccentricity,
+    it still converges, at worst by halving the bracket each step (60
+    halvings of a bracket 2 wide reach 2e-18). Where Newton's own steps
+    stay inside, the iterates are plain Newton's.
     """
     if iterations is not None:
         for _ in range(iterations):
             x = x - evaluate(x)[0]
         return x, None, None
     done = kept = kept_step = None
+    if bracket is not None:
+        lo, hi = (np.array(b, dtype=float) for b in bracket)
     for _ in range(max_iterations):
         step, at_floor, values = evaluate(x)
+        if bracket is not None:
+            lo = np.where(step < 0, np.maximum(lo, x), lo)   # residual < 0: the root lies above x
+            hi = np.where(step > 0, np.minimum(hi, x), hi)
+            new_x = x - step
+            outside = ~((new_x >= lo) & (new_x <= hi))
+            if np.any(outside):
+                step = np.where(outside, x - 0.5 * (lo + hi), step)
         x = x - step if done is None else np.where(done, x, x - step)
         conv = np.abs(step) < TOL * (1.0 + np.abs(x))
         if at_floor is not None:
