@@ -71,17 +71,49 @@ def test_each_command_line_parses(page, line, cmd):
     _parser().parse_args(shlex.split(cmd))
 
 
-def test_the_readme_tour_runs_as_written(tmp_path, monkeypatch, capsys):
+def _front_commands(text):
+    """The README's two commands, as a newcomer types them first (the
+    `vtxo-validate` ones: the installs are the test environment's own)."""
+    block = re.search(r"```sh\n(.*?)```", text, re.S).group(1)
+    return _commands(block)
+
+
+def test_the_readme_path_runs_in_order_in_one_folder(tmp_path, monkeypatch, capsys):
+    """The README's front command, then its tour, command by command, in
+    one folder as a newcomer meets it: a checkout, where results/baseline
+    is committed. The front command once wrote results/ itself, and the
+    tour's `run --out results/main` was then refused (inside a run
+    directory), with every later step failing after it."""
+    import shutil
     text = (ROOT / "README.md").read_text()
     tour = re.search(r"## A five-minute tour.*?```sh\n(.*?)```", text, re.S).group(1)
-    cmds = _commands(tour)
-    assert len(cmds) >= 6
+    front = _front_commands(text)
+    cmds = front + _commands(tour)
+    assert [c[0] for c in front] == ["run"] and len(cmds) >= 7
+    shutil.copytree(ROOT / "results" / "baseline", tmp_path / "results" / "baseline")
     monkeypatch.chdir(tmp_path)
     for argv in cmds:
         code = main(argv + (["--no-progress"] if argv[0] == "run" else []))
         assert code == 0, f"`vtxo-validate {' '.join(argv)}` exited {code}:\n{capsys.readouterr()}"
+    assert (tmp_path / "results" / "latest" / "manifest.json").is_file()
     assert (tmp_path / "results" / "main" / "report.html").is_file()
     assert (tmp_path / "junit.xml").is_file()
+    assert sorted(p.name for p in (tmp_path / "results" / "baseline").iterdir()) == \
+        sorted(p.name for p in (ROOT / "results" / "baseline").iterdir())
+
+
+def test_a_run_inside_a_run_names_a_fix_that_loses_nothing(tmp_path, monkeypatch, capsys):
+    """An older run at results/ (around the committed baselines): the
+    refusal of results/main now names a directory outside it, and warns
+    that deleting results/ would delete the baselines."""
+    import shutil
+    shutil.copytree(ROOT / "results" / "baseline", tmp_path / "results" / "baseline")
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "drift-100m-gto", "--out", "results", "--no-progress", "--no-figures"]) == 0
+    capsys.readouterr()
+    assert main(["run", "drift-100m-gto", "--out", "results/main", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "e.g. --out results-main" in err and "do not delete results: it also holds results/baseline" in err, err
 
 
 @pytest.mark.parametrize("page,line,text", PYTHON, ids=_ids(PYTHON))

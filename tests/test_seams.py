@@ -299,3 +299,61 @@ def test_map_truth_keys_are_quoted(tmp_path):
     f.write_text('[truth]\nbackend = "satkit"\n"a\\"b" = 1\n"x]\\n[gate" = 2\n')
     doc = tomllib.loads(_truth_tables(str(f)))
     assert set(doc) == {"truth"} and doc["truth"] == {"backend": "satkit", 'a"b': 1, "x]\n[gate": 2}
+
+
+def test_the_manuals_least_all_pass_sample_is_299():
+    """docs/manual/monte-carlo.md: 299 of 299 passes 99 % with 95 %
+    confidence, 298 of 298 does not (it said 300 of 300 was the least)."""
+    from pathlib import Path
+
+    from vtxo_validate.verdicts.statistics import clopper_pearson
+    assert clopper_pearson(299, 299, 0.95)[1] >= 0.99 > clopper_pearson(298, 298, 0.95)[1]
+    text = (Path(__file__).resolve().parent.parent / "docs/manual/monte-carlo.md").read_text()
+    assert "299 of 299 passing is the least" in text and "300 of 300 passing is the least" not in text
+
+
+def test_the_gate_counts_rejected_draws_beside_the_fraction(tmp_path, capsys):
+    """At the 100th percentile the gate said "14 of 14 cases pass" without
+    the draws rejected as invalid; it now says how many there were."""
+    text = DISP.replace("{n}", "20").replace('"orbit.inc_deg" = { truncnorm = [2.0, 1.0, 0.0, 5.0] }',
+                                             '"run.sample_step_s" = { normal = [600.0, 700.0] }')
+    d = _file(tmp_path, text, extra="percentile = 100")
+    out = tmp_path / "o"
+    assert main(["run", "--cases", str(d), "--out", str(out), "--summary-only", "--no-progress"]) == 0
+    f = vv.open_run(out).manifest["families"]["mc-gto"]
+    assert 0 < f["rejected"] < 20
+    capsys.readouterr()
+    assert main(["gate", str(out)]) == 0
+    said = capsys.readouterr().out
+    n = 20 - f["rejected"]
+    assert f"{n} of {n} cases pass" in said and f"{f['rejected']} of 20 draws rejected as invalid" in said, said
+
+
+def test_a_verdict_of_statistical_families_alone_does_not_count_their_cases_as_passing():
+    """The repr said "20 of 20 cases pass" when none did."""
+    ids = [f"f-mc{i}" for i in range(20)]
+    checks = {i: [{"check": "max_error", "t": 0.0, "value": 5.0, "threshold": 1.0}] for i in ids}
+    v = _verdict("r", ids, checks, dict.fromkeys(ids, "f"), {i: {"percentile": 50.0} for i in ids}, {})
+    assert repr(v) == "<Verdict FAILED: 0 of 1 statistical families pass (0 of 20 of their cases)>"
+
+
+def test_a_draw_of_a_model_the_file_does_not_select_names_the_dispersion_key(tmp_path, capsys):
+    """"model.hcw.rel_tol" for a model not selected blamed a [model.hcw]
+    table the file does not have."""
+    d = _file(tmp_path, DISP.replace("{n}", "4").replace('"orbit.inc_deg"', '"model.hcw.rel_tol" = { uniform = '
+                                                         '[1e-9, 1e-8] }\n"orbit.inc_deg"'))
+    assert main(["cases", "--cases", str(d)]) == 2
+    err = capsys.readouterr().err
+    assert 'dispersion.keys."model.hcw.rel_tol": draws an option of model \'hcw\', which the file does not select' \
+        in err and "[model.hcw]" not in err, err
+
+
+def test_an_apogee_beyond_the_hill_sphere_is_refused(tmp_path, capsys):
+    """sma_km was bounded by the Hill sphere (1.5e6 km) but not the apogee
+    sma (1 + ecc) it gives."""
+    d = tmp_path / "c"
+    d.mkdir()
+    (d / "f.toml").write_text(PLAIN.format(thr=50.0).replace(
+        "perigee_radius_km = 6778.0\napogee_radius_km = 42164.0", "sma_km = 1.0e6\necc = 0.9"))
+    assert main(["cases", "--cases", str(d)]) == 2
+    assert "the apogee radius sma_km (1 + ecc) = 1.9e+06 km is beyond 1.5e+06 km" in capsys.readouterr().err

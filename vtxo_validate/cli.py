@@ -57,7 +57,8 @@ def _parser():
     pr = sub.add_parser("run", help="run cases and write results")
     pr.add_argument("case_ids", nargs="*", metavar="CASE_ID", help="cases to run (default: all)")
     pr.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
-    pr.add_argument("--out", metavar="DIR", default="results", help="output directory (default: results)")
+    pr.add_argument("--out", metavar="DIR", default="results/latest",
+                    help="output directory (default: results/latest, beside the committed results/baseline)")
     pr.add_argument("--no-figures", action="store_true", help="skip the figures")
     pr.add_argument("--model", action="append", metavar="NAME", dest="models",
                     help="model under test for every case, in place of the case files' [model] names; repeatable "

@@ -108,6 +108,16 @@ def _file_cases(path, lazy=False):
         from vtxo_validate.cases import dispersion
         from vtxo_validate.cases.draws import MAX_STREAM_CASES
         disp = dispersion.parse(chk, disp_spec, dispersion_keys())
+        model_tab = doc.get("model") if isinstance(doc.get("model"), dict) else {}
+        from vtxo_validate.models import DEFAULT
+        names = model_tab.get("names", [DEFAULT]) if isinstance(model_tab.get("names", [DEFAULT]), list) else []
+        for key in [k for k, _, _ in (disp.keys if disp else ()) if k.startswith("model.")]:
+            name = key.split(".")[1]
+            if name not in names:  # it would land in a [model.<name>] table the file does not have
+                chk.bad(f'dispersion.keys."{key}"', f"draws an option of model {name!r}, which the file does not "
+                        f"select (its [model] names: {', '.join(map(str, names))})",
+                        f"add {name!r} to [model] names, or remove the key")
+                disp = None
         for key in [k for k, _, _ in (disp.keys if disp else ()) if k in swept]:
             # The draw would replace the sweep value, while the ids and
             # case.json recorded the sweep value, never flown.

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from vtxo_validate.cases.checker import Checker
+from vtxo_validate.cases.checker import BOUNDS, Checker
 from vtxo_validate.cases.environment import span_problems
 from vtxo_validate.cases.schema import (
     ANGLE_KEYS,
@@ -119,6 +119,12 @@ def doc_cases(path, sha, doc, suffix="", given=()):
             where = f"orbit[{k}] ({name})"
         chk.unknown(ot, ORBIT_KEYS, where)
         sma, ecc = orbit_size(chk, ot, where)
+        hill = BOUNDS["apogee_radius_km"][0]
+        if sma is not None and ecc is not None and sma * (1.0 + ecc) > hill:
+            # sma_km alone is bounded by the Hill sphere, but its apogee can lie beyond it.
+            chk.bad(f"{where}.ecc", f"the apogee radius sma_km (1 + ecc) = {sma * (1.0 + ecc):.4g} km is beyond "
+                    f"{hill:.3g} km, {BOUNDS['apogee_radius_km'][1]}", "lower sma_km or ecc")
+            continue
         ceiling = backend_lib(backend).DRAG_CEILING_KM if backend != "encke" else None
         if forces and dict(forces).get("drag") and sma is not None and ecc is not None \
                 and sma * (1.0 - ecc) - R_EARTH_EQ_km < DRAG_FLOOR_KM:

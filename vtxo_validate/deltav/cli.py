@@ -425,7 +425,8 @@ def run(args):
     """Run one subcommand. Input errors (InputError, RunError) reach the CLI
     as exit 2; any other exception is a bug, exit 3."""
     from vtxo_validate.store import check_output_dir
-    # The default --out, results/analysis, sits inside the default run
-    # directory, results: analyze owns that one folder there.
+    # The default --out, results/analysis, sits beside the default run
+    # directory, results/latest; inside a run at results (the default of
+    # versions before 0.3) analyze owns that one folder.
     check_output_dir(args.out, "--out", owns=("analysis",))
     return COMMANDS[args.analysis](args)

@@ -254,8 +254,15 @@ def check_output_dir(path, flag, owns=(), run_dir=None, own_run=False, guard=Tru
     if own_run:
         outer = run_root(Path(os.path.realpath(p)).parent)
         if outer is not None:
-            raise RunError(f"{flag} {p}: is inside the run directory {outer}, whose files are evidence that its "
-                           "manifest vouches for; give a directory outside every run")
+            def shown(x):  # relative to the working directory where it lies under it
+                rel = os.path.relpath(x)
+                return rel if not rel.startswith("..") else str(x)
+            keep = [x for x in ("baseline", "analysis") if (outer / x).exists()]
+            raise RunError(f"{flag} {p}: is inside the run directory {shown(outer)}, whose files are evidence that "
+                           f"its manifest vouches for; give a directory outside every run, e.g. --out "
+                           f"{shown(outer.parent / (outer.name + '-' + p.name))}"
+                           + (f" (do not delete {shown(outer)}: it also holds "
+                              f"{', '.join(shown(outer / k) for k in keep)})" if keep else ""))
     elif guard:
         guard_output(p, flag, owns, run_dir)
     if p.exists() and not p.is_dir():
