@@ -34,6 +34,7 @@ def _skewed():
                     focal_m=600.0, window_h=1.0, sample_step_s=30.0, apogee=1, search_h=1.0)
 
 
+@pytest.mark.slow
 def test_controlled_model_matches_scipy_radau():
     """The Radau IIA integrator (with its graded start) against SciPy's
     adaptive Radau at rtol 1e-10 on the same eqs. 1-4, one orbit of a skewed
@@ -155,6 +156,7 @@ def _csv(path):
     return r[0].keys() if r else [], r
 
 
+@pytest.mark.slow
 def test_subcommands_write_their_columns(tmp_path, capsys):
     out = tmp_path / "a"
     assert main(["analyze", "accel", "--out", str(out)]) == 0
@@ -246,6 +248,7 @@ def test_controlled_validation_case_closes_the_loop_on_both_sides(tmp_path):
     assert float(rows[0]["max_error_percent"]) < 1e-4
 
 
+@pytest.mark.slow
 def test_custom_axes_by_right_ascension_and_declination(tmp_path, capsys, paper):
     """--axis RA,DEC: the column is named after it, and its |u| is the
     response to R_ref = -focal * axis (here the orbit normal written as

@@ -15,6 +15,7 @@ from .campaign_cases import PAIR, write_cases
 API_PAGE = Path(__file__).resolve().parent.parent / "docs" / "manual" / "api.md"
 
 
+@pytest.mark.slow
 def test_the_readme_example_runs_as_written(tmp_path, monkeypatch, capsys):
     text = API_PAGE.read_text()
     block = re.search(r"```python\n(.*?)```", text, re.S).group(1)

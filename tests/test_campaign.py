@@ -109,6 +109,7 @@ def test_rerun_recomputes_nothing_and_changed_input_recomputes(sweep_dir, refere
     assert man["settings"]["computed_batches"] == 3 and man["settings"]["reused_batches"] == 0
 
 
+@pytest.mark.slow
 def test_killed_campaign_resumes_and_equals_an_uninterrupted_run(tmp_path):
     """A real SIGKILL as soon as the first batch is recorded, then the same
     command again. Every assertion holds whenever the kill lands (before,
@@ -154,6 +155,7 @@ def test_bad_jobs_is_a_usage_error(sweep_dir, tmp_path, capsys):
     assert "must be >= 1" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_is_a_usage_error(sweep_dir, tmp_path, capsys, monkeypatch):
     pytest.importorskip("distributed")
     from vtxo_validate.pipeline import executors

@@ -78,6 +78,7 @@ def _front_commands(text):
     return _commands(block)
 
 
+@pytest.mark.slow
 def test_the_readme_path_runs_in_order_in_one_folder(tmp_path, monkeypatch, capsys):
     """The README's front command, then its tour, command by command, in
     one folder as a newcomer meets it: a checkout, where results/baseline

@@ -35,6 +35,10 @@ from vtxo_validate.cli import main
 
 from .campaign_cases import PAIR, write_cases
 
+#: The fuzzer runs in the full suite (CI: `python3 -m pytest -m slow`), not in
+#: the default one: its 600 examples take about 45 s here.
+pytestmark = pytest.mark.slow
+
 #: Counts of generated inputs, per property, printed at the end of the session
 #: (the closing figures of the fuzzer) and checked to be nonzero.
 COUNTS = {}
@@ -321,6 +325,112 @@ def test_dispersed_case_files_never_exit_3(tmp_path, case):
     _check_exit(*_exercise(tmp_path, *case))
 
 
+# Mixed families: the seams of the statistics -----------------------------------
+
+_MIXED_HEAD = """family = "{family}"
+description = "a fuzzed file of a mixed family"
+[formation]
+separation_km = [0.1, 0.02, -0.03]
+[run]
+orbits = 1
+sample_step_s = 900.0
+[gate]
+max_error_percent = {thr!r}
+{gate}
+{model}
+{sweep}
+{dispersion}
+[[orbit]]
+name = "{orbit}"
+perigee_radius_km = 6778.0
+apogee_radius_km = 42164.0
+inc_deg = 2.0
+raan_deg = 10.0
+aop_deg = 20.0
+ta_deg = 30.0
+"""
+_MIX_MODELS = ["calhoun-shah", "hcw", "yamanaka-ankersen"]
+
+
+@st.composite
+def mixed_family(draw):
+    """A directory of two or three files: a dispersed file, and plain or
+    dispersed files that share its family or not, with percentiles that
+    agree or not, several models, sweeps beside dispersions (sometimes of
+    the same key), and orbit names that look like draw ids."""
+    files = []
+    fam = "mc"
+    for k in range(draw(st.integers(2, 3))):
+        same = k == 0 or draw(st.booleans())
+        dispersed = k == 0 or draw(st.booleans())
+        pct = draw(st.sampled_from([None, 10, 50, 90, 100])) if k else draw(st.sampled_from([None, 50, 90, 100]))
+        gate = "" if pct is None else f"percentile = {pct}" + (
+            "\nconfidence = 0.8" if draw(st.booleans()) else "")
+        names = draw(st.lists(st.sampled_from(_MIX_MODELS), min_size=1, max_size=2, unique=True))
+        model = f"[model]\nnames = {json.dumps(names)}" if names != ["calhoun-shah"] or draw(st.booleans()) else ""
+        key = draw(st.sampled_from(["orbit.inc_deg", "orbit.ta_deg", "formation.separation_km"]))
+        disp = ""
+        if dispersed:
+            law = {"orbit.inc_deg": "{ uniform = [0.0, 4.0] }", "orbit.ta_deg": "{ normal = [30.0, 5.0] }",
+                   "formation.separation_km": "{ uniform = [[0.05, 0.0, -0.05], [0.5, 0.04, 0.0]] }"}[key]
+            disp = (f"[dispersion]\nsamples = {draw(st.integers(1, 5))}\nseed = {draw(st.integers(0, 9))}\n"
+                    f'[dispersion.keys]\n"{key}" = {law}')
+        sweep = ""
+        if draw(st.integers(0, 3)) == 0:
+            skey = key if draw(st.booleans()) else "orbit.raan_deg"
+            sweep = f'[sweep]\n"{skey}" = ' + ("[[0.1, 0.0, 0.0], [0.2, 0.0, 0.0]]" if skey.startswith("formation")
+                                               else "[1.0, 3.0]")
+        orbit = draw(st.sampled_from(["gto", "gto-mc1", "gto-mc9", "heo"])) if k else "gto"
+        thr = draw(st.sampled_from([0.5, 1.0, 2.0, 5.0, 50.0]))
+        files.append((f"f{k}.toml", _MIXED_HEAD.format(family=fam if same else f"other{k}", thr=thr, gate=gate,
+                                                        model=model, sweep=sweep, dispersion=disp, orbit=orbit)))
+    return files, draw(st.booleans())
+
+
+def _plugin_verdict(d):
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(d)],
+                       capture_output=True, text=True, timeout=600, cwd=d)
+    return r.returncode, r.stdout + r.stderr
+
+
+@settings(**{**_SETTINGS, "max_examples": 40})
+@given(mixed_family())
+def test_mixed_families_give_one_verdict_everywhere(tmp_path_factory, monkeypatch, case):
+    """`run`, `gate`, the API (on disk, in memory, and past CSV_MAX_ROWS)
+    and, on every fourth example, the pytest plugin give the same verdict
+    on a mixed family, or every one refuses it at load (exit 2): never
+    exit 3, never a disagreement."""
+    import io
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from vtxo_validate.pipeline import dataset
+    files, columns = case
+    _count("mixed families")
+    d = tmp_path_factory.mktemp("mix")
+    for name, text in files:
+        (d / name).write_text(text)
+    monkeypatch.setattr(dataset, "CSV_MAX_ROWS", 3 if columns else 10_000)
+    err = io.StringIO()
+    with redirect_stderr(err), redirect_stdout(io.StringIO()):
+        code = main(["run", "--cases", str(d), "--out", str(d / "o"), "--no-progress", "--summary-only",
+                     "--jobs", "1"])
+    _check_exit(code, err.getvalue())
+    if code == 2:
+        assert not (d / "o" / "manifest.json").exists()
+        return
+    _count("mixed families run")
+    with redirect_stderr(io.StringIO()), redirect_stdout(io.StringIO()):
+        assert main(["gate", str(d / "o")]) == code, files
+    assert vv.open_run(d / "o").gate().passed is (code == 0)
+    assert vv.run(vv.load_cases(d)).gate().passed is (code == 0), files   # eager, in memory
+    if COUNTS["mixed families"] % 4 == 1:
+        _count("mixed families through the plugin")
+        p, said = _plugin_verdict(d)
+        assert p == code, (files, said)
+
+
 # Run directories ---------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -438,6 +548,6 @@ def test_the_fuzzer_ran(request):
     if request.config.option.keyword:
         pytest.skip("a selection (-k) of the fuzzer ran; the counts cover the whole file only")
     for n in ("mutated case files", "random case files", "dispersed case files", "damaged run directories",
-              "output paths"):
+              "output paths", "mixed families", "mixed families run", "mixed families through the plugin"):
         assert COUNTS.get(n, 0) > 0, f"the fuzzer generated no {n}: {COUNTS}"
     print(f"\nfuzzer: generated inputs {COUNTS}")

@@ -42,6 +42,7 @@ def _rows(path):
         return list(csv.DictReader(fh))
 
 
+@pytest.mark.slow
 def test_gate_fails_on_the_failing_case_with_junit_and_markdown(runs, tmp_path, capsys):
     a, _, _ = runs
     junit, md = tmp_path / "j.xml", tmp_path / "s.md"
@@ -64,6 +65,7 @@ def test_gate_fails_on_the_failing_case_with_junit_and_markdown(runs, tmp_path, 
     assert "FAILED (7/8 cases pass)" in text and "| `pair-gto-tight` | **FAIL** |" in text
 
 
+@pytest.mark.slow
 def test_gate_fails_on_the_final_and_timed_thresholds_alone(tmp_path, capsys):
     """The max error passes everywhere; a final-error threshold fails one case
     and a [[gate.at]] threshold fails another: `gate` must exit 1 naming each
@@ -96,6 +98,7 @@ def test_gate_fails_on_the_final_and_timed_thresholds_alone(tmp_path, capsys):
         ("at-heo-inc_deg10-separation_km1", "error_at"), ("fin-heo-inc_deg10-separation_km1", "final_error")]
 
 
+@pytest.mark.slow
 def test_gate_passes_a_clean_run(runs, tmp_path, capsys):
     _, _, base = runs
     cases = write_cases(tmp_path / "c", sweep=SWEEP)

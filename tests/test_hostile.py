@@ -459,6 +459,7 @@ def test_13_drag_on_a_perigee_12_km_up_is_refused(tmp_path, capsys, no_engine):
     _refused(tmp_path, capsys, cases, "hostile.toml: truth.drag", "below the 122 km entry interface")
 
 
+@pytest.mark.slow
 def test_13_sigterm_is_handled_while_a_satkit_call_runs(monkeypatch):
     """A satkit call that does not return for a while and does not see
     signals (SIGTERM blocked in its thread, as inside satkit's Rust): the

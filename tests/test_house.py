@@ -288,6 +288,7 @@ def _alive(pid):
         return False
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_pool_workers_die_with_their_parent(tmp_path, sig):
     d = _long_campaign(tmp_path)
@@ -389,6 +390,7 @@ def test_truth_reads_no_private_scipy_module():
 
 # --- section 5: a case's numbers do not depend on its batch-mates -----------------------------------
 
+@pytest.mark.slow
 def test_every_registry_case_alone_equals_it_in_a_mixed_batch():
     from vtxo_validate.pipeline.engine import run_batch
     reg = vv.load_cases()

@@ -72,6 +72,7 @@ def test_gravity_gradient_against_finite_difference_of_gravity():
     assert np.allclose(G, G.T, rtol=0, atol=0)
 
 
+@pytest.mark.slow
 def test_pd_control_sign_is_stabilizing_and_matches_an_implicit_solver():
     """Kp = Kd = I (the paper's gains) on an inclined GTO: compare with
     SciPy's Radau on the same eqs. 1-4 (an independent stiff integrator)."""

@@ -26,6 +26,7 @@ def small_map(tmp_path_factory):
     return out, rows, brk
 
 
+@pytest.mark.slow
 def test_the_map_holds_every_point_and_model_once(small_map):
     out, rows, brk = small_map
     assert len(rows) == 2 * 2 * 4 * 2 and len(_rows(out / "map.csv")) == len(rows)
@@ -53,6 +54,7 @@ def test_the_map_is_the_campaigns_numbers_and_first_order(small_map):
             assert max(kep) / min(kep) < 1.2
 
 
+@pytest.mark.slow
 def test_its_breakdown_is_breakdowns_own(small_map, tmp_path, capsys):
     """The map's breakdown separation at one point equals `breakdown`'s on
     the same case, model and threshold, to the bisection's 0.1 %."""
@@ -66,6 +68,7 @@ def test_its_breakdown_is_breakdowns_own(small_map, tmp_path, capsys):
     assert float(b["separation_km"]) == pytest.approx(row["separation_km"], rel=2e-3)
 
 
+@pytest.mark.slow
 def test_the_map_resumes_and_is_batch_invariant(small_map, tmp_path, capsys):
     out, rows, _ = small_map
     again, _ = validity_map(["calhoun-shah", "calhoun-shah-j2"], out, truth="j2", ecc=(0.0, 0.5), inc=(0.0, 30.0),
@@ -110,6 +113,7 @@ def test_a_case_files_truth_table_is_the_maps_truth(tmp_path):
     assert rows[0]["max_error_percent"] < 0.5 and np.isfinite(rows[0]["max_error_percent"])
 
 
+@pytest.mark.slow
 def test_two_workers_give_the_same_map(small_map, tmp_path):
     """The campaign and the bisections on two workers: the same rows and
     breakdown separations, bit for bit."""

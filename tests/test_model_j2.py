@@ -58,6 +58,7 @@ def test_the_j2_gradient_is_the_derivative_of_the_acceleration(r, k):
     assert np.max(np.abs(G - G.T)) < 1e-14 * np.max(np.abs(G))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sma,ecc", [(24471.0, 0.724), (26600.0, 0.74), (7000.0, 0.01)])
 def test_with_j2_off_it_is_the_papers_closed_form(sma, ecc):
     """j2 = false is eqs. 1-2 about a Keplerian leader, integrated: the
@@ -70,6 +71,7 @@ def test_with_j2_off_it_is_the_papers_closed_form(sma, ecc):
     assert np.nanmax(np.linalg.norm(j2 - cs, axis=-1)) < 1e-8 * np.nanmax(np.linalg.norm(cs, axis=-1))
 
 
+@pytest.mark.slow
 def test_its_own_equations_integrated_otherwise_reproduce_it():
     """The same theory, integrated by scipy's DOP853 at rtol 1e-13 with the J2
     gradient by central differences of a_J2 (not the analytic Hessian), on an
@@ -99,6 +101,7 @@ def test_its_own_equations_integrated_otherwise_reproduce_it():
     assert np.max(np.linalg.norm(got[0] - ref, axis=-1)) < 1e-8 * np.max(np.linalg.norm(ref, axis=-1))
 
 
+@pytest.mark.slow
 def test_the_default_tolerance_leaves_under_1e6_of_the_separation():
     """rel_tol 1e-9 (the default) against 1e-13 on eccentric, inclined orbits:
     within 1e-6 of the separation (measured 2.6e-7 over 60 generated cases),
@@ -126,6 +129,7 @@ def test_the_right_hand_side_applies_the_gradient():
     assert np.all(np.linalg.norm(got - ref, axis=1) < 1e-14 * scale)
 
 
+@pytest.mark.slow
 def test_on_a_j2_truth_its_error_is_first_order_in_the_separation():
     """The encke truth with J2 (about inertial z, as the model's `auto` axis
     on a case without an epoch), the paper's GTO and an inclined one: the
@@ -193,6 +197,7 @@ def test_its_options_are_checked_when_the_case_file_loads():
     assert "must be one of 'auto', 'z', 'pole'" in bad["axis"]
 
 
+@pytest.mark.slow
 def test_on_the_encke_j2_truth_it_is_the_model_about_the_truths_own_leader():
     """calhoun-shah-perturbed (j2 = true) linearizes about the truth's
     leader; calhoun-shah-j2 about its own. On the encke truth with J2 alone

@@ -174,6 +174,7 @@ def test_a_users_model_installed_as_a_package_is_found_by_its_entry_point(tmp_pa
     assert "pair-heo@rigid" in (tmp_path / "o" / "summary.csv").read_text()
 
 
+@pytest.mark.slow
 def test_the_pytest_plugin_collects_every_model_variant(tmp_path):
     d = write_cases(tmp_path / "c", pair=PAIR.replace("max_error_percent = 5.0", "max_error_percent = 500.0"))
     r = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(d), "-v"],

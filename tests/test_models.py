@@ -294,6 +294,7 @@ def _with_leader_truth(b, j2):
     return rho[..., :3]
 
 
+@pytest.mark.slow
 def test_perturbed_model_on_a_kepler_truth_is_the_papers_model():
     """Linearized about the truth's leader, which on a point-mass truth is
     the Keplerian leader: the paper's model again, to the integrator's
@@ -306,6 +307,7 @@ def test_perturbed_model_on_a_kepler_truth_is_the_papers_model():
     assert np.nanmax(np.linalg.norm(pert - cs, axis=-1)) < 2e-6 * np.nanmax(np.linalg.norm(cs, axis=-1))
 
 
+@pytest.mark.slow
 def test_perturbed_model_with_the_j2_gradient_holds_on_a_j2_truth_to_first_order():
     """On the encke truth with J2, eqs. 1-2 about the truth's own leader with
     the J2 gradient leave only the linearization: the error's percent is

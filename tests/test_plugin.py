@@ -4,6 +4,8 @@ import subprocess
 import sys
 from xml.etree import ElementTree as ET
 
+import pytest
+
 from .campaign_cases import PAIR, write_cases
 
 
@@ -12,6 +14,7 @@ def _pytest(*args, cwd):
                           capture_output=True, text=True, timeout=600, cwd=cwd)
 
 
+@pytest.mark.slow
 def test_pytest_collects_case_files_and_fails_with_the_threshold(tmp_path):
     cases = write_cases(tmp_path / "cases", pair=PAIR)
     (cases / "pyproject.toml").write_text('[tool.x]\nname = "a tool config, not a case file"\n')
@@ -28,6 +31,7 @@ def test_pytest_collects_case_files_and_fails_with_the_threshold(tmp_path):
     assert len(fail) == 1 and "margin -" in fail[0].find("failure").get("message")
 
 
+@pytest.mark.slow
 def test_vtxo_cases_option_and_bad_case_file(tmp_path):
     good = write_cases(tmp_path / "good", pair=PAIR.replace("max_error_percent = 0.01", "max_error_percent = 20"))
     r = _pytest(f"--vtxo-cases={good}", "-q", cwd=tmp_path / "good")
@@ -39,6 +43,7 @@ def test_vtxo_cases_option_and_bad_case_file(tmp_path):
     assert "orbit[0] (meo).ecc: ecc = 1.5 is not an ellipse" in r.stdout
 
 
+@pytest.mark.slow
 def test_a_malformed_case_file_is_a_collection_error_not_skipped(tmp_path):
     """A *.toml without [[orbit]] was silently skipped (pytest exit 0 while
     `run` said exit 2): now every *.toml is collected or an error."""
@@ -49,6 +54,7 @@ def test_a_malformed_case_file_is_a_collection_error_not_skipped(tmp_path):
     assert "bad case file" in r.stdout and "broken.toml: orbit: no [[orbit]] table" in r.stdout
 
 
+@pytest.mark.slow
 def test_a_statistical_family_is_one_item_judged_on_its_statistics(tmp_path):
     """A dispersed family with [gate] percentile: one item, which passes at
     the 10th percentile and fails at the 99th, naming the fraction."""

@@ -98,6 +98,7 @@ def test_held_loop_on_point_mass_satkit_flies_the_continuous_loops_delta_v(tmp_p
     assert held["dv_km_s"][0] == pytest.approx(lin[0], rel=1e-3)  # the model: 1e-3 at 700 m is its own error
 
 
+@pytest.mark.slow
 def test_held_loop_converges_as_the_hold_shortens(tmp_path):
     """Halving the hold moves the Delta-V by the hold's error: measured 8.5e-7
     of itself from 1 s to 0.5 s on the eccentric inclined orbit with every
@@ -142,6 +143,7 @@ def test_differential_radiation_pressure_reaches_the_thrust(tmp_path):
     assert np.linalg.norm(got - expect) <= 0.005 * np.linalg.norm(expect)
 
 
+@pytest.mark.slow
 def test_analyze_environment_writes_its_table(tmp_path, capsys):
     d, _ = _case(tmp_path, "heo")
     out = tmp_path / "out"

@@ -33,6 +33,7 @@ def cases(tmp_path):
     return write_cases(tmp_path / "cases", sweep=SWEEP)
 
 
+@pytest.mark.slow
 def test_a_tcp_server_that_is_not_dask_is_exit_2_naming_the_address(cases, tmp_path, capsys, monkeypatch):
     """It hung forever with no message (Dask's own connect timeout does not
     cover the handshake)."""
@@ -91,6 +92,7 @@ def _stop(procs):
         p.wait(timeout=30)
 
 
+@pytest.mark.slow
 def test_a_scheduler_without_workers_is_exit_2_within_the_stated_time(cases, tmp_path, capsys, monkeypatch):
     """`run` waited silently forever."""
     monkeypatch.setattr(executors, "WORKER_WAIT_S", 2.0)

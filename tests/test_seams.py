@@ -100,6 +100,7 @@ def _pytest(*args, cwd):
                           capture_output=True, text=True, timeout=600, cwd=cwd)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("csv_rows", [10_000, 5])
 def test_each_model_variant_of_a_percentile_family_is_judged_on_its_own_draws(tmp_path, monkeypatch, capsys,
                                                                               csv_rows):
@@ -142,6 +143,7 @@ def test_each_model_variant_of_a_percentile_family_is_judged_on_its_own_draws(tm
     assert "mc-gto@hcw: FAIL at the 50th percentile" in page and "mc-gto@calhoun-shah: pass" in page
 
 
+@pytest.mark.slow
 def test_the_plugin_judges_a_family_over_all_its_files(tmp_path):
     """Two files of one percentile family are one item, judged on both
     files' draws, as `gate` judges them."""

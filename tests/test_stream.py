@@ -81,6 +81,7 @@ def test_draws_build_the_eager_registrys_cases_bit_for_bit(tmp_path):
     assert [strip(c) for c in got] == [strip(c) for c in eager]
 
 
+@pytest.mark.slow
 def test_a_streamed_run_equals_the_eager_run_and_is_invariant(tmp_path):
     """The same cases, bit for bit, whether loaded at once or streamed, in
     this process or a pool of 2, in batches of 100 or 3, or resumed from a
@@ -176,6 +177,7 @@ def test_every_draw_rejected_where_they_run_is_exit_2(tmp_path, capsys):
     assert "every one of its 1 draws gives an invalid case" in err and "follower.mass_kg" in err
 
 
+@pytest.mark.slow
 def test_a_streamed_run_resumes_after_sigkill(tmp_path):
     """A real SIGKILL once the first batch is recorded; the rerun reuses
     the recorded batches and its summary equals an uninterrupted run's."""
@@ -207,6 +209,7 @@ def _free_port():
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_a_dispersed_campaign_through_a_real_dask_cluster_over_tcp(tmp_path):
     """`dask scheduler` and two `dask worker` processes on TCP, as the
     README starts them; the campaign through them equals the in-process run."""

@@ -165,6 +165,7 @@ def test_j2_truth_conserves_energy_and_polar_angular_momentum(integ):
         assert np.ptp(hz) < 1e-11 * abs(hz[0])
 
 
+@pytest.mark.slow
 def test_the_two_integrators_agree_within_their_floors():
     """Taylor (heyoka) against dop853 on every registry case, point mass and
     J2: within the sum of their measured floors (0.41 + 0.002 mm)."""
@@ -182,6 +183,7 @@ def test_the_two_integrators_agree_within_their_floors():
         assert d < 0.45e-6, f"{'J2' if j2 is not None else 'point mass'}: {d * 1e6:.3f} mm"
 
 
+@pytest.mark.slow
 def test_taylor_closes_the_pd_loop_as_dop853_does():
     """The controlled truth (Kp = Kd = I, the paper's gains) by both
     integrators, 0.2 orbit of an inclined GTO (every angle nonzero) with a skew
