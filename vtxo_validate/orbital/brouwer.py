@@ -313,7 +313,8 @@ def osc_to_mean(el, mu, long_period=True, j2=J2_EARTH, re=R_EARTH_J2_km, tol=1e-
     retrograde equator, and their round-off with them), is below ``tol``;
     or, once below ``floor``, when three more iterations have not lowered
     it: it is then at the round-off of the map's own evaluation, and the
-    best iterate is kept. An absolute 1e-13 on ix, iy of 10-25 was never
+    best iterate is kept (each with its last correction taken, as where
+    the tolerance is met). An absolute 1e-13 on ix, iy of 10-25 was never
     met between 170 and 176 deg, and those valid orbits were refused.
     ArithmeticError if a set is still above ``floor`` after 40 iterations."""
     el = np.asarray(el, dtype=float)
@@ -328,7 +329,7 @@ def osc_to_mean(el, mu, long_period=True, j2=J2_EARTH, re=R_EARTH_J2_km, tol=1e-
         r[..., 1] = wrap(r[..., 1])
         err = np.max(np.abs(r) / scale, axis=-1)
         better = live & (err < best_err)
-        best = np.where(better[..., None], mean, best)
+        best = np.where(better[..., None], mean + r, best)   # the iterate, with its last correction taken
         best_err = np.where(better, err, best_err)
         stale = np.where(better, 0, stale + live)
         live &= ~((err < tol) | ((best_err < floor) & (stale >= 3)))
