@@ -5,8 +5,6 @@ and ``[gate.model.<name>]``, and a case's variant per model
 import dataclasses
 import re
 
-import numpy as np
-
 from vtxo_validate import models
 from vtxo_validate.errors import InputError, RegistryError
 
@@ -153,7 +151,7 @@ def refused(cases):
     ``case_problems(batch, **options)`` (returning ``[(case index, problem,
     fix)]``) is asked once for all its variants among ``cases``, on a batch
     of their initial states."""
-    from vtxo_validate.models.batch import ModelBatch
+    from vtxo_validate.models.batch import batch_of
     groups = {}
     for k, c in enumerate(cases):
         groups.setdefault((c.model_spec or c.model, c.model_options), []).append(k)
@@ -163,14 +161,8 @@ def refused(cases):
         if ask is None:
             continue
         sub = [cases[k] for k in ks]
-        batch = ModelBatch(leader0=np.array([c.leader_state0_km_kms for c in sub]),
-                           sep0=np.array([c.separation_km for c in sub]),
-                           relv0=np.array([c.relative_velocity_km_s for c in sub]),
-                           t=np.zeros((len(sub), 1)), n=None, mu=np.array([c.mu_km3_s2 for c in sub]),
-                           kp=None, kd=None, case_ids=tuple(c.case_id for c in sub),
-                           epochs=tuple(c.epoch_utc for c in sub))
         try:
-            found = ask(batch, **dict(opts))
+            found = ask(batch_of(sub), **dict(opts))
         except Exception as exc:  # a user's model: its check is its own
             for k in ks:
                 out[k] = (f"model.{cases[k].model}", f"model {cases[k].model!r}: case_problems raised "

@@ -58,3 +58,20 @@ class ModelBatch:
         k = np.arange(self.t.shape[1])[None, :] >= self.n[:, None]
         rho[k] = np.nan
         return rho
+
+
+def batch_of(cases, t=None, n=None, leader_truth=None):
+    """A :class:`ModelBatch` of resolved cases (anything with a Case's
+    fields): their initial states, mu, gains, ids and epochs, on the grids
+    ``t`` (N, T) with ``n`` real samples each, or on t = 0 alone (what a
+    model's ``case_problems`` sees at load)."""
+    N = len(cases)
+    return ModelBatch(
+        leader0=np.array([c.leader_state0_km_kms for c in cases]),
+        sep0=np.array([c.separation_km for c in cases]),
+        relv0=np.array([c.relative_velocity_km_s for c in cases]),
+        t=np.zeros((N, 1)) if t is None else t, n=n, mu=np.array([c.mu_km3_s2 for c in cases]),
+        kp=np.array([np.reshape(c.kp_s2, (3, 3)) for c in cases]),
+        kd=np.array([np.reshape(c.kd_s, (3, 3)) for c in cases]),
+        leader_truth=leader_truth, case_ids=tuple(c.case_id for c in cases),
+        epochs=tuple(c.epoch_utc for c in cases))

@@ -28,17 +28,9 @@ def environment_args(cases):
 def model_batch(cases, leader_truth=None):
     """A :class:`ModelBatch` of resolved cases (vtxo_validate.cases.Case),
     on their padded grids."""
+    from vtxo_validate.models.batch import batch_of
     t, n = padded_grids(cases)
-    from vtxo_validate.models.batch import ModelBatch
-    return ModelBatch(
-        leader0=np.array([c.leader_state0_km_kms for c in cases]),
-        sep0=np.array([c.separation_km for c in cases]),
-        relv0=np.array([c.relative_velocity_km_s for c in cases]),
-        t=t, n=n, mu=np.array([c.mu_km3_s2 for c in cases]),
-        kp=np.array([np.reshape(c.kp_s2, (3, 3)) for c in cases]),
-        kd=np.array([np.reshape(c.kd_s, (3, 3)) for c in cases]),
-        leader_truth=leader_truth, case_ids=tuple(c.case_id for c in cases),
-        epochs=tuple(c.epoch_utc for c in cases))
+    return batch_of(cases, t, n, leader_truth)
 
 
 #: Step counts for :func:`work_estimate`: the truth takes at most about 400

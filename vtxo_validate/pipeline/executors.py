@@ -161,7 +161,8 @@ def make_executor(jobs, scheduler=None, n_batches=None):
 def lost_scheduler(exc):
     """Whether ``exc``, raised while a campaign waited on a Dask cluster,
     means the cluster went away (the scheduler killed or unreachable): its
-    futures are cancelled, or its connection closed."""
+    futures are cancelled, or its connection closed. Nothing else is taken
+    for it (a full disk is an OSError of its own, reported as such)."""
     from concurrent.futures import CancelledError
     if isinstance(exc, CancelledError):
         return True
@@ -169,7 +170,7 @@ def lost_scheduler(exc):
         from distributed.comm.core import CommClosedError
     except ImportError:  # pragma: no cover (no Dask: no cluster to lose)
         return False
-    return isinstance(exc, (CommClosedError, OSError, TimeoutError))
+    return isinstance(exc, CommClosedError)
 
 
 def lost_scheduler_error(scheduler):
