@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent / "vtxo_validate"
 #: vtxo_validate/) may import units of its own layer's predecessors only.
 #: docs/architecture.md says what each holds.
 LAYERS = [
-    {"constants", "errors", "_version", "_data", "argtypes"},
+    {"constants", "errors", "_version", "_data", "argtypes", "terminal"},
     {"provenance"},
     {"orbital"},
     {"models"},

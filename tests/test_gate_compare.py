@@ -48,7 +48,9 @@ def test_gate_fails_on_the_failing_case_with_junit_and_markdown(runs, tmp_path, 
     junit, md = tmp_path / "j.xml", tmp_path / "s.md"
     assert main(["gate", str(a), "--junit", str(junit), "--summary-md", str(md)]) == 1
     out = capsys.readouterr().out
-    assert "FAIL  pair-gto-tight" in out and "gate: 7 of 8 cases pass, 1 fail" in out
+    import re
+    assert re.search(r"^FAIL\s+pair-gto-tight", out, re.M) and "gate: 7 of 8 cases pass, 1 fail" in out
+    assert out.index("pair-gto-tight") < out.index("7 cases within their thresholds")   # failures first
     root = ET.parse(junit).getroot()
     assert root.tag == "testsuites" and root.get("tests") == "8" and root.get("failures") == "1"
     cases = root.findall("./testsuite/testcase")
@@ -78,7 +80,7 @@ def test_gate_fails_on_the_final_and_timed_thresholds_alone(tmp_path, capsys):
     cases = write_cases(tmp_path / "c", fin=fin, at=at)
     assert _run(cases, tmp_path / "r") == 1
     capsys.readouterr()
-    assert main(["gate", str(tmp_path / "r"), "--junit", str(tmp_path / "j.xml")]) == 1
+    assert main(["gate", str(tmp_path / "r"), "--junit", str(tmp_path / "j.xml"), "--verbose"]) == 1
     out = capsys.readouterr().out
     lines = {ln.split()[1]: ln for ln in out.splitlines() if ln.startswith(("pass", "FAIL"))}
     # separation_km0 is 0.37 km, km1 1.05 km: the error scales with it (about 0.21 % and 1.9 % final).

@@ -19,6 +19,10 @@ BOUNDS = {
     "relative_velocity_km_s": (20.0, "faster than escape speed at the Earth's surface (11.2 km/s)"),
     "mu_km3_s2": (1.4e11, "the Sun's GM is 1.327e11 km^3/s^2"),
 }
+#: What a threshold means ([gate] kind): a requirement claims the model is
+#: valid there; a regression ceiling only catches change (no claim of
+#: validity), and every verdict says so.
+GATE_KINDS = ("requirement", "regression")
 #: Largest entry of a gain matrix: 1e12 s^-2 is a pole of 1e6 rad/s.
 MAX_GAIN = 1e12
 
@@ -30,6 +34,18 @@ class Checker:
 
     def bad(self, key, what, fix):
         self.problems.append(f"{self.path}: {key}: {what}; {fix}")
+
+    def gate_kind(self, gate, where):
+        """[gate] kind (or [gate.model.<name>] kind): "requirement" (the
+        default, a claim that the model is valid within the threshold) or
+        "regression" (a ceiling that catches change, no claim of validity)."""
+        kind = gate.get("kind", "requirement") if isinstance(gate, dict) else "requirement"
+        if kind not in GATE_KINDS:
+            self.bad(f"{where}.kind", f"must be one of {', '.join(repr(k) for k in GATE_KINDS)}, got {kind!r}",
+                     'write kind = "requirement" (the model is claimed valid within the threshold) or kind = '
+                     '"regression" (a ceiling that catches change)')
+            return "requirement"
+        return kind
 
     def number(self, table, key, where, *, required=True, default=None, positive=False,
                nonneg=False):

@@ -221,14 +221,19 @@ def load_registry(cases_dir=None, analysis=False, lazy=False):
 
 
 def _gate_setting(c):
-    return (c.gate_percentile, c.gate_confidence)
+    """A family's gate settings: percentile, confidence and the file's kind
+    (a [gate.model.<name>] kind is that model's own, not the family's)."""
+    kind = c.file_gate[2] if len(c.file_gate) > 2 else c.gate_kind
+    return (c.gate_percentile, c.gate_confidence, kind)
 
 
 def _describe_setting(setting):
-    pct, conf = setting
+    pct, conf, kind = setting
     if pct is None:
-        return "no percentile (each case gated on its own)"
-    return f"percentile = {pct:g}" + (f", confidence = {conf:g}" if conf is not None else ", no confidence")
+        text = "no percentile (each case gated on its own)"
+    else:
+        text = f"percentile = {pct:g}" + (f", confidence = {conf:g}" if conf is not None else ", no confidence")
+    return f"{text}, kind = {kind!r}"
 
 
 def gate_conflicts(cases):
@@ -250,7 +255,7 @@ def gate_conflicts(cases):
             (s0, f0), (s1, f1) = list(settings.items())[:2]
             out.append(f"{f1}: [gate] gives family {family!r} {_describe_setting(s1)}, but {f0} gives it "
                        f"{_describe_setting(s0)}; a family is judged by one rule: give every file of the family "
-                       "the same [gate] percentile and confidence, or give one file another `family`")
+                       "the same [gate] percentile, confidence and kind, or give one file another `family`")
     return out
 
 

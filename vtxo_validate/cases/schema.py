@@ -14,7 +14,7 @@ SECTION_KEYS = {
     "control": {"kp_s2", "kd_s"},
     "run": {"orbits", "sample_step_s", "mu_km3_s2"},
     "gate": {"max_error_percent", "final_error_percent", "at", "baseline_tolerance_percent", "model", "percentile",
-             "confidence"},
+             "confidence", "kind"},
     "analysis": {"focal_m", "window_h", "sample_step_s", "apogee", "search_h"},
     "truth": {"perturbations", "backend", "epoch_utc", "gravity_model", "gravity_degree", "gravity_order",
               "sun", "moon", "srp", "drag"},
@@ -142,6 +142,7 @@ class Case:
     mc: tuple = ()                               # (index, samples, seed, rejected draws) of a dispersed case
     gate_percentile: float | None = None         # [gate] percentile: the family is gated on its statistics
     gate_confidence: float | None = None         # [gate] confidence: ... and on the pass fraction's lower bound
+    gate_kind: str = "requirement"               # [gate] kind: "requirement" or "regression" (a ceiling)
 
     @property
     def base_case_id(self):
@@ -169,7 +170,8 @@ class Case:
                            "final_error_percent": d.pop("final_error_percent"),
                            "error_at": [{"t_s": t, "max_error_percent": m} for t, m in d.pop("error_at")],
                            "baseline_tolerance_percent": d.pop("baseline_tolerance_percent"),
-                           "percentile": d.pop("gate_percentile"), "confidence": d.pop("gate_confidence")}
+                           "percentile": d.pop("gate_percentile"), "confidence": d.pop("gate_confidence"),
+                           "kind": d.pop("gate_kind")}
         d["sweep"] = {k: v for k, v in d["sweep"]}
         drawn = d.pop("dispersion")
         mc = d.pop("mc")

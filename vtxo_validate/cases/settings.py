@@ -168,6 +168,7 @@ def doc_settings(chk, doc):
     base_tol = chk.number(gate, "baseline_tolerance_percent", "gate", required=False, positive=True)
     at = gate_at(chk, gate)
     pct, conf = gate_statistics(chk, gate)
+    kind = chk.gate_kind(gate, "gate")
     if backend == "gmat" and (any(kp) or any(kd)):
         chk.bad("control", "the gmat backend cannot fly the PD loop (GMAT's thrust is fixed arcs or "
                 "impulses, not feedback)", 'remove [control], or use backend = "satkit" or "encke"')
@@ -182,7 +183,7 @@ def doc_settings(chk, doc):
     return dict(family=family, desc=desc, analysis=analysis, perturbations=perturbations, sep=sep, relv=relv,
                 kp=kp, kd=kd, orbits=orbits, step=step, mu=mu, thr=thr, final_thr=final_thr, base_tol=base_tol,
                 at=at, backend=backend, epoch=epoch, forces=forces, props=props, model_settings=model_settings,
-                percentile=pct, confidence=conf)
+                percentile=pct, confidence=conf, kind=kind)
 
 
 def gate_statistics(chk, gate):

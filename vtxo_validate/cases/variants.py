@@ -76,12 +76,14 @@ def resolve_models(chk, doc, controlled, backend="encke"):
         if not isinstance(g, dict):
             chk.bad(f"gate.model.{name}", "must be a table", "write it as [gate.model.<name>]")
             g = {}
-        chk.unknown(g, MODEL_GATE_KEYS, f"gate.model.{name}")
+        chk.unknown(g, MODEL_GATE_KEYS | {"kind"}, f"gate.model.{name}")
         gate = {}
         for key in MODEL_GATE_KEYS & set(g):
             v = chk.number(g, key, f"gate.model.{name}", positive=True)
             if v is not None:
                 gate[key] = v
+        if "kind" in g:
+            gate["kind"] = chk.gate_kind(g, f"gate.model.{name}")
         if not problems:
             out.append((m.name, tuple(sorted(opts.items())), tuple(sorted(gate.items())), name))
     return out
@@ -93,13 +95,14 @@ def model_variant(case, name, options=(), gate=(), spec=None):
     [gate.model.<name>] thresholds replace the file's."""
     from vtxo_validate import models
     base = case.base_case_id
-    mx, fin = case.file_gate or (case.max_error_percent, case.final_error_percent)
+    mx, fin, kind = case.file_gate or (case.max_error_percent, case.final_error_percent, case.gate_kind)
     g = dict(gate)
     return dataclasses.replace(
         case, case_id=base if name == models.DEFAULT else f"{base}@{name}", base_id=base, model=name,
         model_spec=None if spec in (None, name) else spec, model_options=tuple(options),
         max_error_percent=g.get("max_error_percent", mx),
-        final_error_percent=g.get("final_error_percent", fin), file_gate=(mx, fin))
+        final_error_percent=g.get("final_error_percent", fin), gate_kind=g.get("kind", kind),
+        file_gate=(mx, fin, kind))
 
 
 def with_models(cases, names, check=True):

@@ -351,6 +351,8 @@ def _assemble_stream(out, cases, keys, dataset):
                                      if ch["check"] == "error_at"]}
                     if r["percentile"] is not None:
                         thresholds[r["case_id"]].update(percentile=r["percentile"], confidence=r["confidence"])
+                    if r.get("kind", "requirement") != "requirement":
+                        thresholds[r["case_id"]]["kind"] = r["kind"]
         for name in ("summary.csv", "checks.csv"):
             files[name] = sha256_hex((out / name).read_bytes())
     return {"cases": n, "failed": n_fail, "files": files, "first_rows": rows, "families": fams,

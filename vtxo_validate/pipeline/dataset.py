@@ -38,9 +38,9 @@ SUMMARY_DIR, CHECKS_DIR = DATASET_DIRS
 #: The dataset's summary columns: summary.csv's (model always), then the
 #: thresholds the worker resolved for the case (what the gate re-checks).
 DATASET_SUMMARY = SUMMARY_COLUMNS[:3] + [MODEL_COLUMN] + SUMMARY_COLUMNS[3:] + [
-    "final_threshold_percent", "percentile", "confidence", "n_checks", "mc_index"]
+    "final_threshold_percent", "percentile", "confidence", "n_checks", "mc_index", "kind"]
 DATASET_CHECKS = CHECK_COLUMNS[:2] + [MODEL_COLUMN] + CHECK_COLUMNS[2:]
-_STRINGS = {"case_id", "family", "orbit", MODEL_COLUMN, "check"}
+_STRINGS = {"case_id", "family", "orbit", MODEL_COLUMN, "check", "kind"}
 _BOOLS = {"passed"}
 _INTS = {"n_checks", "mc_index"}
 
@@ -50,7 +50,8 @@ def summary_record(case, row, checks):
     thresholds and how many checks it has."""
     row = dict(row)
     row.update(final_threshold_percent=case.final_error_percent, percentile=case.gate_percentile,
-               confidence=case.gate_confidence, n_checks=len(checks), mc_index=case.mc[0] if case.mc else -1)
+               confidence=case.gate_confidence, n_checks=len(checks), mc_index=case.mc[0] if case.mc else -1,
+               kind=case.gate_kind)
     return row
 
 
@@ -115,6 +116,9 @@ class Labels:
         return np.asarray(self.values, dtype=object)[self.codes[rows]]
 
 
+#: Columns added after the dataset's first version, and the value an earlier
+#: dataset's rows stand for.
+DEFAULTS = {"kind": "requirement"}
 #: String columns with one value per case (kept as Arrow strings, never as
 #: 10^6 Python objects) and string columns of few values (kept as Labels).
 _IDS = {"case_id"}
@@ -129,8 +133,12 @@ def columns(out, rels, names):
     import pyarrow.parquet as pq
     parts = {n: [] for n in names}
     for rel in rels:
-        t = pq.read_table(Path(out) / rel, columns=list(names))
+        have = pq.read_schema(Path(out) / rel).names
+        t = pq.read_table(Path(out) / rel, columns=[n for n in names if n in have])
         for n in names:
+            if n not in have and n in DEFAULTS:  # a column a dataset of an earlier version does not hold
+                parts[n].append(pa.array([DEFAULTS[n]] * t.num_rows, type=pa.string()))
+                continue
             parts[n].append(t.column(n).combine_chunks() if t.num_rows else pa.array([], t.schema.field(n).type))
     out_ = {}
     for n in names:
@@ -143,7 +151,7 @@ def columns(out, rels, names):
 
 
 _SUMMARY_READ = ("case_id", "family", MODEL_COLUMN, "max_error_percent", "final_error_percent", "threshold_percent",
-                 "final_threshold_percent", "percentile", "confidence", "n_checks")
+                 "final_threshold_percent", "percentile", "confidence", "n_checks", "kind")
 _CHECKS_READ = ("case_id", "check", "t_s", "value_percent", "threshold_percent")
 
 

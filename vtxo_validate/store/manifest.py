@@ -137,6 +137,8 @@ def case_thresholds(c):
     """A case's resolved thresholds, as the manifest records them."""
     out = {"max_error_percent": c.max_error_percent, "final_error_percent": c.final_error_percent,
            "error_at": [[t, m] for t, m in c.error_at]}
+    if getattr(c, "gate_kind", "requirement") != "requirement":  # a regression ceiling: no claim of validity
+        out["kind"] = c.gate_kind
     if getattr(c, "gate_percentile", None) is not None:  # a statistical family ([gate] percentile)
         out["percentile"] = c.gate_percentile
         out["confidence"] = c.gate_confidence

@@ -19,12 +19,26 @@ def evaluate(verdict, summary):
     rows; ``statistical``: the case is judged on its family's statistics
     (its own thresholds carry a percentile), so its checks alone never fail
     the gate."""
-    by_case, stat = {}, {}
+    by_case, stat, kind = {}, {}, {}
     for c in verdict.checks:
         by_case.setdefault(c.case_id, []).append((c.passed, c.description))
         stat[c.case_id] = c.statistical
+        kind[c.case_id] = c.kind
     return [(r["case_id"], r["family"], all(p for p, _ in by_case[r["case_id"]]), by_case[r["case_id"]],
-             float(r["max_error_percent"]), stat[r["case_id"]]) for r in summary]
+             float(r["max_error_percent"]), stat[r["case_id"]], kind[r["case_id"]]) for r in summary]
+
+
+#: How a verdict reads, by (passed, judged on its family's statistics, kind):
+#: a regression ceiling never reads as a plain pass.
+def mark(passed, statistical=False, kind="requirement"):
+    if kind == "regression":
+        return "ceiling" if passed else ("over ceiling" if statistical else "REGRESSED")
+    if statistical:
+        return "pass" if passed else "fail"
+    return "pass" if passed else "FAIL"
+
+
+CEILING_NOTE = "regression ceiling: it catches change and claims no validity"
 
 
 def _gate_label(f):
@@ -61,15 +75,20 @@ def junit_xml(verdicts, run_id, families=(), rejections=None):
             ET.SubElement(tc, "failure", message=f"{f.name}: {text}", type="PercentileGate")
         else:
             ET.SubElement(tc, "system-out").text = text
-    for case_id, family, passed, cs, _, stat in verdicts:
+    for case_id, family, passed, cs, _, stat, kind in verdicts:
         tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{family}", name=case_id, time="0")
+        if kind == "regression":
+            props = ET.SubElement(tc, "properties")
+            ET.SubElement(props, "property", name="kind", value="regression")
+        note = f"{CEILING_NOTE}\n" if kind == "regression" else ""
         if not passed and not stat:
             bad = [d for p, d in cs if not p]
-            f = ET.SubElement(tc, "failure", message=f"{case_id}: " + "; ".join(bad), type="ThresholdExceeded")
-            f.text = "\n".join(("FAIL " if not p else "ok   ") + d for p, d in cs)
+            f = ET.SubElement(tc, "failure", message=f"{case_id}: " + "; ".join(bad),
+                              type="RegressionCeilingExceeded" if kind == "regression" else "ThresholdExceeded")
+            f.text = note + "\n".join(("FAIL " if not p else "ok   ") + d for p, d in cs)
         else:
             so = ET.SubElement(tc, "system-out")
-            so.text = "\n".join(d for _, d in cs)
+            so.text = note + "\n".join(d for _, d in cs)
     ET.indent(suites)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
 
@@ -79,7 +98,9 @@ def markdown(verdicts, run_id, families=(), rejections=None):
     ordinary = [v for v in verdicts if not v[5]]
     head = []
     if ordinary or not families:
-        head.append(f"{sum(v[2] for v in ordinary)}/{len(ordinary)} cases pass")
+        held = sum(v[2] and v[6] == "regression" for v in ordinary)
+        head.append(f"{sum(v[2] for v in ordinary) - held}/{len(ordinary)} cases pass"
+                    + (f", {held} within regression ceilings" if held else ""))
     if families:
         head.append(f"{sum(f.passed for f in families)}/{len(families)} statistical families pass")
     lines = [f"### vtxo-validate gate: {'PASSED' if not n_fail else 'FAILED'} ({'; '.join(head)})", "",
@@ -90,14 +111,21 @@ def markdown(verdicts, run_id, families=(), rejections=None):
                   f"{f.description}{_rejected(f, rejections)} |" for f in families]
         lines.append("")
     lines += ["| case | result | max error (%) | checks |", "| --- | --- | ---: | --- |"]
-    for case_id, _, passed, cs, mx, stat in verdicts:
-        mark = ("pass" if passed else "fail (statistical)") if stat else ("pass" if passed else "**FAIL**")
-        lines.append(f"| `{case_id}` | {mark} | {mx:.4f} | " + "<br>".join(d for _, d in cs) + " |")
+    for case_id, _, passed, cs, mx, stat, kind in verdicts:
+        word = mark(passed, stat, kind)
+        word = f"**{word}**" if word in ("FAIL", "REGRESSED") else word
+        if kind == "regression":
+            word += " (regression ceiling, no claim of validity)"
+        lines.append(f"| `{case_id}` | {word} | {mx:.4f} | " + "<br>".join(d for _, d in cs) + " |")
     return "\n".join(lines) + "\n"
 
 
-def gate(run_dir, junit=None, summary_md=None, stream=None):
-    """Run the gate; returns the number of failing cases. RunError on bad input."""
+def gate(run_dir, junit=None, summary_md=None, stream=None, verbose=False):
+    """Run the gate; returns the number of failing cases. RunError on bad input.
+
+    It prints the failing cases first, each with its checks, then the
+    statistical families, then one line that sums up the rest; ``verbose``
+    lists every case."""
     import sys
     stream = stream or sys.stdout
     from vtxo_validate.store import check_output_file
@@ -118,19 +146,34 @@ def gate(run_dir, junit=None, summary_md=None, stream=None):
         atomic_write_text(junit, junit_xml(verdicts, run_id, verdict.families, rejections))
     if summary_md:
         atomic_write_text(summary_md, markdown(verdicts, run_id, verdict.families, rejections))
-    w = max([len(v[0]) for v in verdicts] + [1])
-    for case_id, _, passed, cs, _, stat in verdicts:
-        mark = ("pass" if passed else "fail") if stat else ("pass" if passed else "FAIL")
-        print(f"{mark}  {case_id:<{w}}  " + "; ".join(d for _, d in cs), file=stream)
+    from vtxo_validate import terminal
+    on = terminal.colour_enabled(stream)
+    shown = verdicts if verbose else [v for v in verdicts if not v[2] and not v[5]]
+    shown = sorted(shown, key=lambda v: (v[2], v[5]))          # the failures first, in run order
+    w = max([len(v[0]) for v in shown] + [1])
+    for case_id, _, passed, cs, _, stat, kind in shown:
+        print(f"{terminal.word(mark(passed, stat, kind), on, 12)}  {case_id:<{w}}  " + "; ".join(d for _, d in cs),
+              file=stream)
+    if not verbose:
+        ok = [v for v in verdicts if v[2] and not v[5]]
+        held = [v[0] for v in ok if v[6] == "regression"]
+        if ok:
+            print(f"{terminal.word('pass', on, 12)}  {len(ok) - len(held)} cases within their thresholds"
+                  + (f"; {terminal.word('ceiling', on)} {len(held)} within regression ceilings, which claim no "
+                     f"validity ({terminal.clip(', '.join(held), 120)})" if held else "")
+                  + " (--verbose lists every case)", file=stream)
     for f in verdict.families:
         label = _gate_label(f).replace(", ", " with ")
-        print(f"{'pass' if f.passed else 'FAIL'}  family {f.name}, gated at the {label}: "
+        print(f"{mark(f.passed, False, f.kind)}  family {f.name}, gated at the {label}: "
               f"{f.description}{_rejected(f, rejections)}", file=stream)
     n_ord = verdict.ordinary_cases
     n_fail, n_fam = len(verdict.failed_cases), len(verdict.failed_families)
     parts = []
+    held = len(set(verdict.ceilings) - set(verdict.failed_cases))
     if n_ord:
-        parts.append(f"{n_ord - n_fail} of {n_ord} cases pass" + (f", {n_fail} fail" if n_fail else ""))
+        parts.append(f"{n_ord - n_fail - held} of {n_ord} cases pass"
+                     + (f", {held} within regression ceilings (no claim of validity)" if held else "")
+                     + (f", {n_fail} fail" if n_fail else ""))
     if verdict.families:
         parts.append(f"{len(verdict.families) - n_fam} of {len(verdict.families)} statistical families pass")
     print("gate: " + "; ".join(parts), file=stream)

@@ -162,11 +162,23 @@ class CaseItem(_Item):
         r = self.parent.results()[self.case.case_id]
         bad = [describe_check(name, t, v, thr) for name, t, v, thr in r["checks"] if not passes(v, thr)]
         self.user_properties.append(("max_error_percent", r["summary"]["max_error_percent"]))
+        self.user_properties.append(("kind", self.case.gate_kind))
         if bad:
-            raise ThresholdFailure(f"{self.case.case_id}: " + "; ".join(bad))
+            what = "over its regression ceiling: " if self.case.gate_kind == "regression" else ""
+            raise ThresholdFailure(f"{self.case.case_id}: {what}" + "; ".join(bad))
 
     def reportinfo(self):
-        return self.path, None, f"vtxo case {self.case.case_id}"
+        ceiling = " (a regression ceiling, no claim of validity)" if self.case.gate_kind == "regression" else ""
+        return self.path, None, f"vtxo case {self.case.case_id}{ceiling}"
+
+
+def pytest_report_teststatus(report, config):
+    """A case within a regression ceiling reads as such, never as a plain
+    pass: ``c`` in the progress line and ``CEILING`` under -v (it counts
+    as passed, and pytest's summary says so: "N passed")."""
+    if report.when == "call" and report.passed and ("kind", "regression") in report.user_properties:
+        return "passed", "c", ("CEILING", {"yellow": True})
+    return None
 
 
 class FamilyItem(_Item):

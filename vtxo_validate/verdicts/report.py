@@ -11,7 +11,7 @@ import html
 from pathlib import Path
 
 from vtxo_validate.store import SUMMARY_COLUMNS, atomic_write_text, read_verified
-from vtxo_validate.verdicts.gate import evaluate
+from vtxo_validate.verdicts.gate import CEILING_NOTE, evaluate, mark
 from vtxo_validate.verdicts.statistics import ordinal
 
 _CSS = """
@@ -22,6 +22,7 @@ th, td { border: 1px solid #ccc; padding: 3px 7px; text-align: right; }
 th { background: #f2f2f2; } td.l, th.l { text-align: left; }
 tr.fail td { background: #fde2e2; } .pass { color: #11702f; font-weight: bold; }
 .failtxt { color: #b00020; font-weight: bold; }
+tr.ceiling td { background: #f3f0e6; color: #6b5a1e; font-style: italic; }  /* a regression ceiling: no claim */
 img { max-width: 100%; border: 1px solid #ddd; margin: 0.5em 0; }
 code { font-size: 0.9em; }
 """
@@ -44,14 +45,18 @@ def render(run_dir):
     verdicts = evaluate(verdict, summary)
     n_fail = len(verdict.failed_cases) + len(verdict.failed_families)
     e = html.escape
+    n_held = sum(v[2] and not v[5] and v[6] == "regression" for v in verdicts)
+    n_pass = sum(v[2] and not v[5] and v[6] != "regression" for v in verdicts)
+    held = (f"; {n_held} more within regression ceilings, which claim no validity" if n_held else "")
     fams = (f" {len(verdict.families) - len(verdict.failed_families)} of {len(verdict.families)} statistical "
             "families pass." if verdict.families else "")
     parts = [f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
+             "<meta name='viewport' content='width=device-width, initial-scale=1'>"
              f"<title>vtxo-validate report {e(man.get('run_id', ''))}</title><style>{_CSS}</style></head><body>",
              f"<h1>vtxo-validate report: run <code>{e(man.get('run_id', '?'))}</code></h1>",
              f"<p id='verdict' class='{'pass' if not n_fail else 'failtxt'}'>"
-             f"{'PASSED' if not n_fail else 'FAILED'}: {sum(v[2] for v in verdicts if not v[5])} of "
-             f"{sum(not v[5] for v in verdicts)} cases within their thresholds.{fams}</p>"
+             f"{'PASSED' if not n_fail else 'FAILED'}: {n_pass} of {sum(not v[5] for v in verdicts)} cases within "
+             f"their thresholds{held}.{fams}</p>"
              if any(not v[5] for v in verdicts) else
              f"<p id='verdict' class='{'pass' if not n_fail else 'failtxt'}'>{'PASSED' if not n_fail else 'FAILED'}:"
              f"{fams}</p>"]
@@ -67,10 +72,12 @@ def render(run_dir):
                          f"<figcaption>{e(f.name)}: the empirical CDF of the cases' max error</figcaption></figure>")
     parts.append("<h2>Gate</h2><table id='gate'><tr><th class='l'>case</th><th class='l'>result</th>"
                  "<th class='l'>checks</th></tr>")
-    for case_id, _, passed, cs, _, stat in verdicts:
-        mark = "pass" if passed else ("fail (judged with its family)" if stat else "FAIL")
-        parts.append(f"<tr class='{'pass' if passed else 'fail'}'><td class='l'>{e(case_id)}</td>"
-                     f"<td class='l'>{mark}</td><td class='l'>"
+    for case_id, _, passed, cs, _, stat, kind in verdicts:
+        word = mark(passed, stat, kind) + (" (judged with its family)" if stat and not passed else "")
+        cls = ("ceiling" if passed else "fail") if kind == "regression" else ("pass" if passed else "fail")
+        title = f" title='{e(CEILING_NOTE)}'" if kind == "regression" else ""
+        parts.append(f"<tr class='{cls}'{title}><td class='l'>{e(case_id)}</td>"
+                     f"<td class='l'>{e(word)}</td><td class='l'>"
                      + "<br>".join(e(d) for _, d in cs) + "</td></tr>")
     parts.append("</table>")
     parts.append("<h2>Summary</h2><table id='summary'><tr>"

@@ -25,6 +25,12 @@ class Check:
     threshold_percent: float
     passed: bool
     statistical: bool = False  # the case is judged on its family's statistics, not on this check
+    kind: str = "requirement"  # "regression": a ceiling that catches change, no claim of validity
+
+    @property
+    def ceiling(self):
+        """Whether the threshold is a regression ceiling ([gate] kind)."""
+        return self.kind == "regression"
 
     @property
     def margin_percent(self):
@@ -69,6 +75,13 @@ class Verdict:
         return [c for c in self.checks if not c.passed and not c.statistical]
 
     @property
+    def ceilings(self):
+        """The ids of the cases judged one by one whose thresholds are
+        regression ceilings (a pass there claims no validity), in run order."""
+        ids = {c.case_id for c in self.checks if c.ceiling and not c.statistical}
+        return [i for i in self.case_ids if i in ids] if ids else []
+
+    @property
     def ordinary_cases(self):
         """How many cases are judged one by one."""
         return len(self.case_ids) - sum(f.cases for f in self.families)
@@ -87,7 +100,9 @@ class Verdict:
 
     def __repr__(self):
         n, f = self.ordinary_cases, len(self.failed_cases)
-        parts = [f"{n - f} of {n} cases pass"] if n else []
+        held = len(set(self.ceilings) - set(self.failed_cases))
+        parts = [f"{n - f - held} of {n} cases pass"
+                 + (f", {held} within regression ceilings (no claim of validity)" if held else "")] if n else []
         if self.families:
             k = len(self.families) - len(self.failed_families)
             parts.append(f"{k} of {len(self.families)} statistical families pass "
@@ -104,18 +119,21 @@ def _verdict(run_id, case_ids, checks_by_case, families, thresholds=None, max_er
     thresholds, max_errors, models = thresholds or {}, max_errors or {}, models or {}
     pct = [(thresholds.get(cid) or {}).get("percentile") for cid in case_ids]
     conf = [(thresholds.get(cid) or {}).get("confidence") for cid in case_ids]
+    kinds = [(thresholds.get(cid) or {}).get("kind", "requirement") for cid in case_ids]
     out, ok = [], []
-    for cid, p in zip(case_ids, pct):
+    for cid, p, kind in zip(case_ids, pct, kinds):
         good = True
         for ch in checks_by_case[cid]:
             v, thr = float(ch["value"]), float(ch["threshold"])
-            out.append(Check(cid, families[cid], ch["check"], float(ch["t"]), v, thr, passes(v, thr), p is not None))
+            out.append(Check(cid, families[cid], ch["check"], float(ch["t"]), v, thr, passes(v, thr), p is not None,
+                             kind))
             good = good and out[-1].passed
         ok.append(good)
     from vtxo_validate.verdicts.statistics import family_statistics, groups
     g = groups([families[c] for c in case_ids], [models.get(c) for c in case_ids], pct, conf)
     stats = tuple(family_statistics(fam, p, cf, [case_ids[i] for i in rows], [ok[i] for i in rows],
-                                    [max_errors.get(case_ids[i], float("nan")) for i in rows], model)
+                                    [max_errors.get(case_ids[i], float("nan")) for i in rows], model,
+                                    kinds[rows[0]])
                   for (fam, model), (p, cf, rows) in g.items())
     return Verdict(run_id, tuple(out), tuple(case_ids), stats)
 
@@ -354,14 +372,17 @@ def _column_verdict(run_id, cols):
         for (fam, model), (pct, conf, ks) in g.items():
             sel = rows[np.isin(member, ks)]
             fams.append(family_statistics(fam, pct, conf, _Ids(s["case_id"].take(pa.array(sel))), ok[sel],
-                                          s["max_error_percent"][sel], model))
+                                          s["max_error_percent"][sel], model, str(s["kind"][sel[:1]][0])))
     # The checks of the cases judged one by one (a statistical family's are in checks()).
     k = s["n_checks"].astype(np.int64)
     plain = np.flatnonzero(np.repeat(~stat, k))
-    family = s["family"][np.repeat(np.arange(len(k)), k)[plain]] if len(plain) else []
+    owner = np.repeat(np.arange(len(k)), k)[plain] if len(plain) else []
+    family = s["family"][owner] if len(plain) else []
+    kind = s["kind"][owner] if len(plain) else []
     ids = c["case_id"].take(pa.array(plain)).to_pylist() if len(plain) else []
     names = c["check"][plain] if len(plain) else []
     checks = [Check(ids[i], str(family[i]), str(names[i]), float(c["t_s"][j]), float(c["value_percent"][j]),
-                    float(c["threshold_percent"][j]), bool(c["value_percent"][j] <= c["threshold_percent"][j]))
+                    float(c["threshold_percent"][j]), bool(c["value_percent"][j] <= c["threshold_percent"][j]),
+                    False, str(kind[i]))
               for i, j in enumerate(plain)]
     return Verdict(run_id, tuple(checks), _Ids(s["case_id"]), tuple(fams))

@@ -54,6 +54,7 @@ class FamilyStatistics:
     worst: tuple             # ((case_id, max_error), ...) worst first
     passed: bool
     model: str | None = None  # the model variant judged, when the family has several
+    kind: str = "requirement"  # "regression": its threshold is a ceiling, no claim of validity
 
     @property
     def name(self):
@@ -124,13 +125,14 @@ def groups(families, models, percentiles, confidences):
     return {(fam, model if len(per_family[fam]) > 1 else None): g for (fam, model), g in out.items()}
 
 
-def family_statistics(family, percentile, confidence, case_ids, passed, max_errors, model=None):
+def family_statistics(family, percentile, confidence, case_ids, passed, max_errors, model=None,
+                      kind="requirement"):
     """The :class:`FamilyStatistics` of one family (or one model variant of
     it): its cases' ids, whether each passes, and each one's max error (%)."""
     n = len(case_ids)
     if n == 0:
         return FamilyStatistics(family, percentile, confidence, 0, 0, math.nan, (math.nan, math.nan), None, (), (),
-                                False, model)
+                                False, model, kind)
     k = int(sum(bool(p) for p in passed))
     interval, lower = clopper_pearson(k, n, confidence if confidence is not None else 0.95)
     err = np.asarray(max_errors, dtype=float)
@@ -144,4 +146,4 @@ def family_statistics(family, percentile, confidence, case_ids, passed, max_erro
     need = percentile / 100.0
     ok = k / n >= need and (confidence is None or lower >= need)
     return FamilyStatistics(family, percentile, confidence, n, k, k / n, interval,
-                            lower if confidence is not None else None, pcts, worst, bool(ok), model)
+                            lower if confidence is not None else None, pcts, worst, bool(ok), model, kind)

@@ -1,0 +1,115 @@
+"""What a verdict says (issue 24, items 1 and 5): a regression ceiling
+([gate] kind = "regression") never reads as a plain pass, in `run`'s
+table, `gate`, JUnit, the step summary, the report, the pytest plugin and
+`vv.Verdict`; the terminal's table fits 80 columns in a pipe, colours only a
+terminal, ends with the next commands; a mistyped command or flag gets the
+nearest one."""
+
+import re
+import subprocess
+import sys
+from xml.etree import ElementTree as ET
+
+import pytest
+
+import vtxo_validate as vv
+from vtxo_validate.cli import main
+
+from .campaign_cases import PAIR, write_cases
+
+CEILING = PAIR.replace("[gate]\n", '[gate]\nkind = "regression"\n', 1)
+
+
+def _ceiling_run(tmp_path, text=CEILING):
+    d = write_cases(tmp_path / "cases", pair=text)
+    out = tmp_path / "o"
+    code = main(["run", "--cases", str(d), "--out", str(out), "--no-progress", "--no-figures"])
+    return d, out, code
+
+
+def test_a_regression_ceiling_never_reads_as_a_plain_pass(tmp_path, capsys):
+    d, out, code = _ceiling_run(tmp_path)
+    said = capsys.readouterr().out
+    assert code == 1                                     # the tight orbit is over its ceiling
+    assert re.search(r"^ceiling\s+\S+\s+\S+\s+pair-meo$", said, re.M), said
+    assert re.search(r"^REGRESSED\s+\S+\s+\S+\s+pair-gto-tight$", said, re.M), said
+    assert "0 passed, 1 within regression ceilings (no claim of validity), 1 failed" in said
+    junit, md = tmp_path / "j.xml", tmp_path / "g.md"
+    assert main(["gate", str(out), "--junit", str(junit), "--summary-md", str(md), "--verbose"]) == 1
+    said = capsys.readouterr().out
+    assert re.search(r"^ceiling\s+pair-meo", said, re.M) and re.search(r"^REGRESSED\s+pair-gto-tight", said, re.M)
+    assert "gate: 0 of 2 cases pass, 1 within regression ceilings (no claim of validity), 1 fail" in said
+    tcs = {t.get("name"): t for t in ET.parse(junit).getroot().iter("testcase")}
+    for t in tcs.values():
+        assert t.find("properties/property[@name='kind']").get("value") == "regression"
+    assert "regression ceiling" in tcs["pair-meo"].find("system-out").text
+    assert tcs["pair-gto-tight"].find("failure").get("type") == "RegressionCeilingExceeded"
+    text = md.read_text()
+    assert "| `pair-meo` | ceiling (regression ceiling, no claim of validity) |" in text
+    assert "0/2 cases pass, 1 within regression ceilings" in text
+    v = vv.open_run(out).gate()
+    assert v.ceilings == ["pair-meo", "pair-gto-tight"] and v.failed_cases == ["pair-gto-tight"]
+    assert "0 of 2 cases pass, 1 within regression ceilings" in repr(v)
+    assert main(["report", str(out)]) == 0
+    page = (out / "report.html").read_text()
+    assert "<tr class='ceiling'" in page and "<td class='l'>ceiling</td>" in page
+    assert "0 of 2 cases within their thresholds; 1 more within regression ceilings" in page
+    r = subprocess.run([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", str(d)], capture_output=True,
+                       text=True, timeout=600, cwd=tmp_path)
+    assert "pair.toml::pair-meo CEILING" in r.stdout and "pair-gto-tight: over its regression ceiling" in r.stdout
+
+
+def test_a_model_can_carry_its_own_kind_and_a_bad_kind_names_the_key(tmp_path, capsys):
+    text = PAIR.replace("[gate]\n", '[model]\nnames = ["calhoun-shah", "hcw"]\n[gate.model.hcw]\nkind = '
+                        '"regression"\nmax_error_percent = 1000.0\n[gate]\n', 1)
+    d, out, _ = _ceiling_run(tmp_path, text)
+    capsys.readouterr()
+    v = vv.open_run(out).gate()
+    assert v.ceilings == ["pair-meo@hcw", "pair-gto-tight@hcw"]
+    bad = write_cases(tmp_path / "bad", pair=PAIR.replace("[gate]\n", '[gate]\nkind = "ceiling"\n', 1))
+    assert main(["cases", "--cases", str(bad)]) == 2
+    assert "gate.kind: must be one of 'requirement', 'regression', got 'ceiling'" in capsys.readouterr().err
+
+
+def test_the_shipped_j2_families_are_regression_ceilings():
+    """docs/models.md: the paper's model does not hold under J2; its 70 %
+    gates there are ceilings, and say so."""
+    kinds = {c.family: c.gate_kind for c in vv.load_cases()}
+    assert {f for f, k in kinds.items() if k == "regression"} == {
+        "env-gto-2-j2", "env-gto-3-8x8", "env-gto-4-sunmoon", "env-gto-5-srp", "env-gto-6-drag"}
+
+
+def test_runs_table_fits_80_columns_in_a_pipe_and_ends_with_the_next_commands(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("FORCE_COLOR", raising=False)
+    out = tmp_path / "o"
+    assert main(["run", "--out", str(out), "--no-progress", "--no-figures"]) == 0
+    said = capsys.readouterr().out
+    lines = said.splitlines()
+    assert lines[0].split()[:4] == ["result", "max", "err", "%"] and max(len(x) for x in lines[:27]) <= 80
+    assert "\x1b[" not in said                           # a pipe: no colour
+    assert f"next: vtxo-validate gate {out}" in said and (out / "report.html").resolve().as_uri() in said
+
+
+def test_colour_on_a_terminal_only(monkeypatch):
+    from vtxo_validate import terminal
+
+    class Tty:
+        def isatty(self):
+            return True
+    monkeypatch.delenv("NO_COLOR", raising=False)
+    monkeypatch.delenv("FORCE_COLOR", raising=False)
+    monkeypatch.setenv("TERM", "xterm")
+    assert terminal.colour_enabled(Tty()) and terminal.word("FAIL", True).startswith("\x1b[31")
+    monkeypatch.setenv("NO_COLOR", "")
+    assert not terminal.colour_enabled(Tty())
+    assert terminal.word("FAIL", False, 6) == "FAIL  "
+    assert terminal.clip("env-gto-2-j2-gto-separation_km0@koenig-j2", 20) == "env-gto-2…@koenig-j2"
+
+
+@pytest.mark.parametrize("argv,hint", [(["rnu"], "did you mean 'run'?"),
+                                       (["run", "--jbos", "2"], "did you mean --jobs (for --jbos)?"),
+                                       (["analyze", "acel"], "did you mean 'accel'?")])
+def test_a_mistyped_command_or_flag_suggests_the_nearest(capsys, argv, hint):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2 and hint in capsys.readouterr().err

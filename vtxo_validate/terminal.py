@@ -1,0 +1,56 @@
+"""What the terminal shows: colour where a person reads it, plain text in a
+pipe, in CI logs and under ``NO_COLOR`` (https://no-color.org), and the
+width a table may take.
+
+A verdict word is coloured by what it says: ``FAIL`` and ``REGRESSED`` red,
+``ceiling`` (within a regression ceiling, which claims no validity) yellow,
+``pass`` green. Nothing else is coloured.
+"""
+
+import os
+import shutil
+import sys
+
+_CODES = {"red": "31;1", "yellow": "33", "green": "32", "bold": "1", "dim": "2"}
+_WORD_COLOUR = {"FAIL": "red", "REGRESSED": "red", "fail": "red", "over ceiling": "red", "ceiling": "yellow",
+                "pass": "green"}
+
+
+def colour_enabled(stream=None):
+    """Whether to colour ``stream`` (default stdout): a terminal, without
+    NO_COLOR (any value) and not TERM=dumb; FORCE_COLOR forces it."""
+    stream = stream or sys.stdout
+    if os.environ.get("FORCE_COLOR"):
+        return True
+    if "NO_COLOR" in os.environ or os.environ.get("TERM") == "dumb":
+        return False
+    isatty = getattr(stream, "isatty", None)
+    return bool(isatty and isatty())
+
+
+def paint(text, colour, enabled):
+    return f"\x1b[{_CODES[colour]}m{text}\x1b[0m" if enabled and colour else text
+
+
+def word(text, enabled, width=0):
+    """A verdict word, padded to ``width`` before it is coloured (so columns
+    line up whether or not it is)."""
+    return paint(f"{text:<{width}}", _WORD_COLOUR.get(text), enabled)
+
+
+def width(stream=None):
+    """Columns a table may take: the terminal's, 80 in a pipe."""
+    stream = stream or sys.stdout
+    isatty = getattr(stream, "isatty", None)
+    if isatty and isatty():
+        return shutil.get_terminal_size((80, 24)).columns
+    return 80
+
+
+def clip(text, n):
+    """``text`` in at most n characters, the middle elided (case ids differ
+    at their ends: family at the start, sweep point and model at the end)."""
+    if len(text) <= n or n < 5:
+        return text
+    keep = n - 1
+    return text[:keep // 2] + "…" + text[len(text) - (keep - keep // 2):]
