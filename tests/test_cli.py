@@ -10,7 +10,7 @@ import pytest
 
 import truth
 from vtxo_validate.cli import main
-from vtxo_validate.store import SUMMARY_COLUMNS, TIMESERIES_COLUMNS
+from vtxo_validate.store import RTN_SUMMARY_COLUMNS, SUMMARY_COLUMNS, TIMESERIES_COLUMNS
 
 from .test_linear import _stm_response
 
@@ -62,7 +62,7 @@ def test_results_layout(user_run):
         assert k in man
     assert len(man["case_files"][0]["sha256"]) == 64
     summ = pd.read_csv(out / "summary.csv")
-    assert list(summ.columns) == SUMMARY_COLUMNS
+    assert list(summ.columns) == SUMMARY_COLUMNS + RTN_SUMMARY_COLUMNS   # design.md's columns first, in order
     assert list(summ.case_id) == ["user-heo", "user-meo"]
     for cid in summ.case_id:
         case = json.loads((out / "cases" / cid / "case.json").read_text())

@@ -113,3 +113,34 @@ def test_a_mistyped_command_or_flag_suggests_the_nearest(capsys, argv, hint):
     with pytest.raises(SystemExit) as e:
         main(argv)
     assert e.value.code == 2 and hint in capsys.readouterr().err
+
+
+def test_the_error_in_the_leaders_rtn_frame(tmp_path):
+    """The RTN components against an independent frame: on an inclined,
+    eccentric orbit with a skew offset, the components rebuilt from the
+    truth leader's position and velocity by hand (R = r/|r|, N = h/|h|,
+    T = N x R) equal the stored ones to 1e-12 km, their norm is error_km
+    (a rotation keeps lengths), and the summary's RTN figures are the time
+    series' own max |component| and final value (issue 24, item 2)."""
+    import numpy as np
+    d = write_cases(tmp_path / "cases", pair=PAIR)
+    out = tmp_path / "o"
+    main(["run", "--cases", str(d), "--out", str(out), "--no-progress", "--no-figures"])
+    r = vv.open_run(out)
+    for _, row in r.summary.iterrows():
+        ts = r.timeseries(row["case_id"])
+        rr = ts[["leader_x_km", "leader_y_km", "leader_z_km"]].to_numpy()
+        vv_ = ts[["leader_vx_km_s", "leader_vy_km_s", "leader_vz_km_s"]].to_numpy()
+        e = ts[[f"rho_linear_{a}_km" for a in "xyz"]].to_numpy() - ts[[f"rho_truth_{a}_km" for a in "xyz"]].to_numpy()
+        R = rr / np.linalg.norm(rr, axis=1)[:, None]
+        h = np.cross(rr, vv_)
+        N = h / np.linalg.norm(h, axis=1)[:, None]
+        T = np.cross(N, R)
+        want = np.stack([np.einsum("ij,ij->i", e, X) for X in (R, T, N)], axis=1)
+        got = ts[["error_radial_km", "error_along_km", "error_cross_km"]].to_numpy()
+        assert np.max(np.abs(got - want)) < 1e-12
+        assert np.allclose(np.linalg.norm(got, axis=1), ts["error_km"], rtol=1e-12, atol=1e-15)
+        assert np.all(np.abs(got).max(axis=0) > 0)       # a skew offset on an inclined orbit: every axis errs
+        for k, a in enumerate(("radial", "along", "cross")):
+            assert row[f"max_error_{a}_km"] == np.abs(got[:, k]).max()
+            assert row[f"final_error_{a}_km"] == got[-1, k]

@@ -10,7 +10,7 @@ between the two spacecraft, section "Validation").
 
 import numpy as np
 
-from vtxo_validate.store import MODEL_COLUMN
+from vtxo_validate.store import MODEL_COLUMN, RTN_SUMMARY_COLUMNS
 
 
 def error_curves(rho_truth_km, rho_linear_km):
@@ -27,14 +27,36 @@ def error_curves(rho_truth_km, rho_linear_km):
     return sep, err, pct
 
 
-def summarize(separation_km, error_percent):
-    """Per-case figures of one error curve (1-D arrays on the case grid)."""
-    return {
+def rtn_error(leader_state, rho_truth_km, rho_linear_km):
+    """The error vector rho_linear - rho_truth (..., 3) in the truth
+    leader's local orbital frame: radial R = r / |r|, cross-track N = (r x v)
+    / |r x v|, along-track T = N x R, from the leader's states (..., 6).
+    How guidance and navigation engineers read relative-motion error."""
+    r, v = leader_state[..., 0:3], leader_state[..., 3:6]
+    e = rho_linear_km - rho_truth_km
+    h = np.cross(r, v)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        R = r / np.linalg.norm(r, axis=-1, keepdims=True)
+        N = h / np.linalg.norm(h, axis=-1, keepdims=True)
+    T = np.cross(N, R)
+    return np.stack([np.sum(e * R, axis=-1), np.sum(e * T, axis=-1), np.sum(e * N, axis=-1)], axis=-1)
+
+
+def summarize(separation_km, error_percent, error_rtn_km=None):
+    """Per-case figures of one error curve (1-D arrays on the case grid),
+    and of its RTN components (T, 3): each one's largest magnitude and its
+    final value."""
+    out = {
         "final_separation_km": float(separation_km[-1]),
         "max_separation_km": float(np.max(separation_km)),
         "final_error_percent": float(error_percent[-1]),
         "max_error_percent": float(np.max(error_percent)),
     }
+    if error_rtn_km is not None:
+        for k, a in enumerate(("radial", "along", "cross")):
+            out[f"max_error_{a}_km"] = float(np.max(np.abs(error_rtn_km[:, k])))
+            out[f"final_error_{a}_km"] = float(error_rtn_km[-1, k])
+    return out
 
 
 def passes(value_percent, threshold_percent):
@@ -90,6 +112,7 @@ def summary_row(result):
         "max_error_percent": s["max_error_percent"],
         "threshold_percent": c.max_error_percent,
         "passed": result["passed"],
+        **{k: s[k] for k in RTN_SUMMARY_COLUMNS},
     }
 
 

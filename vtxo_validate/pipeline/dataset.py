@@ -25,6 +25,7 @@ from vtxo_validate.store import (
     CHECK_COLUMNS,
     DATASET_DIRS,
     MODEL_COLUMN,
+    RTN_SUMMARY_COLUMNS,
     SUMMARY_COLUMNS,
     atomic_write_bytes,
     sha256_hex,
@@ -38,7 +39,7 @@ SUMMARY_DIR, CHECKS_DIR = DATASET_DIRS
 #: The dataset's summary columns: summary.csv's (model always), then the
 #: thresholds the worker resolved for the case (what the gate re-checks).
 DATASET_SUMMARY = SUMMARY_COLUMNS[:3] + [MODEL_COLUMN] + SUMMARY_COLUMNS[3:] + [
-    "final_threshold_percent", "percentile", "confidence", "n_checks", "mc_index", "kind"]
+    "final_threshold_percent", "percentile", "confidence", "n_checks", "mc_index", "kind"] + RTN_SUMMARY_COLUMNS
 DATASET_CHECKS = CHECK_COLUMNS[:2] + [MODEL_COLUMN] + CHECK_COLUMNS[2:]
 _STRINGS = {"case_id", "family", "orbit", MODEL_COLUMN, "check", "kind"}
 _BOOLS = {"passed"}

@@ -9,7 +9,7 @@ import numpy as np
 import truth
 from vtxo_validate.cases.schema import padded_grids
 from vtxo_validate.orbital.linear import fastest_pd_pole, propagate_linear
-from vtxo_validate.pipeline.comparator import error_curves, passes, summarize, threshold_checks
+from vtxo_validate.pipeline.comparator import error_curves, passes, rtn_error, summarize, threshold_checks
 
 #: Cases per array program, the one batch size of the harness (campaigns,
 #: the pytest plugin, the API). 100 runs at 8.4 ms/case against 7.7 at 200
@@ -199,22 +199,25 @@ def run_batch(cases):
     paper = {bases[base_of[v]].case_id for v, c in enumerate(cases) if c.model == models.DEFAULT}
     t_b, n_b, lead_b, rho_tb, rho_lb = _truth_and_paper_model(bases, paper)
     if len(bases) == len(cases) and all(c.model == models.DEFAULT for c in cases):
-        t_all, n_all, leader_t, rho_t, rho_l = t_b, n_b, lead_b[..., 0:3], rho_tb, rho_lb
+        t_all, n_all, leader_s, rho_t, rho_l = t_b, n_b, lead_b, rho_tb, rho_lb
     else:
         t_all, n_all = t_b[base_of], n_b[base_of]
-        leader_t, rho_t = lead_b[base_of][..., 0:3], rho_tb[base_of]
+        leader_s, rho_t = lead_b[base_of], rho_tb[base_of]
         rho_l = rho_lb[base_of].copy()
         _other_models(bases, cases, base_of, lead_b, rho_l)
     sep, err, pct = error_curves(rho_t, rho_l)  # whole batch at once, elementwise
+    rtn = rtn_error(leader_s, rho_t, rho_l)
     out = []
     for i, c in enumerate(cases):
         k = n_all[i]
-        s = summarize(sep[i, :k], pct[i, :k])
+        s = summarize(sep[i, :k], pct[i, :k], rtn[i, :k])
         checks = threshold_checks(c, t_all[i, :k], pct[i, :k])
         out.append({
             "case": c,
             "t_s": t_all[i, :k],
-            "leader_km": leader_t[i, :k],
+            "leader_km": leader_s[i, :k, 0:3],
+            "leader_v_km_s": leader_s[i, :k, 3:6],
+            "error_rtn_km": rtn[i, :k],
             "rho_truth_km": rho_t[i, :k],
             "rho_linear_km": rho_l[i, :k],
             "separation_km": sep[i, :k],

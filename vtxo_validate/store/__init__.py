@@ -18,6 +18,7 @@ from vtxo_validate.errors import RunError
 from vtxo_validate.store.files import (
     CHECK_COLUMNS,
     MODEL_COLUMN,
+    RTN_SUMMARY_COLUMNS,
     SUMMARY_COLUMNS,
     TIMESERIES_COLUMNS,
     atomic_open,
@@ -68,7 +69,8 @@ from vtxo_validate.store.rundir import (
 )
 
 __all__ = ["CHECK_COLUMNS", "DATASET_DIRS", "LOCK", "MANIFEST", "MODEL_COLUMN", "PARTS_DIR", "SEAL",
-           "SUMMARY_COLUMNS", "TIMESERIES_COLUMNS", "RunError", "atomic_open", "atomic_write_bytes",
+           "RTN_SUMMARY_COLUMNS", "SUMMARY_COLUMNS", "TIMESERIES_COLUMNS", "RunError", "atomic_open",
+           "atomic_write_bytes",
            "atomic_write_text", "case_thresholds", "check_columns", "check_output_dir", "check_output_file",
            "clear_temporaries", "csv_writer", "foreign_files", "guard_case_files", "guard_output", "load_result",
            "load_run", "manifest", "multi_model", "now_utc", "prepare_out", "read_case_json", "read_csv_rows",

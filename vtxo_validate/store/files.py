@@ -24,10 +24,18 @@ CHECK_COLUMNS = ["case_id", "family", "check", "t_s", "value_percent", "threshol
 #: and ``family``) when a run's cases select any model besides the paper's:
 #: a run of the default model alone reads as it always has.
 MODEL_COLUMN = "model"
+#: The error in the truth leader's local orbital frame (RTN: radial, along-
+#: track, cross-track), in km: each component's largest magnitude over the
+#: run and its signed final value. Written after design.md's columns; a run of
+#: an earlier version, which lacks them, still reads.
+RTN_SUMMARY_COLUMNS = [f"{w}_error_{a}_km" for w in ("max", "final") for a in ("radial", "along", "cross")]
 TIMESERIES_COLUMNS = ["t_s", "leader_x_km", "leader_y_km", "leader_z_km",
                       "rho_truth_x_km", "rho_truth_y_km", "rho_truth_z_km",
                       "rho_linear_x_km", "rho_linear_y_km", "rho_linear_z_km",
-                      "separation_km", "error_km", "error_percent"]
+                      "separation_km", "error_km", "error_percent",
+                      # beyond design.md's: the leader's velocity, and the error vector in its RTN frame
+                      "leader_vx_km_s", "leader_vy_km_s", "leader_vz_km_s",
+                      "error_radial_km", "error_along_km", "error_cross_km"]
 
 
 def _umask():
@@ -87,8 +95,11 @@ def multi_model(cases_or_rows):
                for c in cases_or_rows)
 
 
-def summary_columns(multi):
-    return SUMMARY_COLUMNS[:3] + [MODEL_COLUMN] + SUMMARY_COLUMNS[3:] if multi else list(SUMMARY_COLUMNS)
+def summary_columns(multi, rtn=True):
+    """summary.csv's columns: design.md's, the model column in a multi-model
+    run, and (``rtn``) the RTN error columns after them."""
+    cols = SUMMARY_COLUMNS[:3] + [MODEL_COLUMN] + SUMMARY_COLUMNS[3:] if multi else list(SUMMARY_COLUMNS)
+    return cols + (RTN_SUMMARY_COLUMNS if rtn else [])
 
 
 def check_columns(multi):
@@ -125,6 +136,8 @@ def timeseries_table(result):
     a[4:7] = result["rho_truth_km"].T
     a[7:10] = result["rho_linear_km"].T
     a[10], a[11], a[12] = result["separation_km"], result["error_km"], result["error_percent"]
+    a[13:16] = result["leader_v_km_s"].T
+    a[16:19] = result["error_rtn_km"].T
     return pa.Table.from_arrays([pa.array(row) for row in a], names=TIMESERIES_COLUMNS)
 
 

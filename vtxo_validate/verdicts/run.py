@@ -177,9 +177,10 @@ class Run:
         if self._summary is None:
             import pandas as pd
 
-            from vtxo_validate.store import SUMMARY_COLUMNS, multi_model, summary_columns
-            df = pd.DataFrame(self._rows, columns=summary_columns(multi_model(self._rows)))
-            for c in SUMMARY_COLUMNS[3:-1]:
+            from vtxo_validate.store import RTN_SUMMARY_COLUMNS, SUMMARY_COLUMNS, multi_model, summary_columns
+            rtn = bool(self._rows) and all(c in self._rows[0] for c in RTN_SUMMARY_COLUMNS)  # an earlier run: none
+            df = pd.DataFrame(self._rows, columns=summary_columns(multi_model(self._rows), rtn))
+            for c in SUMMARY_COLUMNS[3:-1] + (RTN_SUMMARY_COLUMNS if rtn else []):
                 df[c] = df[c].astype(float)
             df["passed"] = df["passed"].map(lambda x: x is True or x == "True")
             self._summary = df
@@ -280,8 +281,9 @@ class DatasetRun(Run):
     @property
     def summary(self):
         if self._summary is None:
-            from vtxo_validate.store import summary_columns
-            self._summary = self._read("summary")[summary_columns(True)]
+            from vtxo_validate.store import RTN_SUMMARY_COLUMNS, summary_columns
+            df = self._read("summary")
+            self._summary = df[summary_columns(True, all(c in df.columns for c in RTN_SUMMARY_COLUMNS))]
         return self._summary
 
     @property
