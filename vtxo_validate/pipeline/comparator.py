@@ -27,19 +27,46 @@ def error_curves(rho_truth_km, rho_linear_km):
     return sep, err, pct
 
 
+#: Samples per block of :func:`rtn_error`: its two dozen temporaries then
+#: stay in cache (measured on 200 x 2,541 samples: 68 ms whole, 25 ms in
+#: blocks of 4,096). A sample's numbers do not depend on its block.
+RTN_BLOCK = 4096
+
+
 def rtn_error(leader_state, rho_truth_km, rho_linear_km):
+    """:func:`_rtn_error` over blocks of RTN_BLOCK samples."""
+    shape = leader_state.shape[:-1]
+    L, a, b = leader_state.reshape(-1, 6), rho_truth_km.reshape(-1, 3), rho_linear_km.reshape(-1, 3)
+    out = np.empty((L.shape[0], 3))
+    for i in range(0, L.shape[0], RTN_BLOCK):
+        out[i:i + RTN_BLOCK] = _rtn_error(L[i:i + RTN_BLOCK], a[i:i + RTN_BLOCK], b[i:i + RTN_BLOCK])
+    return out.reshape(shape + (3,))
+
+
+def _rtn_error(leader_state, rho_truth_km, rho_linear_km):
     """The error vector rho_linear - rho_truth (..., 3) in the truth
     leader's local orbital frame: radial R = r / |r|, cross-track N = (r x v)
     / |r x v|, along-track T = N x R, from the leader's states (..., 6).
-    How guidance and navigation engineers read relative-motion error."""
-    r, v = leader_state[..., 0:3], leader_state[..., 3:6]
-    e = rho_linear_km - rho_truth_km
-    h = np.cross(r, v)
+    How guidance and navigation engineers read relative-motion error.
+
+    Written out component by component, as error_curves' norms are: numpy's
+    cross products and norms over a trailing axis of 3 are strided and cost
+    as much as the rest of the comparator."""
+    rx, ry, rz = (leader_state[..., k] for k in range(3))
+    vx, vy, vz = (leader_state[..., k] for k in range(3, 6))
+    ex, ey, ez = (rho_linear_km[..., k] - rho_truth_km[..., k] for k in range(3))
+    hx, hy, hz = ry * vz - rz * vy, rz * vx - rx * vz, rx * vy - ry * vx
     with np.errstate(invalid="ignore", divide="ignore"):
-        R = r / np.linalg.norm(r, axis=-1, keepdims=True)
-        N = h / np.linalg.norm(h, axis=-1, keepdims=True)
-    T = np.cross(N, R)
-    return np.stack([np.sum(e * R, axis=-1), np.sum(e * T, axis=-1), np.sum(e * N, axis=-1)], axis=-1)
+        r = np.sqrt(rx * rx + ry * ry + rz * rz)
+        h = np.sqrt(hx * hx + hy * hy + hz * hz)
+        radial = (ex * rx + ey * ry + ez * rz) / r
+        cross = (ex * hx + ey * hy + ez * hz) / h
+        # T = N x R = (h x r) / (|h| |r|), so e . T = e . (h x r) / (|h| |r|).
+        tx, ty, tz = hy * rz - hz * ry, hz * rx - hx * rz, hx * ry - hy * rx
+        along = (ex * tx + ey * ty + ez * tz) / (h * r)
+    out = np.empty(radial.shape + (3,))
+    out[..., 0], out[..., 1], out[..., 2] = radial, along, cross
+    return out
 
 
 def summarize(separation_km, error_percent, error_rtn_km=None):
