@@ -302,10 +302,11 @@ def test_committed_baselines_match_the_registry(tmp_path, capsys):
 class _Page(HTMLParser):
     def __init__(self):
         super().__init__()
-        self.ids, self.imgs, self.text = set(), [], []
+        self.ids, self.imgs, self.text, self.links = set(), [], [], []
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
+        self.links += [a[k] for k in ("src", "href") if a.get(k)]
         if "id" in a:
             self.ids.add(a["id"])
         if tag == "img":
@@ -316,22 +317,32 @@ class _Page(HTMLParser):
 
 
 def test_report_is_self_contained(runs, tmp_path, capsys):
+    """The page holds its verdict, provenance, scoreboard and cases, every
+    case id, and its chart library inlined: no request can leave it (no
+    src or href to a network address), and the run's PNG figures are linked
+    beside it, not embedded."""
+    import re
     a, _, _ = runs
     d = _copy(a, tmp_path)
     man = json.loads((d / "manifest.json").read_text())
     assert main(["report", str(d)]) == 0
+    raw = (d / "report.html").read_text()
     page = _Page()
-    page.feed((d / "report.html").read_text())
+    page.feed(raw)
     text = "".join(page.text)
-    assert {"verdict", "gate", "summary", "provenance"} <= page.ids
+    assert {"verdict", "provenance", "scoreboard", "cases"} <= page.ids
     assert "FAILED: 7 of 8 cases within their thresholds." in text
-    assert man["git_commit"] is None or man["git_commit"] in text
+    assert man["git_commit"] is None or man["git_commit"][:12] in text
     for cid in man["case_ids"]:
         assert cid in text
-    assert len(page.imgs) == len(man["settings"]["figures"]) == 4  # two per family
-    for src in page.imgs:
-        assert src.startswith("data:image/png;base64,")
-        assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not page.imgs
+    # No element asks the network (BokehJS's code names a MathJax address it
+    # fetches only for LaTeX labels, which the page has none of; the browser
+    # test watches the requests themselves).
+    assert not [x for x in page.links if re.match(r"(https?:)?//", x)], page.links
+    assert "Bokeh" in raw and len(raw) < 2_000_000
+    for f in man["settings"]["figures"]:
+        assert f"href='{f}'" in raw
 
 
 @pytest.mark.skipif(not shutil.which("chromium"), reason="headless Chromium not installed "

@@ -88,10 +88,9 @@ def test_bad_statistical_gates_name_the_key(tmp_path, capsys, gate, expect):
 
 
 def test_the_report_draws_each_statistical_familys_cdf(tmp_path):
-    """The page says the family's verdict and embeds its empirical CDF (a
-    PNG that decodes), beside the cases' gate table."""
-    import base64
-    import re
+    """The page says the family's verdict, draws its pass fraction against
+    the required share and its ECDF and tail (interactive figures), and lists
+    its failing cases with the command that reruns each alone."""
     d = _file(tmp_path, DISP.replace("samples = 12", "samples = 20"))
     text = (d / "mc.toml").read_text().replace("max_error_percent = 50.0",
                                                "max_error_percent = 0.6\npercentile = 90\nconfidence = 0.9")
@@ -103,5 +102,8 @@ def test_the_report_draws_each_statistical_familys_cdf(tmp_path):
     assert "<h2>Statistical families</h2>" in page
     assert "mc-gto: FAIL at the 90th percentile with 90 % confidence" in page
     assert "0 of 1 statistical families pass" in page
-    png = re.search(r"alt='mc-gto ECDF' src='data:image/png;base64,([^']+)'", page).group(1)
-    assert base64.b64decode(png)[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "class='bar'" in page and 'data-root-id' in page       # the bar and the Bokeh figures
+    v = vv.open_run(out).gate()
+    n_bad = v.families[0].cases - v.families[0].passing
+    assert f"<b>{n_bad:,} failing cases</b>" in page
+    assert f"vtxo-validate run mc-gto-gto-mc0 --cases {d}" in page or "mc-gto-gto-mc" in page

@@ -52,7 +52,7 @@ def test_a_regression_ceiling_never_reads_as_a_plain_pass(tmp_path, capsys):
     assert "0 of 2 cases pass, 1 within regression ceilings" in repr(v)
     assert main(["report", str(out)]) == 0
     page = (out / "report.html").read_text()
-    assert "<tr class='ceiling'" in page and "<td class='l'>ceiling</td>" in page
+    assert "class='ceiling' data-fail='0'" in page and "<td class='l'>ceiling</td>" in page and "c-ceil" in page
     assert "0 of 2 cases within their thresholds; 1 more within regression ceilings" in page
     r = subprocess.run([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", str(d)], capture_output=True,
                        text=True, timeout=600, cwd=tmp_path)

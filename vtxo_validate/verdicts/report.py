@@ -153,7 +153,8 @@ def write_report(run_dir, out=None):
         # A report owns one name inside a run: its own run's report.html.
         check_output_file(out, "--out", owns=("report.html",), run_dir=run_dir)
         guard_case_files(out, "--out", read_manifest(run_dir))
-    page, n_fail = render(run_dir)
+    from vtxo_validate.verdicts.page import render as render_page
+    page, n_fail = render_page(run_dir)
     out = Path(out) if out else Path(run_dir) / "report.html"
     atomic_write_text(out, page)
     return out, n_fail

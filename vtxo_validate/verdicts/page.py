@@ -1,0 +1,470 @@
+"""The report's page: one self-contained HTML file that answers "does it
+hold, which model, where does it fail" on its first screen.
+
+- **The verdict**, then **the provenance** in one block (truth backend,
+  integrator and tolerance, forces, each model with its options, the
+  command, the version, the run id).
+- **The scoreboard**: case (or statistical family) x model, each cell the
+  max error against its threshold coloured by their ratio, failures first,
+  the best model of each row starred, regression ceilings apart.
+- **The cases**: one table, failures first, sortable by any column and
+  filterable (text, failures only), each row linked to its family's curves;
+  labels that say what a sweep point is ("100 m", not ``_km0``).
+- **The error curves** of each family (Bokeh, the one chart library,
+  inlined): coloured and named by model, the threshold drawn, time in
+  orbits, linear or log, total or RTN components, zoom, hover, legend
+  toggles and a case picker. Each curve is thinned to at most
+  :data:`CURVE_POINTS` samples, its maximum kept.
+- **Each statistical family**: the pass fraction with its Clopper-Pearson
+  interval against the required percentile, the ECDF of max error with the
+  threshold and a tail view, and the worst and failing cases by id (at any
+  size: the list is capped, the count is not), each with the command that
+  reruns it alone.
+
+No request leaves the file: the library's code and the data are inlined.
+"""
+
+import html
+import math
+
+import numpy as np
+
+#: Samples kept per curve (its maximum and the ends always among them).
+CURVE_POINTS = 400
+#: Curves drawn per family at most (the failing and worst first).
+MAX_CURVES = 60
+#: Cases listed in the cases table at most (failures first), and failing
+#: cases listed per statistical family.
+MAX_TABLE_ROWS = 5000
+MAX_LISTED = 200
+#: Quantile points of a statistical family's ECDF.
+ECDF_POINTS = 1000
+
+_CSS = """
+*{box-sizing:border-box} body{font-family:system-ui,sans-serif;margin:0 auto;padding:12px;max-width:1200px;
+color:#222;line-height:1.35} h1{font-size:1.35em;margin:.2em 0} h2{font-size:1.15em;margin-top:1.6em}
+.wrap{overflow-x:auto;max-width:100%} table{border-collapse:collapse;font-size:.85em}
+th,td{border:1px solid #ccc;padding:3px 7px;text-align:right;white-space:nowrap} th{background:#f2f2f2}
+td.l,th.l{text-align:left} th.sort{cursor:pointer} th.sort:after{content:" \\2195";color:#999}
+#verdict{font-size:1.2em;font-weight:bold;padding:.5em .7em;border-radius:4px}
+.ok{background:#e3f4e8;color:#11702f} .bad{background:#fde2e2;color:#9b0018}
+.c-good{background:#cdebd6} .c-near{background:#fff1bf} .c-fail{background:#f7b9b9;font-weight:bold}
+.c-ceil{background:#ece8dc;color:#6b5a1e;font-style:italic} .best:before{content:"\\2605 ";color:#b8860b}
+tr.fail td{background:#fde2e2} tr.ceiling td{background:#f3f0e6;color:#6b5a1e;font-style:italic}
+dl.prov{display:grid;grid-template-columns:max-content 1fr;gap:2px 12px;font-size:.85em;margin:.5em 0}
+dl.prov dt{font-weight:bold} dl.prov dd{margin:0;overflow-wrap:anywhere}
+.controls{display:flex;flex-wrap:wrap;gap:8px;align-items:center;margin:.4em 0;font-size:.9em}
+.bar{position:relative;height:16px;background:#eee;border-radius:3px;max-width:600px}
+.bar .ci{position:absolute;top:0;bottom:0;background:#9cc3e6}
+.bar .need{position:absolute;top:-3px;bottom:-3px;width:2px;background:#b00020}
+.bar .frac{position:absolute;top:-3px;bottom:-3px;width:2px;background:#111}
+code{font-size:.9em;overflow-wrap:anywhere} .note{color:#555;font-size:.85em}
+"""
+
+_JS = r"""
+function vvDoc(){return Bokeh.documents.length?Bokeh.documents[0]:null}
+function vvRenderers(fam){var d=vvDoc();if(!d)return[];var out=[];
+ d._all_models.forEach(function(m){if(m.name&&m.name.indexOf('curve|'+fam+'|')===0)out.push(m)});return out}
+function vvPick(fam,sel){var v=sel.value;vvRenderers(fam).forEach(function(r){var c=r.name.split('|')[2];
+ r.visible=(v===''||c===v)&&!r.tags.includes('hidden-model')})}
+function vvComp(fam,sel){var f=sel.value;vvRenderers(fam).forEach(function(r){r.glyph.y={field:f}})}
+function vvScale(fam,sel){var d=vvDoc();if(!d)return;['lin','log'].forEach(function(k){
+ var p=d.get_model_by_name('fig|'+fam+'|'+k);if(p)p.visible=(k===sel.value)})}
+function vvSort(th){var t=th.closest('table'),i=[].indexOf.call(th.parentNode.children,th),b=t.tBodies[0];
+ var asc=th.dataset.asc!=='1';th.dataset.asc=asc?'1':'0';var rows=[].slice.call(b.rows);
+ rows.sort(function(x,y){var a=x.cells[i].dataset.v||x.cells[i].textContent,
+  c=y.cells[i].dataset.v||y.cells[i].textContent;
+  var p=parseFloat(a),q=parseFloat(c);var r=(!isNaN(p)&&!isNaN(q))?p-q:a.localeCompare(c);return asc?r:-r});
+ rows.forEach(function(r){b.appendChild(r)})}
+function vvFilter(){var q=document.getElementById('case-filter').value.toLowerCase(),
+ f=document.getElementById('fail-only').checked,n=0;
+ [].forEach.call(document.querySelectorAll('#cases tbody tr'),function(r){
+  var show=(!f||r.dataset.fail==='1')&&(q===''||r.textContent.toLowerCase().indexOf(q)>=0);
+  r.style.display=show?'':'none';if(show)n++});document.getElementById('case-count').textContent=n}
+function vvGo(fam,cid){var s=document.getElementById('pick-'+fam);if(s){s.value=cid;vvPick(fam,s)}}
+window.addEventListener('load',function(){document.body.setAttribute('data-ready','1');
+ var i=[].slice.call(document.images);document.body.setAttribute('data-images',
+ i.filter(function(x){return x.complete&&x.naturalWidth>0}).length+'/'+i.length)});
+"""
+
+_PALETTE = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2", "#7f7f7f",
+            "#bcbd22"]
+
+
+def e(x):
+    return html.escape(str(x), quote=True)
+
+
+def _anchor(s):
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in str(s))
+
+
+def sweep_label(sweep):
+    """What a sweep point is, for a reader: ``{"formation.separation_km":
+    [0.1, 0, 0]}`` is "100 m"; other keys "inc_deg 30"."""
+    parts = []
+    for k, v in (sweep or {}).items():
+        leaf = k.split(".")[-1]
+        if leaf == "separation_km" and isinstance(v, (list, tuple)):
+            d = float(np.linalg.norm(v))
+            parts.append(f"{d * 1000:.4g} m" if d < 1.0 else f"{d:.4g} km")
+        elif isinstance(v, (list, tuple)):
+            parts.append(f"{leaf} [{', '.join(f'{x:g}' for x in v)}]")
+        else:
+            parts.append(f"{leaf} {v:g}" if isinstance(v, (int, float)) else f"{leaf} {v}")
+    return ", ".join(parts)
+
+
+def _thin(t, y, n=CURVE_POINTS):
+    """Indices of at most n samples of a curve: evenly spaced, plus its
+    maximum and both ends (so a thinned curve never hides its worst point)."""
+    T = len(t)
+    if T <= n:
+        return np.arange(T)
+    idx = np.unique(np.concatenate([np.linspace(0, T - 1, n - 2).astype(int), [0, T - 1],
+                                    [int(np.nanargmax(np.where(np.isfinite(y), y, -np.inf)))]]))
+    return idx
+
+
+def _ratio_class(value, threshold, kind):
+    if kind == "regression":
+        return "c-ceil"
+    if not (value <= threshold):
+        return "c-fail"
+    return "c-near" if value > 0.5 * threshold else "c-good"
+
+
+def provenance(man, cases_json):
+    """(label, value) pairs of the provenance block."""
+    lib = man.get("libraries") or {}
+    truths = {}
+    for cj in cases_json.values():
+        tr = cj.get("truth") or {}
+        if tr.get("backend") == "encke":
+            desc = f"encke: {tr.get('force_model')}"
+        elif tr:
+            fo = tr.get("forces") or {}
+            on = [k for k in ("sun", "moon", "srp", "drag") if fo.get(k) is True]
+            field = f"{fo.get('gravity_model', '')} {fo.get('gravity_degree', '?')}x{fo.get('gravity_order', '?')}"
+            desc = (f"{tr.get('backend')} {tr.get('version', '')} at {tr.get('epoch_utc')}: {field.strip()}"
+                    + (" + " + ", ".join(on) if on else ""))
+        else:
+            continue
+        truths[desc] = truths.get(desc, 0) + 1
+    models = {}
+    for cj in cases_json.values():
+        m = cj.get("model") or {}
+        opts = ", ".join(f"{k} = {v}" for k, v in sorted((m.get("options") or {}).items()))
+        models.setdefault(m.get("name"), set()).add(opts)
+    st = man.get("settings") or {}
+    out = [("run", man.get("run_id")), ("verdict by", f"vtxo-validate {man.get('tool_version')}, git "
+                                                   f"{(man.get('git_commit') or 'unknown')[:12]}"
+                                                   + (" (dirty)" if man.get("git_dirty") else "")),
+           ("command", st.get("command") or "not recorded (a run of an earlier version)"),
+           ("truth integrator", lib.get("truth", "not recorded")),
+           ("truth", "; ".join(f"{k} ({n} cases)" for k, n in truths.items()) or "see the manifest"),
+           ("models", "; ".join(f"{name}" + (f" ({'; '.join(sorted(o for o in opts if o))})" if any(opts) else "")
+                                for name, opts in models.items()) or "see the manifest"),
+           ("cases", f"{len(man.get('case_ids') or []) or man.get('case_count')} from "
+                     f"{', '.join(cf['path'].rsplit('/', 1)[-1] for cf in man.get('case_files', []))}"),
+           ("executor", f"{st.get('executor')}, batches of {st.get('batch_size')}"),
+           ("when", f"{man.get('started_utc')} to {man.get('finished_utc')}"),
+           ("platform", f"Python {man.get('python')}, numpy {man.get('numpy')}, scipy {man.get('scipy')}, "
+                        f"{man.get('platform')}")]
+    return out
+
+
+def _bokeh_resources():
+    """The one chart library's code, inlined: BokehJS core alone (1.27 MB;
+    its widgets and tables bundles are left out: the page's controls are a
+    few lines of its own script)."""
+    from bokeh.resources import Resources
+    return Resources(mode="inline", components=["bokeh"]).render_js()
+
+
+def _curves(fam, curves, threshold):
+    """(lin, log) Bokeh figures of one family's curves: [(case_id, label,
+    model, t_orbits, total %, radial %, along %, cross %)]."""
+    from bokeh.models import ColumnDataSource, HoverTool, Legend, LegendItem
+    from bokeh.plotting import figure
+    models_ = list(dict.fromkeys(c[2] for c in curves))
+    colour = {m: _PALETTE[k % len(_PALETTE)] for k, m in enumerate(models_)}
+    dashes = ["solid", "dashed", "dotted", "dotdash", "dashdot"]
+    figs = []
+    sources = []
+    for c in curves:
+        t, tot, r, a, n = c[3:8]
+        sources.append(ColumnDataSource({"t": t.astype(np.float32), "total": tot.astype(np.float32),
+                                         "radial": r.astype(np.float32), "along": a.astype(np.float32),
+                                         "cross": n.astype(np.float32)}))
+    t_end = max(float(c[3][-1]) for c in curves)
+    for scale in ("lin", "log"):
+        p = figure(height=340, sizing_mode="stretch_width", y_axis_type="linear" if scale == "lin" else "log",
+                   x_axis_label="time (orbits of the leader)", y_axis_label="error (% of separation)",
+                   tools="pan,wheel_zoom,box_zoom,reset,save", active_scroll=None, name=f"fig|{fam}|{scale}",
+                   visible=scale == "lin")
+        items = {}
+        cases_ = list(dict.fromkeys(c[0].split("@")[0] for c in curves))
+        for c, src in zip(curves, sources):
+            dash = dashes[cases_.index(c[0].split("@")[0]) % len(dashes)]
+            rr = p.line("t", "total", source=src, color=colour[c[2]], line_width=1.6, line_dash=dash,
+                        name=f"curve|{fam}|{c[0]}|{c[2]}|{c[1]}")
+            items.setdefault(c[2], []).append(rr)
+        thr = p.line([0.0, t_end], [threshold, threshold], color="#b00020", line_dash="dashed", line_width=1.2)
+        legend = Legend(items=[LegendItem(label=m, renderers=items[m]) for m in models_]
+                        + [LegendItem(label=f"threshold {threshold:g} %", renderers=[thr])],
+                        click_policy="hide", location="top_left")
+        p.add_layout(legend, "right")
+        p.add_tools(HoverTool(tooltips=[("case, model", "$name"), ("t", "@t{0.000} orbits"),
+                                        ("error", "$y{0.0000} %")], renderers=[r for v in items.values() for r in v]))
+        figs.append(p)
+    return figs
+
+
+def _ecdf(f, errors, threshold):
+    """(ECDF figure, tail figure) of a statistical family's max errors."""
+    from bokeh.models import Span
+    from bokeh.plotting import figure
+    x = np.sort(np.where(np.isfinite(errors), errors, np.inf))
+    n = len(x)
+    q = np.unique(np.linspace(0, n - 1, min(n, ECDF_POINTS)).astype(int))
+    xs, ys = x[q], (q + 1) / n
+    finite = np.isfinite(xs)
+    p = figure(height=260, sizing_mode="stretch_width", x_axis_label="max error over the run (% of separation)",
+               y_axis_label="fraction of cases at or below", tools="pan,wheel_zoom,box_zoom,reset,save",
+               name=f"ecdf|{f.name}")
+    p.step(xs[finite], ys[finite], mode="after", line_width=2, legend_label=f"ECDF of {n:,} cases")
+    p.add_layout(Span(location=threshold, dimension="height", line_color="#b00020", line_dash="dashed"))
+    p.add_layout(Span(location=f.percentile / 100.0, dimension="width", line_color="#111", line_dash="dotted"))
+    p.legend.location = "bottom_right"
+    tail = figure(height=220, sizing_mode="stretch_width", y_axis_type="log",
+                  x_axis_label="max error over the run (% of separation)", y_axis_label="fraction of cases above",
+                  tools="pan,wheel_zoom,box_zoom,reset,save", name=f"tail|{f.name}")
+    above = 1.0 - ys
+    ok = finite & (above > 0)
+    tail.step(xs[ok], above[ok], mode="after", line_width=2, color="#d62728")
+    tail.add_layout(Span(location=threshold, dimension="height", line_color="#b00020", line_dash="dashed"))
+    tail.add_layout(Span(location=max(1e-9, 1.0 - f.percentile / 100.0), dimension="width", line_color="#111",
+                         line_dash="dotted"))
+    return p, tail
+
+
+def _fmt(x, digits=4):
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return e(x)
+    return "nan" if math.isnan(v) else f"{v:.{digits}g}"
+
+
+def render(run_dir):
+    """The page of a run directory: (html text, number of failing cases and
+    statistical families)."""
+    from bokeh.embed import components
+
+    from vtxo_validate.store import MODEL_COLUMN, read_case_json, read_timeseries
+    from vtxo_validate.verdicts.gate import CEILING_NOTE, evaluate, mark
+    from vtxo_validate.verdicts.run import open_run
+    from vtxo_validate.verdicts.statistics import ordinal
+    run = open_run(run_dir)
+    man = run.manifest
+    verdict = run.gate()
+    rows = run.gate_rows()
+    ver = {v[0]: v for v in evaluate(verdict, rows)}
+    n_fail = len(verdict.failed_cases) + len(verdict.failed_families)
+    has_cases = any(rel.startswith("cases/") for rel in man.get("files", {}))
+    cj = {}
+    if has_cases:
+        for r in rows[:MAX_TABLE_ROWS]:
+            try:
+                cj[r["case_id"]] = read_case_json(run_dir, r["case_id"], man)
+            except Exception:  # noqa: BLE001 (a summary-only run has no case.json)
+                pass
+
+    def label(r):
+        c = cj.get(r["case_id"]) or {}
+        s = sweep_label(c.get("sweep"))
+        base = r["orbit"].split("-")[0] if s else r["orbit"]
+        return f"{r['family']}: {base}" + (f", {s}" if s else "")
+
+    def model_of(r):
+        m = r.get(MODEL_COLUMN)
+        return m if isinstance(m, str) and m else (r["case_id"].split("@")[1] if "@" in r["case_id"]
+                                                   else "calhoun-shah")
+
+    plain = [r for r in rows if not ver[r["case_id"]][5]]
+    e_ = e
+    parts = []
+    # 1. The verdict and the provenance.
+    n_pass = sum(ver[r["case_id"]][2] and ver[r["case_id"]][6] != "regression" for r in plain)
+    n_held = sum(ver[r["case_id"]][2] and ver[r["case_id"]][6] == "regression" for r in plain)
+    text = (f"{'PASSED' if not n_fail else 'FAILED'}: {n_pass} of {len(plain)} cases within their thresholds"
+            + (f"; {n_held} more within regression ceilings, which claim no validity" if n_held else "") + "."
+            if plain else ("PASSED:" if not n_fail else "FAILED:"))
+    if verdict.families:
+        text += (f" {len(verdict.families) - len(verdict.failed_families)} of {len(verdict.families)} "
+                 "statistical families pass.")
+    parts.append(f"<h1>vtxo-validate report <code>{e_(man.get('run_id', '?'))}</code></h1>"
+                 f"<p id='verdict' class='{'ok' if not n_fail else 'bad'}'>{e_(text)}</p>")
+    parts.append("<dl class='prov' id='provenance'>" + "".join(f"<dt>{e_(k)}</dt><dd>{e_(v)}</dd>"
+                                                              for k, v in provenance(man, cj)) + "</dl>")
+    # 2. The scoreboard.
+    models_ = list(dict.fromkeys(model_of(r) for r in rows))
+    board = {}
+    for r in plain:
+        board.setdefault(r["case_id"].split("@")[0], {})[model_of(r)] = r
+    order = sorted(board, key=lambda b: (all(ver[x["case_id"]][2] for x in board[b].values()),
+                                         list(board).index(b)))
+    sb = ["<h2>Scoreboard</h2><p class='note'>Max error over the run against its threshold (% of the separation), "
+          "by case and model; \u2605 the model that errs least; failures first; "
+          "<span class='c-ceil'>a regression ceiling</span> claims no validity.</p><div class='wrap'>"
+          "<table id='scoreboard'><thead><tr><th class='l'>case</th>"
+          + "".join(f"<th>{e_(m)}</th>" for m in models_) + "</tr></thead><tbody>"]
+    for b in order:
+        cells = board[b]
+        errs = {m: float(x["max_error_percent"]) for m, x in cells.items()}
+        finite = {m: v for m, v in errs.items() if np.isfinite(v)}
+        best = min(finite, key=finite.get) if len(finite) > 1 else None
+        r0 = next(iter(cells.values()))
+        sb.append(f"<tr><td class='l'><a href='#c-{_anchor(r0['case_id'])}'>{e_(label(r0))}</a></td>")
+        for m in models_:
+            x = cells.get(m)
+            if x is None:
+                sb.append("<td></td>")
+                continue
+            v, thr, kind = float(x["max_error_percent"]), float(x["threshold_percent"]), ver[x["case_id"]][6]
+            cls = _ratio_class(v, thr, kind) + (" best" if m == best else "")
+            word = mark(ver[x["case_id"]][2], False, kind)
+            sb.append(f"<td class='{cls}' data-case='{e_(x['case_id'])}' data-v='{v!r}' "
+                      f"title='{e_(word)}; {e_(CEILING_NOTE) if kind == 'regression' else ''}'>"
+                      f"{_fmt(v)} / {thr:g}</td>")
+        sb.append("</tr>")
+    for f in verdict.families:
+        sb.append(f"<tr><td class='l'><a href='#f-{_anchor(f.name)}'>{e_(f.name)} (statistical, "
+                  f"{ordinal(f.percentile)} percentile)</a></td><td colspan='{len(models_)}' "
+                  f"class='{'c-good' if f.passed else 'c-fail'}' data-family='{e_(f.name)}'>{f.passing:,} of "
+                  f"{f.cases:,} pass ({100 * f.fraction:.2f} %)</td></tr>")
+    sb.append("</tbody></table></div>")
+    parts.append("".join(sb))
+    # 3. The cases.
+    listed = sorted(plain, key=lambda r: ver[r["case_id"]][2])[:MAX_TABLE_ROWS]
+    ct = ["<h2>Cases</h2><div class='controls'><label>filter <input id='case-filter' type='search' "
+          "oninput='vvFilter()' placeholder='id, family, model'></label><label><input id='fail-only' "
+          "type='checkbox' onchange='vvFilter()'> failures only</label><span><span id='case-count'>"
+          f"{len(listed)}</span> shown</span></div>"
+          + (f"<p class='note'>The first {MAX_TABLE_ROWS:,} of {len(plain):,} cases, failures first.</p>"
+             if len(plain) > len(listed) else "")
+          + "<div class='wrap'><table id='cases'><thead><tr>"
+          + "".join(f"<th class='sort{' l' if k < 4 else ''}' onclick='vvSort(this)'>{h}</th>" for k, h in enumerate(
+              ["result", "case", "model", "id", "max err %", "gate %", "final err %", "max radial km",
+               "max along km", "max cross km"])) + "</tr></thead><tbody>"]
+    for r in listed:
+        v = ver[r["case_id"]]
+        word = mark(v[2], v[5], v[6])
+        cls = "ceiling" if v[6] == "regression" and v[2] else ("" if v[2] else "fail")
+        fam = _anchor(r["family"])
+        ct.append(f"<tr id='c-{_anchor(r['case_id'])}' class='{cls}' data-fail='{0 if v[2] else 1}'>"
+                  f"<td class='l'>{e_(word)}</td><td class='l'><a href='#curves-{fam}' "
+                  f"onclick=\"vvGo('{fam}','{e_(r['case_id'])}')\">{e_(label(r))}</a></td>"
+                  f"<td class='l'>{e_(model_of(r))}</td><td class='l'><code>{e_(r['case_id'])}</code></td>"
+                  + "".join(f"<td data-v='{_fmt(r.get(k), 17)}'>{_fmt(r.get(k))}</td>" for k in (
+                      "max_error_percent", "threshold_percent", "final_error_percent", "max_error_radial_km",
+                      "max_error_along_km", "max_error_cross_km")) + "</tr>")
+    ct.append("</tbody></table></div>")
+    parts.append("".join(ct))
+    # 4. The curves, per family.
+    models_bokeh = {}
+    if has_cases:
+        fams = {}
+        for r in listed:
+            fams.setdefault(r["family"], []).append(r)
+        for fam, rs in fams.items():
+            rs = sorted(rs, key=lambda r: (ver[r["case_id"]][2], -float(r["max_error_percent"])))[:MAX_CURVES]
+            curves = []
+            for r in sorted(rs, key=lambda r: list(board).index(r["case_id"].split("@")[0])):
+                try:
+                    ts = read_timeseries(run_dir, r["case_id"], man)
+                except Exception:  # noqa: BLE001 (summary-only: no curve)
+                    continue
+                per = float((cj.get(r["case_id"]) or {}).get("period_s") or 0.0) or float(ts["t_s"].iloc[-1])
+                t = ts["t_s"].to_numpy() / per
+                tot = ts["error_percent"].to_numpy()
+                sep = ts["separation_km"].to_numpy()
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    comp = [np.abs(ts[c].to_numpy()) / sep * 100.0 if c in ts else np.full_like(tot, np.nan)
+                            for c in ("error_radial_km", "error_along_km", "error_cross_km")]
+                k = _thin(t, tot)
+                curves.append((r["case_id"], label(r), model_of(r), t[k], tot[k], *(x[k] for x in comp)))
+            if curves:
+                thr = [float(r["threshold_percent"]) for r in rs]
+                models_bokeh[fam] = (_curves(_anchor(fam), curves, max(set(thr), key=thr.count)), curves)
+    # 5. The statistical families.
+    stat_figs = {}
+    for f in verdict.families:
+        errs, thr = run.family_errors(f.family, f.model)
+        stat_figs[f.name] = (_ecdf(f, np.asarray(errs, dtype=float), thr), thr)
+    figs = {}
+    for fam, (fs, _) in models_bokeh.items():
+        figs[f"lin|{fam}"], figs[f"log|{fam}"] = fs
+    for name, ((a, b), _) in stat_figs.items():
+        figs[f"ecdf|{name}"], figs[f"tail|{name}"] = a, b
+    script, divs = components(figs) if figs else ("", {})
+    if models_bokeh:
+        parts.append("<h2>Error curves</h2>")
+    for fam, (_, curves) in models_bokeh.items():
+        a = _anchor(fam)
+        opts = "".join(f"<option value='{e_(c)}'>{e_(lbl)}</option>"
+                       for c, lbl in dict.fromkeys((c[0], f"{c[1]} \u00b7 {c[2]}") for c in curves))
+        parts.append(f"<h3 id='curves-{a}'>{e_(fam)}</h3><div class='controls'>"
+                     f"<label>case <select id='pick-{a}' onchange=\"vvPick('{a}',this)\"><option value=''>all "
+                     f"cases</option>{opts}</select></label><label>scale <select onchange=\"vvScale('{a}',this)\">"
+                     "<option value='lin'>linear</option><option value='log'>log</option></select></label>"
+                     f"<label>error <select onchange=\"vvComp('{a}',this)\"><option value='total'>total</option>"
+                     "<option value='radial'>radial</option><option value='along'>along-track</option>"
+                     "<option value='cross'>cross-track</option></select></label><span class='note'>"
+                     "click a model in the legend to hide it</span></div>"
+                     f"{divs[f'lin|{fam}']}{divs[f'log|{fam}']}")
+    if verdict.families:
+        parts.append("<h2>Statistical families</h2>")
+    summary = run.summary if verdict.families else None
+    cases_dir = (man.get("settings") or {}).get("cases_dir")
+    for f in verdict.families:
+        lo, hi = f.interval
+        need = f.percentile / 100.0
+        parts.append(
+            f"<h3 id='f-{_anchor(f.name)}' class='{'' if f.passed else 'failtxt'}'>{e_(f.name)}: "
+            f"{e_(mark(f.passed, False, f.kind))} at the {ordinal(f.percentile)} percentile"
+            + (f" with {100 * f.confidence:g} % confidence" if f.confidence is not None else "") + "</h3>"
+            f"<p>{e_(f.description)}</p><div class='bar' title='pass fraction {100 * f.fraction:.2f} %, interval "
+            f"{100 * lo:.2f}-{100 * hi:.2f} %, required {f.percentile:g} %'><div class='ci' style='left:"
+            f"{100 * lo:.3f}%;width:{100 * (hi - lo):.3f}%'></div><div class='frac' style='left:"
+            f"{100 * f.fraction:.3f}%'></div><div class='need' style='left:{100 * need:.3f}%'></div></div>"
+            "<p class='note'>The bar: the pass fraction (black), its interval (blue) and the required share "
+            "(red).</p>" + divs[f"ecdf|{f.name}"] + divs[f"tail|{f.name}"])
+        sel = summary["family"] == f.family
+        if f.model is not None and MODEL_COLUMN in summary:
+            sel &= summary[MODEL_COLUMN] == f.model
+        sub = summary[sel]
+        bad = sub[~sub["passed"].astype(bool)].sort_values("max_error_percent", ascending=False)
+        worst = sub.sort_values("max_error_percent", ascending=False).head(10)
+        rerun = f" --cases {cases_dir}" if cases_dir and cases_dir != "built-in" else ""
+        for title, df in (("failing", bad), ("worst", worst)):
+            if not len(df):
+                continue
+            parts.append(f"<p><b>{len(df):,} {title} cases</b>" + (f" (the first {MAX_LISTED})" if len(df) >
+                                                                    MAX_LISTED else "") + ":</p><div class='wrap'>"
+                         "<table><thead><tr><th class='l'>case</th><th>max err %</th><th class='l'>rerun it "
+                         "alone</th></tr></thead><tbody>"
+                         + "".join(f"<tr><td class='l'><code>{e_(x.case_id)}</code></td><td>"
+                                   f"{_fmt(x.max_error_percent)}</td><td class='l'><code>vtxo-validate run "
+                                   f"{e_(x.case_id)}{e_(rerun)}</code></td></tr>"
+                                   for x in df.head(MAX_LISTED).itertuples()) + "</tbody></table></div>")
+    figs_png = [p for p in (man.get("settings") or {}).get("figures", []) if p in man.get("files", {})]
+    if figs_png:
+        parts.append("<h2>Figures</h2><p class='note'>The paper's figures of each family, in the run directory: "
+                     + ", ".join(f"<a href='{e_(p)}'>{e_(p)}</a>" for p in figs_png) + "</p>")
+    head = (f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'><meta name='viewport' "
+            f"content='width=device-width, initial-scale=1'><title>vtxo-validate report {e_(man.get('run_id'))}"
+            f"</title><style>{_CSS}</style>" + (_bokeh_resources() if figs else "") + f"<script>{_JS}</script>"
+            "</head><body>")
+    return head + "".join(parts) + script + "</body></html>\n", n_fail
