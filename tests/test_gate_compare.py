@@ -1,7 +1,6 @@
 """gate, compare, baseline regression and report, on real runs; every bad
 input with its exit code and message."""
 
-import base64
 import csv
 import json
 import shutil

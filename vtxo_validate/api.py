@@ -42,7 +42,8 @@ from vtxo_validate.verdicts.run import Check, DatasetRun, Run, Verdict, open_run
 
 
 def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_only=False,
-        figures=True, progress=False, max_steps=MAX_STEPS_PER_CASE, selected=(), cases_dir=None, models=None):
+        figures=True, progress=False, max_steps=MAX_STEPS_PER_CASE, selected=(), cases_dir=None, models=None,
+        command=None):
     """Run cases through truth, the linear model and the comparator.
 
     Parameters
@@ -59,6 +60,8 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
     summary_only : write summary.csv and checks.csv only.
     figures : draw the per-family figures (with ``out``, not summary-only).
     max_steps : refuse a case whose estimated truth steps exceed this.
+    command : the command line that asked for the run, recorded in the
+        manifest's settings (the report shows it); the CLI passes its own.
     models : model names (or "module:attribute") to run on every case in
         place of the case files' [model] names; each case then runs once per
         model (ids ``<case>`` for the paper's model, ``<case>@<model>``
@@ -148,7 +151,8 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
             _close_quietly(close, scheduler)
         written = {rel.split("/")[1] for rel in files if rel.startswith("cases/")}
         remove_stale(out, written, figs, set(stats["parts"]), keep_csv="summary.csv" in files)
-        settings = {"cases_dir": str(Path(cases_dir).resolve()) if cases_dir else "built-in",
+        settings = {"command": command or "the Python API (vv.run)",
+                    "cases_dir": str(Path(cases_dir).resolve()) if cases_dir else "built-in",
                     "selected": list(selected), "figures": figs,
                     "summary_only": bool(summary_only), "batch_size": batch_size,
                     "jobs_requested": jobs,

@@ -345,7 +345,8 @@ def _cmd_run(args):
     progress = progress_default() if args.progress is None else args.progress
     r = vv.run(cases, out=args.out, jobs=args.jobs, scheduler=args.scheduler, batch_size=args.batch_size,
                summary_only=args.summary_only, figures=not args.no_figures, progress=progress,
-               max_steps=args.max_steps, selected=args.case_ids, cases_dir=args.cases, models=args.models)
+               max_steps=args.max_steps, selected=args.case_ids, cases_dir=args.cases, models=args.models,
+               command=args.command_line)
     stats = r.stats
     n = stats["cases"]
     stat_families = any(c.gate_percentile is not None for c in cases)
@@ -435,6 +436,8 @@ def _on_sigterm(signum, frame):
 def main(argv=None):
     import signal
     args = _parser().parse_args(argv)
+    import shlex
+    args.command_line = "vtxo-validate " + shlex.join(sys.argv[1:] if argv is None else [str(a) for a in argv])
     from vtxo_validate.errors import InputError, RegistryError, UserError
     commands = {"cases": _cmd_cases, "models": _cmd_models, "run": _cmd_run, "gate": _cmd_gate, "compare": _cmd_compare,
                 "report": _cmd_report, "analyze": _cmd_analyze, "breakdown": _cmd_breakdown,
