@@ -15,9 +15,9 @@ Names are imported on first use, so ``import vtxo_validate`` (and the CLI's
 from vtxo_validate._version import __version__  # noqa: F401
 
 __all__ = ["Check", "InputError", "ModelError", "RegistryError", "Run", "RunError", "UserError", "Verdict",
-           "breakdown", "budget", "load_cases", "open_run", "run", "validity_map"]
+           "breakdown", "budget", "load_cases", "open_run", "report", "run", "validity_map"]
 
-_API = {"Check", "Run", "Verdict", "breakdown", "budget", "load_cases", "open_run", "run"}
+_API = {"Check", "Run", "Verdict", "breakdown", "budget", "load_cases", "open_run", "report", "run"}
 _ERRORS = {"InputError", "ModelError", "RegistryError", "RunError", "UserError"}
 
 

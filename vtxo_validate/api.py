@@ -276,3 +276,12 @@ def breakdown(cases, threshold_percent, *, models=None, directions=("case",), or
     rows, _ = _breakdown(bases, list(models or [zoo.DEFAULT]), list(directions), threshold_percent, orbits,
                          max_steps=max_steps)
     return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def report(run_dir, out=None):
+    """Write the report of a finished run (``RUN_DIR/report.html`` unless
+    ``out`` names another file) and return its path: the page of
+    :mod:`vtxo_validate.verdicts.page`, self-contained, written atomically.
+    RunError for a missing or altered run."""
+    from vtxo_validate.verdicts.report import write_report
+    return write_report(run_dir, out)[0]

@@ -304,8 +304,11 @@ def render(run_dir):
     if verdict.families:
         text += (f" {len(verdict.families) - len(verdict.failed_families)} of {len(verdict.families)} "
                  "statistical families pass.")
+    # A run whose every pass is a regression ceiling claims no validity: not
+    # the green of a requirement met.
+    cls = "bad" if n_fail else ("c-ceil" if n_held and not n_pass and not verdict.families else "ok")
     parts.append(f"<h1>vtxo-validate report <code>{e_(man.get('run_id', '?'))}</code></h1>"
-                 f"<p id='verdict' class='{'ok' if not n_fail else 'bad'}'>{e_(text)}</p>")
+                 f"<p id='verdict' class='{cls}'>{e_(text)}</p>")
     parts.append("<dl class='prov' id='provenance'>" + "".join(f"<dt>{e_(k)}</dt><dd>{e_(v)}</dd>"
                                                               for k, v in provenance(man, cj)) + "</dl>")
     # 2. The scoreboard.
@@ -348,6 +351,10 @@ def render(run_dir):
     parts.append("".join(sb))
     # 3. The cases.
     listed = sorted(plain, key=lambda r: ver[r["case_id"]][2])[:MAX_TABLE_ROWS]
+    if not plain:
+        parts.append("<h2 id='cases'>Cases</h2><p class='note'>No case of this run is judged on its own: each "
+                     "belongs to a statistical family, below.</p><input id='case-filter' type='hidden'>"
+                     "<input id='fail-only' type='hidden'><span id='case-count' hidden>0</span>")
     ct = ["<h2>Cases</h2><div class='controls'><label>filter <input id='case-filter' type='search' "
           "oninput='vvFilter()' placeholder='id, family, model'></label><label><input id='fail-only' "
           "type='checkbox' onchange='vvFilter()'> failures only</label><span><span id='case-count'>"
@@ -371,7 +378,8 @@ def render(run_dir):
                       "max_error_percent", "threshold_percent", "final_error_percent", "max_error_radial_km",
                       "max_error_along_km", "max_error_cross_km")) + "</tr>")
     ct.append("</tbody></table></div>")
-    parts.append("".join(ct))
+    if plain:
+        parts.append("".join(ct))
     # 4. The curves, per family.
     models_bokeh = {}
     if has_cases:
