@@ -103,3 +103,18 @@ def test_a_dispersed_familys_page_in_chromium(browser, tmp_path):
     assert f"{f.cases - f.passing:,} failing cases" in page.inner_text("body")
     assert not seen["errors"], seen["errors"]
     page.close()
+
+
+def test_the_maps_page_in_chromium(browser, tmp_path):
+    """map.html opens with no console error and no request off the file,
+    holding a heat map per model and inclination and the best-model map."""
+    from vtxo_validate.maps.validity_map import validity_map
+    out = tmp_path / "m"
+    validity_map(["calhoun-shah", "hcw"], out, ecc=(0.0, 0.5), inc=(0.0,), separation_km=(0.01, 0.1, 1.0),
+                 orbits=1.0, thresholds=(1.0,), jobs=1)
+    page, seen = _open(browser, out / "map.html")
+    names = page.evaluate("vvNames()")
+    assert {"map|calhoun-shah|0", "map|hcw|0", "best|0"} <= set(names), names
+    assert not seen["errors"], seen["errors"]
+    assert not [u for u in seen["requests"] if not u.startswith(("file:", "data:", "blob:"))], seen["requests"]
+    page.close()

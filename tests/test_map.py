@@ -123,3 +123,30 @@ def test_two_workers_give_the_same_map(small_map, tmp_path):
                              thresholds=(1.0, 2.0), jobs=2, batch_size=4)
     assert two == rows
     assert [(r["separation_km"], r["note"]) for r in brk2] == [(r["separation_km"], r["note"]) for r in brk]
+
+
+@pytest.mark.slow
+def test_the_map_writes_its_page(small_map):
+    """map.html: a heat map per model and inclination, the best-model map,
+    the breakdown table in words a reader takes at once ("> 10 km" past the
+    grid, "< 10 m" above the threshold at its start, never "10000.00 m"),
+    and a mark on each cell where even the best model fails."""
+    from vtxo_validate.maps.page import breakdown_text
+    out, rows, brk = small_map
+    page = (out / "map.html").read_text()
+    assert page.count("data-root-id") == 2 * 2 + 2        # 2 models x 2 inclinations, and 2 best-model maps
+    assert "id='breakdown'" in page and "10000.00 m" not in page and len(page) < 2_000_000
+    seps = sorted({r["separation_km"] for r in rows})
+    texts = [breakdown_text(r, seps) for r in brk]
+    for r, t in zip(brk, texts):
+        if "the grid's end" in r["note"]:
+            assert t == "> 10 km (holds past the grid)"
+        elif math.isnan(r["separation_km"]):
+            assert t.startswith("< 10 m")
+        assert e_(t) in page
+    assert any(t.startswith(">") for t in texts) or any(t.startswith("<") for t in texts)
+
+
+def e_(t):
+    import html
+    return html.escape(t, quote=True)

@@ -2,7 +2,8 @@
 (:mod:`vtxo_validate.maps.validity_map`) so that ``vtxo-validate
 --help`` imports nothing heavy."""
 
-import math
+import math  # noqa: F401
+from pathlib import Path
 
 from vtxo_validate.argtypes import positive_int, positive_number
 from vtxo_validate.errors import InputError
@@ -51,21 +52,26 @@ def _floats(flag, s):
 def run(args):
     import time
 
+    from vtxo_validate.maps.page import breakdown_text
     from vtxo_validate.maps.validity_map import parse_separations, validity_map
+    from vtxo_validate.pipeline.campaign import progress_default
     tic = time.perf_counter()
     rows, brk = validity_map(args.models, args.out, truth=args.truth, ecc=_floats("--ecc", args.ecc),
                              inc=_floats("--inc", args.inc),
                              separation_km=parse_separations(args.separation, args.separation_num),
                              orbits=args.orbits, thresholds=_floats("--threshold-percent", args.threshold_percent),
                              perigee_km=args.perigee_km, sample_step_s=args.sample_step_s, jobs=args.jobs,
-                             scheduler=args.scheduler, batch_size=args.batch_size, max_steps=args.max_steps)
+                             scheduler=args.scheduler, batch_size=args.batch_size, max_steps=args.max_steps,
+                             progress=progress_default())
     print(f"map: {len(rows)} grid points x models in {time.perf_counter() - tic:.1f} s; breakdown separations "
           "(largest separation within the threshold):")
     w = max(len(r["model"]) for r in brk)
+    seps = parse_separations(args.separation, args.separation_num)
     for r in brk:
-        s = r["separation_km"]
-        fig = f"{s * 1000:10.2f} m" if math.isfinite(s) else f"{'-':>12}"
-        print(f"  e {r['ecc']:<6g} i {r['inc_deg']:<6g} {r['model']:<{w}}  {r['threshold_percent']:>5g} %  {fig}  "
-              f"{r['note']}")
-    print(f"map: wrote {args.out}/map.csv, {args.out}/breakdown.csv, {args.out}/figures/; the run is {args.out}/run")
+        note = r["note"] if "grid's end" not in r["note"] and "already at" not in r["note"] else ""
+        print(f"  e {r['ecc']:<6g} i {r['inc_deg']:<6g} {r['model']:<{w}}  {r['threshold_percent']:>5g} %  "
+              f"{breakdown_text(r, seps)}" + (f"  {note}" if note else ""))
+    page = (Path(args.out).resolve() / "map.html").as_uri()
+    print(f"map: wrote {args.out}/map.csv, {args.out}/breakdown.csv, {args.out}/figures/ and the page {page}; the "
+          f"run is {args.out}/run")
     return 0

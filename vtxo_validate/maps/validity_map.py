@@ -23,6 +23,9 @@ From the run (``<out>/run``, a run directory like any other, which
   largest separation whose max error is at or below the threshold, bracketed
   on the separation grid and bisected to ``REL_TOL`` on the same truth and
   model as ``breakdown`` does (:data:`BREAKDOWN_COLUMNS`);
+- ``map.html``: the page of all of it (:mod:`vtxo_validate.maps.page`):
+  a heat map per model with readable cells, the cells where even the best
+  model fails marked, the best-model map and the breakdown table;
 - ``figures/<model>-map.png``: the max error over eccentricity x separation
   (log axes, log colour), one panel per inclination, the thresholds as
   contours; ``figures/best-model.png``: which model errs least at each
@@ -191,10 +194,13 @@ def validity_map(models, out, *, truth="two-body", ecc=(0.0, 0.3, 0.6, 0.724), i
     (map rows, breakdown rows) as lists of dicts. ``max_steps`` (default
     breakdown.MAX_STEPS) bounds the estimated truth steps of the whole map
     (:func:`work_estimate`), checked before anything runs."""
+    import time
+
     from vtxo_validate import api
     from vtxo_validate import models as zoo
     from vtxo_validate.pipeline import limits
     from vtxo_validate.store import atomic_write_text, check_output_dir, write_csv
+    tic = time.perf_counter()
     models = list(models or [zoo.DEFAULT])
     names = [zoo.get(m).name for m in models]
     ecc, inc = [float(e) for e in ecc], [float(i) for i in inc]
@@ -241,6 +247,8 @@ def validity_map(models, out, *, truth="two-body", ecc=(0.0, 0.3, 0.6, 0.724), i
     write_csv(out / "map.csv", COLUMNS, rows)
     write_csv(out / "breakdown.csv", BREAKDOWN_COLUMNS, brk)
     _figures(rows, names, ecc, inc, seps, thresholds, out / "figures")
+    from vtxo_validate.maps.page import write_page
+    write_page(out / "map.html", rows, brk, names, ecc, inc, seps, thresholds, time.perf_counter() - tic)
     return rows, brk
 
 
