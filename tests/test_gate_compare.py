@@ -213,6 +213,11 @@ def test_compare_two_runs(runs, tmp_path, capsys):
     assert "only in B (6): extra-heo-inc_deg10-separation_km0" in text
     assert (out / "figures" / "pair-compare.png").stat().st_size > 10_000
     assert "**only in A** (6)" in (out / "compare.md").read_text()
+    page = (out / "compare.html").read_text()      # the page: the cases that moved most first, their curves
+    moved = sorted(rows, key=lambda r: -abs(float(r["max_error_diff"])))
+    assert page.index(moved[0]["case_id"]) < page.index(moved[1]["case_id"])
+    assert page.count("data-root-id") == 2 and "Only in A</b> (6)" in page
+    assert "compare.html" in text
 
 
 @pytest.mark.parametrize("argv,message", [

@@ -3,7 +3,8 @@
 ``compare RUN_A RUN_B``: for the cases both runs hold, max and final error in
 each and the difference (B - A), overlay figures of the error curves per
 family, and the cases found in one run only. Writes ``compare.csv``,
-``compare.md`` and ``figures/<family>-compare.png`` into ``--out``.
+``compare.md``, ``compare.html`` (the page: :mod:`vtxo_validate.verdicts.compare_page`)
+and ``figures/<family>-compare.png`` into ``--out``.
 
 ``compare --baseline RUN``: each case's error curve against the committed
 reference ``<baseline-dir>/<case_id>.csv`` (columns ``t_s, error_percent``
@@ -80,6 +81,17 @@ def compare_runs(run_a, run_b, out, stream=None):
         if ids:
             md += ["", f"**{name}** ({len(ids)}): " + ", ".join(f"`{i}`" for i in ids)]
     atomic_write_text(out / "compare.md", "\n".join(md) + "\n")
+    from vtxo_validate.verdicts.compare_page import MAX_DRAWN, write_page
+    series = {}
+    moved = sorted(rows, key=lambda r: -abs(r["max_error_diff"]) if np.isfinite(r["max_error_diff"]) else -np.inf)
+    for r in moved:
+        if len(series) >= MAX_DRAWN:
+            break
+        if _has_series(ma_, r["case_id"]) and _has_series(mb_, r["case_id"]):
+            ta, tb = read_timeseries(run_a, r["case_id"], ma_), read_timeseries(run_b, r["case_id"], mb_)
+            series[r["case_id"]] = (ta["t_s"].to_numpy(), ta["error_percent"].to_numpy(), tb["t_s"].to_numpy(),
+                                    tb["error_percent"].to_numpy())
+    write_page(out / "compare.html", run_a, run_b, rows, only_a, only_b, series)
 
     if rows:
         w = max(len(r["case_id"]) for r in rows)
@@ -93,7 +105,8 @@ def compare_runs(run_a, run_b, out, stream=None):
         if ids:
             print(f"{name} ({len(ids)}): {', '.join(ids)}", file=stream)
     print(f"compare: {len(shared)} shared cases, {len(only_a)} only in A, {len(only_b)} only in B; "
-          f"tables and {len(figures)} figure(s) in {out}/", file=stream)
+          f"tables and {len(figures)} figure(s) in {out}/, and the page {(out / 'compare.html').resolve().as_uri()}",
+          file=stream)
     return {"shared": shared, "only_a": only_a, "only_b": only_b, "rows": rows, "figures": figures}
 
 

@@ -1,0 +1,68 @@
+"""``compare A B``'s page, ``<out>/compare.html``: one self-contained file
+(BokehJS inlined, as the report's) that puts the cases that moved most
+first, with each one's two error curves overlaid and their difference
+beneath, and the cases found in one run only."""
+
+import numpy as np
+
+from vtxo_validate.verdicts.page import _CSS, _JS, _bokeh_resources, _fmt, _thin, e
+
+#: Cases drawn (those that moved most), and samples kept per curve.
+MAX_DRAWN = 12
+
+
+def write_page(path, run_a, run_b, rows, only_a, only_b, series):
+    """``series``: {case_id: (t_a, err_a, t_b, err_b)} of the cases whose
+    curves both runs keep."""
+    from bokeh.embed import components
+    from bokeh.layouts import column
+    from bokeh.models import HoverTool
+    from bokeh.plotting import figure
+
+    from vtxo_validate.store import atomic_write_text
+    moved = sorted(rows, key=lambda r: -abs(r["max_error_diff"]) if np.isfinite(r["max_error_diff"]) else -np.inf)
+    figs = {}
+    for r in [r for r in moved if r["case_id"] in series][:MAX_DRAWN]:
+        ta, ea, tb, eb = series[r["case_id"]]
+        p = figure(height=240, sizing_mode="stretch_width", title=f"{r['case_id']}: max error "
+                   f"{r['max_error_percent_a']:.4g} % (A) -> {r['max_error_percent_b']:.4g} % (B)",
+                   x_axis_label="t (s)", y_axis_label="error (% of separation)",
+                   tools="pan,wheel_zoom,box_zoom,reset,save", name=f"cmp|{r['case_id']}")
+        ka, kb = _thin(ta, ea), _thin(tb, eb)
+        la = p.line(ta[ka], ea[ka], color="#1f77b4", line_width=1.6, legend_label="A")
+        lb = p.line(tb[kb], eb[kb], color="#d62728", line_width=1.4, line_dash="dashed", legend_label="B")
+        p.legend.click_policy = "hide"
+        p.add_tools(HoverTool(renderers=[la, lb], tooltips=[("t", "$x{0} s"), ("error", "$y{0.0000} %")]))
+        d = figure(height=140, sizing_mode="stretch_width", x_range=p.x_range, x_axis_label="t (s)",
+                   y_axis_label="B - A (points)", tools="pan,wheel_zoom,box_zoom,reset,save")
+        if len(ta) == len(tb) and np.allclose(ta, tb):
+            diff = eb - ea
+            kd = _thin(ta, np.abs(diff))
+            d.line(ta[kd], diff[kd], color="#555")
+        figs[r["case_id"]] = column(p, d, sizing_mode="stretch_width")
+    script, divs = components(figs) if figs else ("", {})
+    parts = [f"<h1>vtxo-validate compare</h1><p id='verdict' class='note'>A = <code>{e(run_a)}</code>, B = "
+             f"<code>{e(run_b)}</code>: {len(rows)} shared cases, {len(only_a)} only in A, {len(only_b)} only in B; "
+             "the cases that moved most first.</p><div class='wrap'><table id='moved'><thead><tr>"
+             + "".join(f"<th class='sort{' l' if k == 0 else ''}' onclick='vvSort(this)'>{h}</th>" for k, h in
+                       enumerate(["case", "max A %", "max B %", "B - A", "final A %", "final B %", "B - A"]))
+             + "</tr></thead><tbody>"]
+    for r in moved:
+        link = f"<a href='#cmp-{e(r['case_id'])}'>{e(r['case_id'])}</a>" if r["case_id"] in divs else e(r["case_id"])
+        parts.append(f"<tr><td class='l'>{link}</td>" + "".join(
+            f"<td data-v='{r[k]!r}'>{_fmt(r[k])}</td>" for k in ("max_error_percent_a", "max_error_percent_b",
+                                                               "max_error_diff", "final_error_percent_a",
+                                                               "final_error_percent_b", "final_error_diff"))
+                     + "</tr>")
+    parts.append("</tbody></table></div>")
+    for name, ids in (("Only in A", only_a), ("Only in B", only_b)):
+        if ids:
+            parts.append(f"<p><b>{name}</b> ({len(ids)}): " + ", ".join(f"<code>{e(i)}</code>" for i in ids) + "</p>")
+    for cid, div in divs.items():
+        parts.append(f"<h3 id='cmp-{e(cid)}'>{e(cid)}</h3>{div}")
+    page = (f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'><meta name='viewport' "
+            f"content='width=device-width, initial-scale=1'><title>vtxo-validate compare</title><style>{_CSS}"
+            f"</style>{_bokeh_resources() if figs else ''}<script>{_JS}</script></head><body>" + "".join(parts)
+            + script + "</body></html>\n")
+    atomic_write_text(path, page)
+    return path
