@@ -107,3 +107,33 @@ def test_the_report_draws_each_statistical_familys_cdf(tmp_path):
     n_bad = v.families[0].cases - v.families[0].passing
     assert f"<b>{n_bad:,} failing cases</b>" in page
     assert f"vtxo-validate run mc-gto-gto-mc0 --cases {d}" in page or "mc-gto-gto-mc" in page
+
+
+def test_the_dispersed_inputs_are_the_draws_the_cases_flew(tmp_path):
+    """The report's scatter of max error against each dispersed input
+    recomputes each case's drawn values from its case file and draw index;
+    they are, bit for bit, the values its case.json records."""
+    import json
+
+    from vtxo_validate.verdicts.page import dispersed_inputs
+    d = _file(tmp_path, DISP.replace("samples = 12", "samples = 8"))
+    text = (d / "mc.toml").read_text().replace("max_error_percent = 50.0", "max_error_percent = 0.6\npercentile = 50")
+    (d / "mc.toml").write_text(text)
+    out = tmp_path / "o"
+    main(["run", "--cases", str(d), "--out", str(out), "--no-figures"])
+    r = vv.open_run(out)
+    s = r.summary
+    got = dispersed_inputs(r.manifest, "mc-gto", s["case_id"].tolist(), s["max_error_percent"].to_numpy(),
+                           s["passed"].to_numpy())
+    assert set(got) == {"orbit.inc_deg", "|formation.separation_km|", "run.orbits"}
+    want = {}
+    for cid in s["case_id"]:
+        vals = json.loads((out / "cases" / cid / "case.json").read_text())["dispersion"]["values"]
+        want[cid] = vals
+    failing_first = list(s.loc[~s.passed, "case_id"]) + list(s.loc[s.passed, "case_id"])
+    xs, ys, ok = got["orbit.inc_deg"]
+    assert list(xs) == [want[c]["orbit.inc_deg"] for c in failing_first]
+    assert list(got["|formation.separation_km|"][0]) == [float(np.linalg.norm(want[c]["formation.separation_km"]))
+                                                         for c in failing_first]
+    assert main(["report", str(out)]) == 0
+    assert "scatter|mc-gto|orbit.inc_deg" in (out / "report.html").read_text()

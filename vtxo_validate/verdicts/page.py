@@ -249,6 +249,72 @@ def _ecdf(f, errors, threshold):
     return p, tail
 
 
+#: Cases a statistical family's scatter of max error against its dispersed
+#: inputs draws at most (every failing case among them first).
+SCATTER_POINTS = 2000
+
+
+def dispersed_inputs(man, family, ids, errors, passed):
+    """{key: (values, max errors, passed)} of a dispersed family's cases,
+    at most SCATTER_POINTS of them (the failing first), each case's drawn
+    values recomputed from its case file and draw index (a draw depends on
+    (seed, index) alone), so a summary-only run of 10^6 cases draws them
+    too. A vector key gives its magnitude. {} when the case file is gone or
+    changed since the run (its sha256 is the manifest's, or nothing)."""
+    from vtxo_validate.cases.draws import _MC_ID, _parsed, is_draws
+    from vtxo_validate.cases.registry import _file_cases
+    files = [cf for cf in man.get("case_files", []) if isinstance(cf, dict)]
+    draws = []
+    for cf in files:
+        try:
+            got, _ = _file_cases(cf["path"], lazy=True)
+        except Exception:  # noqa: BLE001 (a file gone or unreadable: nothing to draw)
+            continue
+        draws += [d for d in got if is_draws(d) and d.family == family and d.source_sha256 == cf["sha256"]]
+    if not draws:
+        return {}
+    ids = list(ids)
+    errors, passed = np.asarray(errors, dtype=float), np.asarray(passed, dtype=bool)
+    order = np.concatenate([np.flatnonzero(~passed), np.flatnonzero(passed)])
+    rng = np.random.default_rng(0)
+    keep = order[:SCATTER_POINTS] if len(order) <= SCATTER_POINTS else np.concatenate(
+        [np.flatnonzero(~passed)[:SCATTER_POINTS // 2],
+         rng.choice(np.flatnonzero(passed), SCATTER_POINTS - min(SCATTER_POINTS // 2, int((~passed).sum())),
+                    replace=False)])
+    by_prefix = {f"{d.family}-{o}": d for d in draws for o in d.orbits}
+    out = {}
+    for k in keep:
+        m = _MC_ID.fullmatch(ids[int(k)])
+        d = by_prefix.get(m["prefix"]) if m else None
+        if d is None:
+            continue
+        disp = _parsed(d.source_file, d.text, d.suffix)[2]
+        for key, v in disp.draw([int(m["index"])])[0]:
+            x = float(np.linalg.norm(v)) if isinstance(v, tuple) else float(v)
+            name = f"|{key}|" if isinstance(v, tuple) else key
+            a = out.setdefault(name, ([], [], []))
+            a[0].append(x)
+            a[1].append(float(errors[int(k)]))
+            a[2].append(bool(passed[int(k)]))
+    return {k: tuple(np.asarray(x) for x in v) for k, v in out.items()}
+
+
+def _scatter(fname, key, xs, ys, ok, threshold):
+    from bokeh.models import ColumnDataSource, HoverTool, Span
+    from bokeh.plotting import figure
+    p = figure(height=220, sizing_mode="stretch_width", x_axis_label=key, y_axis_label="max error (%)",
+               tools="pan,wheel_zoom,box_zoom,reset,save", name=f"scatter|{fname}|{key}")
+    for sel, colour, label in ((ok, "#1f77b4", "pass"), (~ok, "#d62728", "fail")):
+        if sel.any():
+            r = p.scatter(x="x", y="y", source=ColumnDataSource({"x": xs[sel].astype(np.float32),
+                                                                 "y": ys[sel].astype(np.float32)}),
+                          size=4, color=colour, alpha=0.6, legend_label=label)
+            p.add_tools(HoverTool(renderers=[r], tooltips=[(key, "@x"), ("max error", "@y %")]))
+    p.add_layout(Span(location=threshold, dimension="width", line_color="#b00020", line_dash="dashed"))
+    p.legend.click_policy = "hide"
+    return p
+
+
 def _fmt(x, digits=4):
     try:
         v = float(x)
@@ -407,15 +473,25 @@ def render(run_dir):
                 thr = [float(r["threshold_percent"]) for r in rs]
                 models_bokeh[fam] = (_curves(_anchor(fam), curves, max(set(thr), key=thr.count)), curves)
     # 5. The statistical families.
-    stat_figs = {}
+    stat_figs, scatters = {}, {}
+    summary = run.summary if verdict.families else None
     for f in verdict.families:
         errs, thr = run.family_errors(f.family, f.model)
         stat_figs[f.name] = (_ecdf(f, np.asarray(errs, dtype=float), thr), thr)
+        sel = summary["family"] == f.family
+        if f.model is not None and MODEL_COLUMN in summary:
+            sel &= summary[MODEL_COLUMN] == f.model
+        sub = summary[sel]
+        inputs = dispersed_inputs(man, f.family, sub["case_id"].tolist(), sub["max_error_percent"].to_numpy(),
+                                  sub["passed"].astype(bool).to_numpy())
+        scatters[f.name] = {k: _scatter(f.name, k, *v, thr) for k, v in inputs.items()}
     figs = {}
     for fam, (fs, _) in models_bokeh.items():
         figs[f"lin|{fam}"], figs[f"log|{fam}"] = fs
     for name, ((a, b), _) in stat_figs.items():
         figs[f"ecdf|{name}"], figs[f"tail|{name}"] = a, b
+        for k, p in scatters[name].items():
+            figs[f"scatter|{name}|{k}"] = p
     script, divs = components(figs) if figs else ("", {})
     if models_bokeh:
         parts.append("<h2>Error curves</h2>")
@@ -434,7 +510,6 @@ def render(run_dir):
                      f"{divs[f'lin|{fam}']}{divs[f'log|{fam}']}")
     if verdict.families:
         parts.append("<h2>Statistical families</h2>")
-    summary = run.summary if verdict.families else None
     cases_dir = (man.get("settings") or {}).get("cases_dir")
     for f in verdict.families:
         lo, hi = f.interval
@@ -448,7 +523,10 @@ def render(run_dir):
             f"{100 * lo:.3f}%;width:{100 * (hi - lo):.3f}%'></div><div class='frac' style='left:"
             f"{100 * f.fraction:.3f}%'></div><div class='need' style='left:{100 * need:.3f}%'></div></div>"
             "<p class='note'>The bar: the pass fraction (black), its interval (blue) and the required share "
-            "(red).</p>" + divs[f"ecdf|{f.name}"] + divs[f"tail|{f.name}"])
+            "(red).</p>" + divs[f"ecdf|{f.name}"] + divs[f"tail|{f.name}"]
+            + ("<p class='note'>Max error against each dispersed input (the failing cases first, at most "
+               f"{SCATTER_POINTS:,}; each draw recomputed from its case file):</p>" if scatters[f.name] else "")
+            + "".join(divs[f"scatter|{f.name}|{k}"] for k in scatters[f.name]))
         sel = summary["family"] == f.family
         if f.model is not None and MODEL_COLUMN in summary:
             sel &= summary[MODEL_COLUMN] == f.model
