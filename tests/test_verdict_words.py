@@ -144,3 +144,18 @@ def test_the_error_in_the_leaders_rtn_frame(tmp_path):
         for k, a in enumerate(("radial", "along", "cross")):
             assert row[f"max_error_{a}_km"] == np.abs(got[:, k]).max()
             assert row[f"final_error_{a}_km"] == got[-1, k]
+
+
+def test_the_pages_tables_are_capped_failures_first(tmp_path, monkeypatch):
+    """A large sweep's page stays readable: the scoreboard and the cases
+    table keep their first rows, the failing ones first, and say so."""
+    from vtxo_validate.verdicts import page as pg
+    d = write_cases(tmp_path / "cases", pair=PAIR)
+    out = tmp_path / "o"
+    main(["run", "--cases", str(d), "--out", str(out), "--no-progress", "--no-figures"])
+    monkeypatch.setattr(pg, "MAX_BOARD_ROWS", 1)
+    monkeypatch.setattr(pg, "MAX_TABLE_ROWS", 1)
+    html_, _ = pg.render(out)
+    assert "The first 1 of 2 rows" in html_ and "The first 1 of 2 cases, failures first." in html_
+    board = html_[html_.index("id='scoreboard'"):html_.index("</table>", html_.index("id='scoreboard'"))]
+    assert "pair-gto-tight" in board and "pair-meo" not in board   # the failing case is the one kept

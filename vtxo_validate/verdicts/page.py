@@ -35,8 +35,10 @@ CURVE_POINTS = 400
 MAX_CURVES = 60
 #: Cases listed in the cases table at most (failures first), and failing
 #: cases listed per statistical family.
-MAX_TABLE_ROWS = 5000
+MAX_TABLE_ROWS = 2000
 MAX_LISTED = 200
+#: Rows of the scoreboard at most (failures first; the cases table holds more).
+MAX_BOARD_ROWS = 300
 #: Quantile points of a statistical family's ECDF.
 ECDF_POINTS = 1000
 
@@ -382,14 +384,17 @@ def render(run_dir):
     board = {}
     for r in plain:
         board.setdefault(r["case_id"].split("@")[0], {})[model_of(r)] = r
-    order = sorted(board, key=lambda b: (all(ver[x["case_id"]][2] for x in board[b].values()),
-                                         list(board).index(b)))
+    pos = {b: k for k, b in enumerate(board)}  # run order, for a stable sort without a search per row
+    order = sorted(board, key=lambda b: (all(ver[x["case_id"]][2] for x in board[b].values()), pos[b]))
+    shown_board = order[:MAX_BOARD_ROWS]
     sb = ["<h2>Scoreboard</h2><p class='note'>Max error over the run against its threshold (% of the separation), "
           "by case and model; \u2605 the model that errs least; failures first; "
-          "<span class='c-ceil'>a regression ceiling</span> claims no validity.</p><div class='wrap'>"
+          "<span class='c-ceil'>a regression ceiling</span> claims no validity."
+          + (f" The first {MAX_BOARD_ROWS:,} of {len(order):,} rows; the cases table below holds the rest."
+             if len(order) > MAX_BOARD_ROWS else "") + "</p><div class='wrap'>"
           "<table id='scoreboard'><thead><tr><th class='l'>case</th>"
           + "".join(f"<th>{e_(m)}</th>" for m in models_) + "</tr></thead><tbody>"]
-    for b in order:
+    for b in shown_board:
         cells = board[b]
         errs = {m: float(x["max_error_percent"]) for m, x in cells.items()}
         finite = {m: v for m, v in errs.items() if np.isfinite(v)}
@@ -455,7 +460,7 @@ def render(run_dir):
         for fam, rs in fams.items():
             rs = sorted(rs, key=lambda r: (ver[r["case_id"]][2], -float(r["max_error_percent"])))[:MAX_CURVES]
             curves = []
-            for r in sorted(rs, key=lambda r: list(board).index(r["case_id"].split("@")[0])):
+            for r in sorted(rs, key=lambda r: pos[r["case_id"].split("@")[0]]):
                 try:
                     ts = read_timeseries(run_dir, r["case_id"], man)
                 except Exception:  # noqa: BLE001 (summary-only: no curve)
