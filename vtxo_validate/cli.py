@@ -28,37 +28,10 @@ class Terminated(BaseException):
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
         self.print_usage(sys.stderr)
-        print(f"vtxo-validate: error: {message}{self._suggestion(message)}", file=sys.stderr)
+        from vtxo_validate.terminal import suggestion
+        print(f"vtxo-validate: error: {message}{suggestion(self, message)}", file=sys.stderr)
         sys.exit(EXIT_USAGE)
 
-    def _suggestion(self, message):
-        """"; did you mean 'run'?" for a mistyped command or flag: the
-        nearest of this parser's commands or options (difflib)."""
-        import difflib
-        import re
-        m = re.search(r"invalid choice: '([^']*)'", message)
-        if m:
-            choices = [c for a in self._actions if isinstance(a, argparse._SubParsersAction) for c in a.choices]
-            choices += [c for a in self._actions if a.choices and not isinstance(a, argparse._SubParsersAction)
-                        for c in a.choices]
-            near = difflib.get_close_matches(m.group(1), [str(c) for c in choices], n=1)
-            return f"; did you mean {near[0]!r}?" if near else ""
-        m = re.search(r"unrecognized arguments: (.*)", message)
-        if m:
-            flags, todo = [], [self]
-            while todo:  # the root reports a subcommand's unknown flag: look through every parser
-                p = todo.pop()
-                flags += [o for a in p._actions for o in a.option_strings]
-                todo += [c for a in p._actions if isinstance(a, argparse._SubParsersAction) for c in a.choices.values()]
-            flags = sorted(set(flags))
-            hints = []
-            for arg in m.group(1).split():
-                if arg.startswith("-"):
-                    near = difflib.get_close_matches(arg.split("=")[0], flags, n=1)
-                    if near:
-                        hints.append(f"{near[0]} (for {arg})")
-            return f"; did you mean {', '.join(hints)}?" if hints else ""
-        return ""
 
 
 def _version():
@@ -352,7 +325,8 @@ def _cmd_run(args):
     stat_families = any(c.gate_percentile is not None for c in cases)
     v = r.gate() if n <= 60 or stat_families else None
     if n <= 60:  # a table for a registry; a large campaign gets only the counts
-        _run_table(stats["first_rows"], v)
+        from vtxo_validate.verdicts.gate import run_table
+        run_table(stats["first_rows"], v)
     from vtxo_validate.cases.dispersion import rejection_line
     from vtxo_validate.cases.draws import is_draws
     files = {c.family: c.source_file for c in cases if is_draws(c)}
@@ -373,38 +347,9 @@ def _cmd_run(args):
             print(f"family {f.name} ({ordinal(f.percentile)} percentile): {mark(f.passed, False, f.kind)}: "
                   f"{f.description}")
         code = EXIT_OK if v.passed else EXIT_FAILED
-    _next_steps(args.out)
+    from vtxo_validate.verdicts.gate import next_steps
+    next_steps(args.out)
     return code
-
-
-def _run_table(rows, verdict):
-    """run's table: the verdict first, then the max error against its
-    threshold and the case; 80 columns in a pipe, and the final separation
-    and error beside them on a terminal wide enough."""
-    from vtxo_validate import terminal
-    from vtxo_validate.verdicts.gate import mark
-    kinds = {c.case_id: (c.kind, c.statistical) for c in verdict.checks} if verdict is not None else {}
-    cols = terminal.width()
-    on = terminal.colour_enabled()
-    wide = cols >= 112
-    head = f"{'result':<9} {'max err %':>9} {'gate %':>7}  " + (f"{'final sep km':>12} {'final err %':>11}  "
-                                                                 if wide else "")
-    room = max(12, cols - len(head) - 1)
-    ids = [terminal.clip(x["case_id"], room) for x in rows]
-    print(head + "case")
-    for x, cid in zip(rows, ids):
-        kind, stat = kinds.get(x["case_id"], ("requirement", False))
-        w = terminal.word(mark(bool(x["passed"]), stat, kind), on, 9)
-        extra = (f"{float(x['final_separation_km']):12.3f} {float(x['final_error_percent']):11.4f}  " if wide else "")
-        print(f"{w} {float(x['max_error_percent']):9.4f} {float(x['threshold_percent']):7g}  {extra}{cid}")
-
-
-def _next_steps(out):
-    """What to do next, with the report's address."""
-    from pathlib import Path
-    page = (Path(out).resolve() / "report.html").as_uri()
-    print(f"next: vtxo-validate gate {out}      (exit 0 when every threshold holds; --junit FILE for CI)\n"
-          f"      vtxo-validate report {out}    (then open {page})")
 
 
 def entry():

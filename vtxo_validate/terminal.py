@@ -54,3 +54,34 @@ def clip(text, n):
         return text
     keep = n - 1
     return text[:keep // 2] + "…" + text[len(text) - (keep - keep // 2):]
+
+
+def suggestion(parser, message):
+    """"; did you mean 'run'?" for a mistyped command or flag: the
+    nearest of this parser's commands or options (difflib)."""
+    import argparse
+    import difflib
+    import re
+    m = re.search(r"invalid choice: '([^']*)'", message)
+    if m:
+        choices = [c for a in parser._actions if isinstance(a, argparse._SubParsersAction) for c in a.choices]
+        choices += [c for a in parser._actions if a.choices and not isinstance(a, argparse._SubParsersAction)
+                    for c in a.choices]
+        near = difflib.get_close_matches(m.group(1), [str(c) for c in choices], n=1)
+        return f"; did you mean {near[0]!r}?" if near else ""
+    m = re.search(r"unrecognized arguments: (.*)", message)
+    if m:
+        flags, todo = [], [parser]
+        while todo:  # the root reports a subcommand's unknown flag: look through every parser
+            p = todo.pop()
+            flags += [o for a in p._actions for o in a.option_strings]
+            todo += [c for a in p._actions if isinstance(a, argparse._SubParsersAction) for c in a.choices.values()]
+        flags = sorted(set(flags))
+        hints = []
+        for arg in m.group(1).split():
+            if arg.startswith("-"):
+                near = difflib.get_close_matches(arg.split("=")[0], flags, n=1)
+                if near:
+                    hints.append(f"{near[0]} (for {arg})")
+        return f"; did you mean {', '.join(hints)}?" if hints else ""
+    return ""

@@ -15,7 +15,8 @@ import math
 
 import numpy as np
 
-from vtxo_validate.verdicts.page import _CSS, _PALETTE, _bokeh_resources, e
+from vtxo_validate.verdicts.charts import PALETTE, bokeh_resources
+from vtxo_validate.verdicts.page import _CSS, e
 
 
 def _sep_text(s_km):
@@ -87,7 +88,7 @@ def write_page(path, rows, brk, names, ecc, inc, seps, thresholds, elapsed_s):
                     d["x"].append(x)
                     d["y"].append(y)
                     d["model"].append(b or "none")
-                    d["colour"].append(_PALETTE[names.index(b) % len(_PALETTE)] if b else "#ccc")
+                    d["colour"].append(PALETTE[names.index(b) % len(PALETTE)] if b else "#ccc")
                     d["factor"].append(f"x{srt[1] / srt[0]:.2g}" if len(srt) > 1 and srt[0] > 0 else "")
             src = ColumnDataSource(d)
             p = figure(x_range=xs, y_range=ys, height=60 + 34 * len(ys), sizing_mode="stretch_width",
@@ -122,7 +123,7 @@ def write_page(path, rows, brk, names, ecc, inc, seps, thresholds, elapsed_s):
             "at every inclination).")
     page = (f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'><meta name='viewport' "
             f"content='width=device-width, initial-scale=1'><title>vtxo-validate map</title><style>{_CSS}</style>"
-            f"{_bokeh_resources()}</head><body><h1>vtxo-validate map: where each model holds</h1>"
+            f"{bokeh_resources()}</head><body><h1>vtxo-validate map: where each model holds</h1>"
             f"<p id='verdict' class='note'>{e(text)}</p>" + "".join(blocks) + "".join(table) + script
             + "<script>function vvNames(){var out=[];Bokeh.documents[0]._all_models.forEach(function(m){"
             "if(m.name)out.push(m.name)});return out}window.addEventListener('load',function(){"

@@ -5,7 +5,8 @@ beneath, and the cases found in one run only."""
 
 import numpy as np
 
-from vtxo_validate.verdicts.page import _CSS, _JS, _bokeh_resources, _fmt, _thin, e
+from vtxo_validate.verdicts.charts import bokeh_resources, thin
+from vtxo_validate.verdicts.page import _CSS, _JS, _fmt, e
 
 #: Cases drawn (those that moved most), and samples kept per curve.
 MAX_DRAWN = 12
@@ -28,7 +29,7 @@ def write_page(path, run_a, run_b, rows, only_a, only_b, series):
                    f"{r['max_error_percent_a']:.4g} % (A) -> {r['max_error_percent_b']:.4g} % (B)",
                    x_axis_label="t (s)", y_axis_label="error (% of separation)",
                    tools="pan,wheel_zoom,box_zoom,reset,save", name=f"cmp|{r['case_id']}")
-        ka, kb = _thin(ta, ea), _thin(tb, eb)
+        ka, kb = thin(ta, ea), thin(tb, eb)
         la = p.line(ta[ka], ea[ka], color="#1f77b4", line_width=1.6, legend_label="A")
         lb = p.line(tb[kb], eb[kb], color="#d62728", line_width=1.4, line_dash="dashed", legend_label="B")
         p.legend.click_policy = "hide"
@@ -37,7 +38,7 @@ def write_page(path, run_a, run_b, rows, only_a, only_b, series):
                    y_axis_label="B - A (points)", tools="pan,wheel_zoom,box_zoom,reset,save")
         if len(ta) == len(tb) and np.allclose(ta, tb):
             diff = eb - ea
-            kd = _thin(ta, np.abs(diff))
+            kd = thin(ta, np.abs(diff))
             d.line(ta[kd], diff[kd], color="#555")
         figs[r["case_id"]] = column(p, d, sizing_mode="stretch_width")
     script, divs = components(figs) if figs else ("", {})
@@ -62,7 +63,7 @@ def write_page(path, run_a, run_b, rows, only_a, only_b, series):
         parts.append(f"<h3 id='cmp-{e(cid)}'>{e(cid)}</h3>{div}")
     page = (f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'><meta name='viewport' "
             f"content='width=device-width, initial-scale=1'><title>vtxo-validate compare</title><style>{_CSS}"
-            f"</style>{_bokeh_resources() if figs else ''}<script>{_JS}</script></head><body>" + "".join(parts)
+            f"</style>{bokeh_resources() if figs else ''}<script>{_JS}</script></head><body>" + "".join(parts)
             + script + "</body></html>\n")
     atomic_write_text(path, page)
     return path

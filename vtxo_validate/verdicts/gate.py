@@ -178,3 +178,32 @@ def gate(run_dir, junit=None, summary_md=None, stream=None, verbose=False):
         parts.append(f"{len(verdict.families) - n_fam} of {len(verdict.families)} statistical families pass")
     print("gate: " + "; ".join(parts), file=stream)
     return n_fail + n_fam
+
+
+def run_table(rows, verdict):
+    """run's table: the verdict first, then the max error against its
+    threshold and the case; 80 columns in a pipe, and the final separation
+    and error beside them on a terminal wide enough."""
+    from vtxo_validate import terminal
+    kinds = {c.case_id: (c.kind, c.statistical) for c in verdict.checks} if verdict is not None else {}
+    cols = terminal.width()
+    on = terminal.colour_enabled()
+    wide = cols >= 112
+    head = f"{'result':<9} {'max err %':>9} {'gate %':>7}  " + (f"{'final sep km':>12} {'final err %':>11}  "
+                                                                 if wide else "")
+    room = max(12, cols - len(head) - 1)
+    ids = [terminal.clip(x["case_id"], room) for x in rows]
+    print(head + "case")
+    for x, cid in zip(rows, ids):
+        kind, stat = kinds.get(x["case_id"], ("requirement", False))
+        w = terminal.word(mark(bool(x["passed"]), stat, kind), on, 9)
+        extra = (f"{float(x['final_separation_km']):12.3f} {float(x['final_error_percent']):11.4f}  " if wide else "")
+        print(f"{w} {float(x['max_error_percent']):9.4f} {float(x['threshold_percent']):7g}  {extra}{cid}")
+
+
+def next_steps(out):
+    """What to do next, with the report's address."""
+    from pathlib import Path
+    page = (Path(out).resolve() / "report.html").as_uri()
+    print(f"next: vtxo-validate gate {out}      (exit 0 when every threshold holds; --junit FILE for CI)\n"
+          f"      vtxo-validate report {out}    (then open {page})")

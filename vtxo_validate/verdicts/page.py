@@ -14,7 +14,7 @@ hold, which model, where does it fail" on its first screen.
   inlined): coloured and named by model, the threshold drawn, time in
   orbits, linear or log, total or RTN components, zoom, hover, legend
   toggles and a case picker. Each curve is thinned to at most
-  :data:`CURVE_POINTS` samples, its maximum kept.
+  :data:`~vtxo_validate.verdicts.charts.CURVE_POINTS` samples, its maximum kept.
 - **Each statistical family**: the pass fraction with its Clopper-Pearson
   interval against the required percentile, the ECDF of max error with the
   threshold and a tail view, and the worst and failing cases by id (at any
@@ -29,8 +29,16 @@ import math
 
 import numpy as np
 
-#: Samples kept per curve (its maximum and the ends always among them).
-CURVE_POINTS = 400
+from vtxo_validate.verdicts.charts import (
+    SCATTER_POINTS,
+    bokeh_resources,
+    dispersed_inputs,
+    ecdf,
+    scatter,
+    thin,
+)
+from vtxo_validate.verdicts.charts import curves as curve_figures
+
 #: Curves drawn per family at most (the failing and worst first).
 MAX_CURVES = 60
 #: Cases listed in the cases table at most (failures first), and failing
@@ -39,8 +47,6 @@ MAX_TABLE_ROWS = 2000
 MAX_LISTED = 200
 #: Rows of the scoreboard at most (failures first; the cases table holds more).
 MAX_BOARD_ROWS = 300
-#: Quantile points of a statistical family's ECDF.
-ECDF_POINTS = 1000
 
 _CSS = """
 *{box-sizing:border-box} body{font-family:system-ui,sans-serif;margin:0 auto;padding:12px;max-width:1200px;
@@ -89,10 +95,6 @@ window.addEventListener('load',function(){document.body.setAttribute('data-ready
  i.filter(function(x){return x.complete&&x.naturalWidth>0}).length+'/'+i.length)});
 """
 
-_PALETTE = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2", "#7f7f7f",
-            "#bcbd22"]
-
-
 def e(x):
     return html.escape(str(x), quote=True)
 
@@ -115,17 +117,6 @@ def sweep_label(sweep):
         else:
             parts.append(f"{leaf} {v:g}" if isinstance(v, (int, float)) else f"{leaf} {v}")
     return ", ".join(parts)
-
-
-def _thin(t, y, n=CURVE_POINTS):
-    """Indices of at most n samples of a curve: evenly spaced, plus its
-    maximum and both ends (so a thinned curve never hides its worst point)."""
-    T = len(t)
-    if T <= n:
-        return np.arange(T)
-    idx = np.unique(np.concatenate([np.linspace(0, T - 1, n - 2).astype(int), [0, T - 1],
-                                    [int(np.nanargmax(np.where(np.isfinite(y), y, -np.inf)))]]))
-    return idx
 
 
 def _ratio_class(value, threshold, kind):
@@ -174,147 +165,6 @@ def provenance(man, cases_json):
            ("platform", f"Python {man.get('python')}, numpy {man.get('numpy')}, scipy {man.get('scipy')}, "
                         f"{man.get('platform')}")]
     return out
-
-
-def _bokeh_resources():
-    """The one chart library's code, inlined: BokehJS core alone (1.27 MB;
-    its widgets and tables bundles are left out: the page's controls are a
-    few lines of its own script)."""
-    from bokeh.resources import Resources
-    return Resources(mode="inline", components=["bokeh"]).render_js()
-
-
-def _curves(fam, curves, threshold):
-    """(lin, log) Bokeh figures of one family's curves: [(case_id, label,
-    model, t_orbits, total %, radial %, along %, cross %)]."""
-    from bokeh.models import ColumnDataSource, HoverTool, Legend, LegendItem
-    from bokeh.plotting import figure
-    models_ = list(dict.fromkeys(c[2] for c in curves))
-    colour = {m: _PALETTE[k % len(_PALETTE)] for k, m in enumerate(models_)}
-    dashes = ["solid", "dashed", "dotted", "dotdash", "dashdot"]
-    figs = []
-    sources = []
-    for c in curves:
-        t, tot, r, a, n = c[3:8]
-        sources.append(ColumnDataSource({"t": t.astype(np.float32), "total": tot.astype(np.float32),
-                                         "radial": r.astype(np.float32), "along": a.astype(np.float32),
-                                         "cross": n.astype(np.float32)}))
-    t_end = max(float(c[3][-1]) for c in curves)
-    for scale in ("lin", "log"):
-        p = figure(height=340, sizing_mode="stretch_width", y_axis_type="linear" if scale == "lin" else "log",
-                   x_axis_label="time (orbits of the leader)", y_axis_label="error (% of separation)",
-                   tools="pan,wheel_zoom,box_zoom,reset,save", active_scroll=None, name=f"fig|{fam}|{scale}",
-                   visible=scale == "lin")
-        items = {}
-        cases_ = list(dict.fromkeys(c[0].split("@")[0] for c in curves))
-        for c, src in zip(curves, sources):
-            dash = dashes[cases_.index(c[0].split("@")[0]) % len(dashes)]
-            rr = p.line("t", "total", source=src, color=colour[c[2]], line_width=1.6, line_dash=dash,
-                        name=f"curve|{fam}|{c[0]}|{c[2]}|{c[1]}")
-            items.setdefault(c[2], []).append(rr)
-        thr = p.line([0.0, t_end], [threshold, threshold], color="#b00020", line_dash="dashed", line_width=1.2)
-        legend = Legend(items=[LegendItem(label=m, renderers=items[m]) for m in models_]
-                        + [LegendItem(label=f"threshold {threshold:g} %", renderers=[thr])],
-                        click_policy="hide", location="top_left")
-        p.add_layout(legend, "right")
-        p.add_tools(HoverTool(tooltips=[("case, model", "$name"), ("t", "@t{0.000} orbits"),
-                                        ("error", "$y{0.0000} %")], renderers=[r for v in items.values() for r in v]))
-        figs.append(p)
-    return figs
-
-
-def _ecdf(f, errors, threshold):
-    """(ECDF figure, tail figure) of a statistical family's max errors."""
-    from bokeh.models import Span
-    from bokeh.plotting import figure
-    x = np.sort(np.where(np.isfinite(errors), errors, np.inf))
-    n = len(x)
-    q = np.unique(np.linspace(0, n - 1, min(n, ECDF_POINTS)).astype(int))
-    xs, ys = x[q], (q + 1) / n
-    finite = np.isfinite(xs)
-    p = figure(height=260, sizing_mode="stretch_width", x_axis_label="max error over the run (% of separation)",
-               y_axis_label="fraction of cases at or below", tools="pan,wheel_zoom,box_zoom,reset,save",
-               name=f"ecdf|{f.name}")
-    p.step(xs[finite], ys[finite], mode="after", line_width=2, legend_label=f"ECDF of {n:,} cases")
-    p.add_layout(Span(location=threshold, dimension="height", line_color="#b00020", line_dash="dashed"))
-    p.add_layout(Span(location=f.percentile / 100.0, dimension="width", line_color="#111", line_dash="dotted"))
-    p.legend.location = "bottom_right"
-    tail = figure(height=220, sizing_mode="stretch_width", y_axis_type="log",
-                  x_axis_label="max error over the run (% of separation)", y_axis_label="fraction of cases above",
-                  tools="pan,wheel_zoom,box_zoom,reset,save", name=f"tail|{f.name}")
-    above = 1.0 - ys
-    ok = finite & (above > 0)
-    tail.step(xs[ok], above[ok], mode="after", line_width=2, color="#d62728")
-    tail.add_layout(Span(location=threshold, dimension="height", line_color="#b00020", line_dash="dashed"))
-    tail.add_layout(Span(location=max(1e-9, 1.0 - f.percentile / 100.0), dimension="width", line_color="#111",
-                         line_dash="dotted"))
-    return p, tail
-
-
-#: Cases a statistical family's scatter of max error against its dispersed
-#: inputs draws at most (every failing case among them first).
-SCATTER_POINTS = 2000
-
-
-def dispersed_inputs(man, family, ids, errors, passed):
-    """{key: (values, max errors, passed)} of a dispersed family's cases,
-    at most SCATTER_POINTS of them (the failing first), each case's drawn
-    values recomputed from its case file and draw index (a draw depends on
-    (seed, index) alone), so a summary-only run of 10^6 cases draws them
-    too. A vector key gives its magnitude. {} when the case file is gone or
-    changed since the run (its sha256 is the manifest's, or nothing)."""
-    from vtxo_validate.cases.draws import _MC_ID, _parsed, is_draws
-    from vtxo_validate.cases.registry import _file_cases
-    files = [cf for cf in man.get("case_files", []) if isinstance(cf, dict)]
-    draws = []
-    for cf in files:
-        try:
-            got, _ = _file_cases(cf["path"], lazy=True)
-        except Exception:  # noqa: BLE001 (a file gone or unreadable: nothing to draw)
-            continue
-        draws += [d for d in got if is_draws(d) and d.family == family and d.source_sha256 == cf["sha256"]]
-    if not draws:
-        return {}
-    ids = list(ids)
-    errors, passed = np.asarray(errors, dtype=float), np.asarray(passed, dtype=bool)
-    order = np.concatenate([np.flatnonzero(~passed), np.flatnonzero(passed)])
-    rng = np.random.default_rng(0)
-    keep = order[:SCATTER_POINTS] if len(order) <= SCATTER_POINTS else np.concatenate(
-        [np.flatnonzero(~passed)[:SCATTER_POINTS // 2],
-         rng.choice(np.flatnonzero(passed), SCATTER_POINTS - min(SCATTER_POINTS // 2, int((~passed).sum())),
-                    replace=False)])
-    by_prefix = {f"{d.family}-{o}": d for d in draws for o in d.orbits}
-    out = {}
-    for k in keep:
-        m = _MC_ID.fullmatch(ids[int(k)])
-        d = by_prefix.get(m["prefix"]) if m else None
-        if d is None:
-            continue
-        disp = _parsed(d.source_file, d.text, d.suffix)[2]
-        for key, v in disp.draw([int(m["index"])])[0]:
-            x = float(np.linalg.norm(v)) if isinstance(v, tuple) else float(v)
-            name = f"|{key}|" if isinstance(v, tuple) else key
-            a = out.setdefault(name, ([], [], []))
-            a[0].append(x)
-            a[1].append(float(errors[int(k)]))
-            a[2].append(bool(passed[int(k)]))
-    return {k: tuple(np.asarray(x) for x in v) for k, v in out.items()}
-
-
-def _scatter(fname, key, xs, ys, ok, threshold):
-    from bokeh.models import ColumnDataSource, HoverTool, Span
-    from bokeh.plotting import figure
-    p = figure(height=220, sizing_mode="stretch_width", x_axis_label=key, y_axis_label="max error (%)",
-               tools="pan,wheel_zoom,box_zoom,reset,save", name=f"scatter|{fname}|{key}")
-    for sel, colour, label in ((ok, "#1f77b4", "pass"), (~ok, "#d62728", "fail")):
-        if sel.any():
-            r = p.scatter(x="x", y="y", source=ColumnDataSource({"x": xs[sel].astype(np.float32),
-                                                                 "y": ys[sel].astype(np.float32)}),
-                          size=4, color=colour, alpha=0.6, legend_label=label)
-            p.add_tools(HoverTool(renderers=[r], tooltips=[(key, "@x"), ("max error", "@y %")]))
-    p.add_layout(Span(location=threshold, dimension="width", line_color="#b00020", line_dash="dashed"))
-    p.legend.click_policy = "hide"
-    return p
 
 
 def _fmt(x, digits=4):
@@ -472,24 +322,24 @@ def render(run_dir):
                 with np.errstate(invalid="ignore", divide="ignore"):
                     comp = [np.abs(ts[c].to_numpy()) / sep * 100.0 if c in ts else np.full_like(tot, np.nan)
                             for c in ("error_radial_km", "error_along_km", "error_cross_km")]
-                k = _thin(t, tot)
+                k = thin(t, tot)
                 curves.append((r["case_id"], label(r), model_of(r), t[k], tot[k], *(x[k] for x in comp)))
             if curves:
                 thr = [float(r["threshold_percent"]) for r in rs]
-                models_bokeh[fam] = (_curves(_anchor(fam), curves, max(set(thr), key=thr.count)), curves)
+                models_bokeh[fam] = (curve_figures(_anchor(fam), curves, max(set(thr), key=thr.count)), curves)
     # 5. The statistical families.
     stat_figs, scatters = {}, {}
     summary = run.summary if verdict.families else None
     for f in verdict.families:
         errs, thr = run.family_errors(f.family, f.model)
-        stat_figs[f.name] = (_ecdf(f, np.asarray(errs, dtype=float), thr), thr)
+        stat_figs[f.name] = (ecdf(f, np.asarray(errs, dtype=float), thr), thr)
         sel = summary["family"] == f.family
         if f.model is not None and MODEL_COLUMN in summary:
             sel &= summary[MODEL_COLUMN] == f.model
         sub = summary[sel]
         inputs = dispersed_inputs(man, f.family, sub["case_id"].tolist(), sub["max_error_percent"].to_numpy(),
                                   sub["passed"].astype(bool).to_numpy())
-        scatters[f.name] = {k: _scatter(f.name, k, *v, thr) for k, v in inputs.items()}
+        scatters[f.name] = {k: scatter(f.name, k, *v, thr) for k, v in inputs.items()}
     figs = {}
     for fam, (fs, _) in models_bokeh.items():
         figs[f"lin|{fam}"], figs[f"log|{fam}"] = fs
@@ -556,6 +406,6 @@ def render(run_dir):
                      + ", ".join(f"<a href='{e_(p)}'>{e_(p)}</a>" for p in figs_png) + "</p>")
     head = (f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'><meta name='viewport' "
             f"content='width=device-width, initial-scale=1'><title>vtxo-validate report {e_(man.get('run_id'))}"
-            f"</title><style>{_CSS}</style>" + (_bokeh_resources() if figs else "") + f"<script>{_JS}</script>"
+            f"</title><style>{_CSS}</style>" + (bokeh_resources() if figs else "") + f"<script>{_JS}</script>"
             "</head><body>")
     return head + "".join(parts) + script + "</body></html>\n", n_fail
