@@ -360,3 +360,23 @@ def test_report_renders_in_headless_chromium(runs, tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "report renders" in r.stdout
+
+
+def test_the_baseline_check_writes_its_page_when_asked(runs, tmp_path, capsys):
+    """compare --baseline RUN --out DIR writes DIR/baseline.html: the
+    regressions first, each curve against its reference."""
+    a, _, _ = runs
+    bl = tmp_path / "baseline"
+    assert main(["compare", "--baseline", str(a), "--baseline-dir", str(bl), "--update-baseline"]) == 0
+    p = bl / "pair-meo.csv"
+    rows = p.read_text().splitlines()
+    t, e = rows[20].split(",")
+    rows[20] = f"{t},{float(e) + 1e-5!r}"
+    p.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "page"
+    assert main(["compare", "--baseline", str(a), "--baseline-dir", str(bl), "--out", str(out)]) == 1
+    page = (out / "baseline.html").read_text()
+    assert "7 of 8 curves within their tolerance, 1 regressed" in page
+    body = page[page.index("id='baseline'"):]
+    assert body.index("pair-meo") < min(body.index(c) for c in ("pair-gto-tight", "sweep-heo"))
+    assert "baseline.html" in capsys.readouterr().out

@@ -89,7 +89,9 @@ def _parser():
     pg.add_argument("--verbose", "-v", action="store_true", help="list every case, not only the failing ones")
     pm = sub.add_parser("compare", help="compare two runs, or a run against the committed baselines")
     pm.add_argument("runs", nargs="+", metavar="RUN", help="RUN_A RUN_B, or one RUN with --baseline")
-    pm.add_argument("--out", metavar="DIR", default="compare", help="output directory (default: compare)")
+    pm.add_argument("--out", metavar="DIR", default=None,
+                    help="output directory (default: compare); with --baseline, where its page baseline.html goes "
+                         "(written only when given)")
     pm.add_argument("--baseline", action="store_true",
                     help="check RUN's error curves against the baseline curves; exit 1 on a regression")
     pm.add_argument("--baseline-dir", metavar="DIR", default=None,
@@ -222,11 +224,11 @@ def _cmd_compare(args):
             raise RunError(f"--baseline takes one run, got {len(args.runs)}: `compare --baseline RUN`")
         from vtxo_validate._data import baseline_dir
         regressions, missing = baseline_check(args.runs[0], args.baseline_dir or baseline_dir(),
-                                              update=args.update_baseline)
+                                              update=args.update_baseline, out=args.out)
         return EXIT_FAILED if regressions or missing else EXIT_OK
     if len(args.runs) != 2:
         raise RunError(f"compare takes two runs, got {len(args.runs)}: `compare RUN_A RUN_B`")
-    compare_runs(args.runs[0], args.runs[1], args.out)
+    compare_runs(args.runs[0], args.runs[1], args.out or "compare")
     return EXIT_OK
 
 

@@ -138,10 +138,16 @@ def read_baseline(path):
     return a[:, 0], a[:, 1]
 
 
-def baseline_check(run_dir, baseline_dir, update=False, stream=None):
-    """Returns (regressions, missing): lists of case ids. RunError on bad input."""
+def baseline_check(run_dir, baseline_dir, update=False, stream=None, out=None):
+    """Returns (regressions, missing): lists of case ids. RunError on bad input.
+    With ``out`` (a directory), the check's page ``<out>/baseline.html``
+    too: the regressions first, each curve against its reference."""
     import sys
     stream = stream or sys.stdout
+    if out is not None and not update:
+        from vtxo_validate.store import check_output_dir
+        out = check_output_dir(out, "--out")
+    rows, series = [], {}
     from vtxo_validate.verdicts.run import open_run
     run = open_run(run_dir)
     man, summary = run.manifest, run.summary_rows
@@ -207,6 +213,10 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None):
         else:
             got_p.unlink(missing_ok=True)
             print(f"ok        {i}  {why}", file=stream)
+        if out is not None:
+            change = float(np.nanmax(np.abs(e - eb))) if len(tb) == len(t) else float("inf")
+            rows.append({"case_id": i, "regressed": bad, "change": change, "tolerance": tols[i], "why": why})
+            series[i] = (tb, eb, t, e)
     if not update:
         print(f"baseline: {len(ids) - len(regressions) - len(missing)} within tolerance, "
               f"{len(regressions)} regressed, {len(missing)} without baseline ({base}/)", file=stream)
@@ -214,4 +224,8 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None):
             raise RunError(f"--baseline-dir {base}: no baseline curve for any of the run's {len(ids)} case(s); "
                            "a regression check over zero curves cannot pass; write them with "
                            "`vtxo-validate compare --baseline RUN --update-baseline`")
+        if out is not None:
+            from vtxo_validate.verdicts.compare_page import write_baseline_page
+            page = write_baseline_page(out / "baseline.html", run_dir, base, rows, missing, series)
+            print(f"baseline: the page {page.resolve().as_uri()}", file=stream)
     return regressions, missing

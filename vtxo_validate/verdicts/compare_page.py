@@ -67,3 +67,65 @@ def write_page(path, run_a, run_b, rows, only_a, only_b, series):
             + script + "</body></html>\n")
     atomic_write_text(path, page)
     return path
+
+
+def write_baseline_page(path, run_dir, base, rows, missing, series):
+    """``compare --baseline``'s page: every case against its reference, the
+    regressions first and then by how much of its tolerance it moved, the
+    curves of the MAX_DRAWN that moved most overlaid (reference solid,
+    obtained dashed), their difference beneath with the tolerance band."""
+    from bokeh.embed import components
+    from bokeh.layouts import column
+    from bokeh.models import BoxAnnotation
+    from bokeh.plotting import figure
+
+    from vtxo_validate.store import atomic_write_text
+
+    def share(r):
+        return r["change"] / r["tolerance"] if r["tolerance"] else float("inf")
+    order = sorted(rows, key=lambda r: (not r["regressed"], -share(r)))
+    figs = {}
+    for r in order[:MAX_DRAWN]:
+        tb, eb, t, e_ = series[r["case_id"]]
+        p = figure(height=220, sizing_mode="stretch_width", title=f"{r['case_id']}: {r['why']}",
+                   x_axis_label="t (s)", y_axis_label="error (% of separation)",
+                   tools="pan,wheel_zoom,box_zoom,reset,save")
+        kb, k = thin(tb, eb), thin(t, e_)
+        p.line(tb[kb], eb[kb], color="#1f77b4", line_width=1.6, legend_label="reference")
+        p.line(t[k], e_[k], color="#d62728", line_dash="dashed", line_width=1.4, legend_label="this run")
+        p.legend.click_policy = "hide"
+        d = figure(height=140, sizing_mode="stretch_width", x_range=p.x_range, x_axis_label="t (s)",
+                   y_axis_label="change (points)", tools="pan,wheel_zoom,box_zoom,reset,save")
+        if len(tb) == len(t):
+            diff = e_ - eb
+            kd = thin(t, np.abs(diff))
+            d.line(t[kd], diff[kd], color="#555")
+        d.add_layout(BoxAnnotation(bottom=-r["tolerance"], top=r["tolerance"], fill_color="#2ca02c", fill_alpha=0.12))
+        figs[r["case_id"]] = column(p, d, sizing_mode="stretch_width")
+    script, divs = components(figs) if figs else ("", {})
+    n_bad = sum(r["regressed"] for r in rows)
+    parts = [f"<h1>vtxo-validate compare --baseline</h1><p id='verdict' class='{'bad' if n_bad or missing else 'ok'}'>"
+             f"{len(rows) - n_bad} of {len(rows) + len(missing)} curves within their tolerance, {n_bad} regressed, "
+             f"{len(missing)} without a baseline</p><p class='note'>Run <code>{e(run_dir)}</code> against "
+             f"<code>{e(base)}</code>; the regressions first, then by the share of its tolerance each curve moved."
+             "</p><div class='wrap'><table id='baseline'><thead><tr>"
+             + "".join(f"<th class='sort{' l' if k in (0, 1) else ''}' onclick='vvSort(this)'>{h}</th>" for k, h in
+                       enumerate(["case", "result", "max |change| (points)", "tolerance (points)", "share"]))
+             + "</tr></thead><tbody>"]
+    for r in order:
+        link = f"<a href='#b-{e(r['case_id'])}'>{e(r['case_id'])}</a>" if r["case_id"] in divs else e(r["case_id"])
+        parts.append(f"<tr class='{'fail' if r['regressed'] else ''}'><td class='l'>{link}</td><td class='l'>"
+                     f"{'REGRESSED' if r['regressed'] else 'ok'}</td><td data-v='{r['change']!r}'>{_fmt(r['change'])}"
+                     f"</td><td>{r['tolerance']:g}</td><td data-v='{share(r)!r}'>{_fmt(share(r), 3)}</td></tr>")
+    parts.append("</tbody></table></div>")
+    if missing:
+        parts.append(f"<p><b>Without a baseline</b> ({len(missing)}): "
+                     + ", ".join(f"<code>{e(i)}</code>" for i in missing) + "</p>")
+    for cid, div in divs.items():
+        parts.append(f"<h3 id='b-{e(cid)}'>{e(cid)}</h3>{div}")
+    page = (f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'><meta name='viewport' "
+            f"content='width=device-width, initial-scale=1'><title>vtxo-validate compare --baseline</title>"
+            f"<style>{_CSS}</style>{bokeh_resources() if figs else ''}<script>{_JS}</script></head><body>"
+            + "".join(parts) + script + "</body></html>\n")
+    atomic_write_text(path, page)
+    return path
