@@ -137,3 +137,21 @@ def test_the_dispersed_inputs_are_the_draws_the_cases_flew(tmp_path):
                                                          for c in failing_first]
     assert main(["report", str(out)]) == 0
     assert "scatter|mc-gto|orbit.inc_deg" in (out / "report.html").read_text()
+
+
+def test_the_dispersed_scatter_keeps_at_most_its_points_whatever_the_pass_share(tmp_path, monkeypatch):
+    """Most cases failing (more than half the scatter's points) once asked
+    for more passing samples than there were (ValueError, exit 3)."""
+    from vtxo_validate.verdicts import charts
+    d = _file(tmp_path, DISP.replace("samples = 12", "samples = 12"))
+    out = tmp_path / "o"
+    main(["run", "--cases", str(d), "--out", str(out), "--no-figures", "--summary-only"])
+    r = vv.open_run(out)
+    s = r.summary
+    monkeypatch.setattr(charts, "SCATTER_POINTS", 4)
+    for passed in (np.zeros(len(s), bool), np.r_[np.ones(2, bool), np.zeros(len(s) - 2, bool)],
+                   np.ones(len(s), bool)):
+        got = charts.dispersed_inputs(r.manifest, "mc-gto", s["case_id"].tolist(), s["max_error_percent"], passed)
+        xs, _, ok = got["orbit.inc_deg"]
+        n_fail, n_pass = int((~passed).sum()), int(passed.sum())
+        assert len(xs) == 4 and int((~ok).sum()) == min(n_fail, max(2, 4 - n_pass))

@@ -159,3 +159,13 @@ def test_the_pages_tables_are_capped_failures_first(tmp_path, monkeypatch):
     assert "The first 1 of 2 rows" in html_ and "The first 1 of 2 cases, failures first." in html_
     board = html_[html_.index("id='scoreboard'"):html_.index("</table>", html_.index("id='scoreboard'"))]
     assert "pair-gto-tight" in board and "pair-meo" not in board   # the failing case is the one kept
+
+
+def test_a_statistical_family_under_a_ceiling_reads_ceiling_in_the_plugin(tmp_path):
+    """gate says `ceiling` for a regression family that holds; so does the
+    plugin (it said PASSED)."""
+    from .test_dispersion import DISP, _file
+    d = _file(tmp_path, DISP.replace("samples = 12", "samples = 6"), extra='percentile = 10\nkind = "regression"')
+    r = subprocess.run([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", str(d)], capture_output=True,
+                       text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0 and "mc-gto (10th percentile) CEILING" in r.stdout, r.stdout

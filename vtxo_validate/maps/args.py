@@ -2,7 +2,6 @@
 (:mod:`vtxo_validate.maps.validity_map`) so that ``vtxo-validate
 --help`` imports nothing heavy."""
 
-import math  # noqa: F401
 from pathlib import Path
 
 from vtxo_validate.argtypes import positive_int, positive_number

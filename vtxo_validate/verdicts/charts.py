@@ -128,10 +128,14 @@ def dispersed_inputs(man, family, ids, errors, passed):
     errors, passed = np.asarray(errors, dtype=float), np.asarray(passed, dtype=bool)
     order = np.concatenate([np.flatnonzero(~passed), np.flatnonzero(passed)])
     rng = np.random.default_rng(0)
-    keep = order[:SCATTER_POINTS] if len(order) <= SCATTER_POINTS else np.concatenate(
-        [np.flatnonzero(~passed)[:SCATTER_POINTS // 2],
-         rng.choice(np.flatnonzero(passed), SCATTER_POINTS - min(SCATTER_POINTS // 2, int((~passed).sum())),
-                    replace=False)])
+    keep = order
+    if len(order) > SCATTER_POINTS:
+        # Half the points for failing cases (more when too few pass), the rest
+        # a seeded sample of the passing ones: never more than either holds.
+        bad_i, ok_i = np.flatnonzero(~passed), np.flatnonzero(passed)
+        n_bad = min(len(bad_i), max(SCATTER_POINTS // 2, SCATTER_POINTS - len(ok_i)))
+        keep = np.concatenate([bad_i[:n_bad], rng.choice(ok_i, min(len(ok_i), SCATTER_POINTS - n_bad),
+                                                         replace=False)])
     by_prefix = {f"{d.family}-{o}": d for d in draws for o in d.orbits}
     out = {}
     for k in keep:

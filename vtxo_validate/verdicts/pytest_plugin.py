@@ -201,6 +201,7 @@ class FamilyItem(_Item):
                                [all(passes(v, thr) for _, _, v, thr in r["checks"]) for r in rs],
                                [float(r["summary"]["max_error_percent"]) for r in rs], self.model)
         self.user_properties.append(("pass_fraction", st.fraction))
+        self.user_properties.append(("kind", c0.gate_kind))   # a ceiling family reads CEILING, as gate says
         if not st.passed:
             raise ThresholdFailure(f"{st.name}: {st.description}")
 
