@@ -69,7 +69,7 @@ def write_page(path, rows, brk, names, ecc, inc, seps, thresholds, elapsed_s):
                     d["fails"].append("\u2716" if b is None or not (E[(a, i, b, s)] <= top) else "")
             src = ColumnDataSource(d)
             p = figure(x_range=xs, y_range=ys, height=60 + 34 * len(ys), sizing_mode="stretch_width",
-                       title=f"{m}, inclination {i:g} deg: max error (% of separation)", tools="hover,save",
+                       title=f"{m}, inc {i:g} deg: max error %", tools="hover,save",
                        x_axis_label="separation (radial, at perigee)", name=f"map|{m}|{i:g}")
             p.rect("x", "y", 1, 1, source=src, fill_color={"field": "v", "transform": mapper}, line_color="white")
             p.text("x", "y", text="text", source=src, text_align="center", text_baseline="middle",
@@ -89,10 +89,11 @@ def write_page(path, rows, brk, names, ecc, inc, seps, thresholds, elapsed_s):
                     d["y"].append(y)
                     d["model"].append(b or "none")
                     d["colour"].append(PALETTE[names.index(b) % len(PALETTE)] if b else "#ccc")
-                    d["factor"].append(f"x{srt[1] / srt[0]:.2g}" if len(srt) > 1 and srt[0] > 0 else "")
+                    f = srt[1] / srt[0] if len(srt) > 1 and srt[0] > 0 else None
+                    d["factor"].append("" if f is None else (f"x{f:.0f}" if f >= 10 else f"x{f:.2g}"))
             src = ColumnDataSource(d)
-            p = figure(x_range=xs, y_range=ys, height=60 + 34 * len(ys), sizing_mode="stretch_width",
-                       title=f"best model, inclination {i:g} deg (x: the second best's error over the best's)",
+            p = figure(x_range=xs, y_range=ys, height=100 + 34 * len(ys), sizing_mode="stretch_width",
+                       title=f"best model, inc {i:g} deg (x: 2nd best / best)",
                        tools="hover,save", name=f"best|{i:g}")
             p.rect("x", "y", 1, 1, source=src, fill_color="colour", line_color="white", legend_field="model")
             p.text("x", "y", text="factor", source=src, text_align="center", text_baseline="middle",
@@ -100,7 +101,8 @@ def write_page(path, rows, brk, names, ecc, inc, seps, thresholds, elapsed_s):
             p.select_one(HoverTool).tooltips = [("eccentricity", "@y"), ("separation", "@x"), ("best", "@model"),
                                                 ("second best errs", "@factor")]
             p.xaxis.major_label_orientation = 0.9
-            p.add_layout(p.legend[0], "right")  # beside the cells, never over them
+            p.legend.orientation = "horizontal"
+            p.add_layout(p.legend[0], "below")  # under the cells, never over them, and narrow screens keep them
             figs[f"best|{i:g}"] = p
     script, divs = components(figs)
     for i in inc:
