@@ -373,3 +373,78 @@ def test_a_leader_near_the_retrograde_equator_is_refused_naming_the_fix(name):
 def test_the_quasi_nonsingular_state_on_an_equatorial_orbit_is_refused():
     with pytest.raises(InputError, match="equatorial.*state = \"nonsingular\" or \"auto\""):
         models.get("koenig-j2").propagate(_gto(0.1), state="quasi-nonsingular")
+
+
+# --- the compiled kernel (models/_j2_kernel.py) against the numpy path -------
+
+needs_heyoka = pytest.mark.skipif(not __import__("vtxo_validate.orbital.jit", fromlist=["jit"]).available(),
+                                  reason="heyoka is not installed (Linux wheels only)")
+
+
+def _kernel_batch():
+    """Every path of the kernel: the equatorial GTO (nonsingular state), an
+    inclined GTO and a polar HEO (quasi-nonsingular), a near-circular
+    sun-synchronous LEO, skew offsets, lengths of 1 to 3 orbits."""
+    return mixed_batch([batch(24471.0, 0.724, inc=0.0, orbits=3.0), batch(24471.0, 0.724, orbits=2.0),
+                        batch(26600.0, 0.74, inc=90.0, sep=(0.6, -0.5, 0.55), orbits=1.0),
+                        batch(7000.0, 1e-4, inc=97.0, orbits=1.5)])
+
+
+@needs_heyoka
+@pytest.mark.parametrize("name", STMS)
+@pytest.mark.parametrize("opts", [{}, {"long_period": True}, {"j2": False}, {"state": "nonsingular"}],
+                         ids=["default", "long-period", "no-j2", "nonsingular"])
+def test_the_compiled_kernel_is_the_numpy_path(name, opts):
+    """The same model by both paths, to 1e-7 of the separation plus 1e-9 km.
+    What separates them is round-off: the numpy solver stops Kepler's
+    equation at 8 eps (1 + |M|) (4e-14 rad after four orbits, 1e-9 km along
+    a GTO), the kernel's Halley steps at the last bit; gim-alfriend divides
+    a position's round-off by its 1e-6 step (1e-9 / (24,471 x 1e-6) = 4e-8
+    of the separation, measured 5e-8 on separations grown to 200 km)."""
+    if name == "gim-alfriend" and "state" in opts:
+        pytest.skip("gim-alfriend has no state option")
+    b = _kernel_batch()
+    m = models.get(name)
+    fast, slow = m.propagate(b, **opts), m.propagate(b, compiled=False, **opts)
+    assert np.array_equal(np.isnan(fast), np.isnan(slow))
+    sep = np.linalg.norm(slow, axis=-1)
+    assert np.nanmax(np.linalg.norm(fast - slow, axis=-1) - 1e-7 * sep) < 1e-9
+    assert np.nanmax(sep) > 0.05
+
+
+@needs_heyoka
+def test_a_kernel_block_whose_kepler_steps_fall_short_takes_the_numpy_path(monkeypatch):
+    """With no Halley step allowed to be left (MAX_STEP below zero) every
+    block is refused, and the model returns the numpy path's numbers bit
+    for bit."""
+    from vtxo_validate.models import _j2_kernel
+    b = _kernel_batch()
+    m = models.get("koenig-j2")
+    slow = m.propagate(b, compiled=False)
+    monkeypatch.setattr(_j2_kernel, "MAX_STEP", -1.0)
+    assert np.array_equal(m.propagate(b), slow, equal_nan=True)
+
+
+@needs_heyoka
+def test_the_kernels_kepler_steps_reach_round_off():
+    """Danby's start and five Halley steps (the chief's solve) against
+    numpy's safeguarded Newton (brouwer.eccentric_anomaly) on e in [0, 0.99]
+    and M over four turns: the scaled residual at round-off (16 eps, the
+    kernel's bound), E within the two solvers' round-off, 16 eps (1 + |M|)
+    / (1 - e cos E); and a start that the steps cannot bring in (Danby's
+    start with one step) is flagged."""
+    from vtxo_validate.orbital import jit
+
+    def build(hy, ops):
+        e, M = hy.make_vars("e", "M")
+        E0 = M + 0.85 * e * hy.select(hy.gt(hy.sin(M), 0.0), hy.expression(1.0), hy.expression(-1.0))
+        E, _, _, res = jit.halley_kepler(hy, E0, e, M, 5)
+        _, _, _, res1 = jit.halley_kepler(hy, E0, e, M, 1)
+        return [e, M], [E, res, res1]
+    e, M = (x.ravel() for x in np.meshgrid(np.linspace(0.0, 0.99, 100), np.linspace(-2.0, 25.0, 2001)))
+    E, res, res1 = jit.kernel(("test-halley",), build)(np.stack([e, M]))
+    ref = brouwer.eccentric_anomaly(M, e, start=M)
+    eps = np.finfo(float).eps
+    assert np.max(np.abs(res)) <= 16 * eps
+    assert np.all(np.abs(E - ref) <= 16 * eps * (1.0 + np.abs(M)) / (1.0 - e * np.cos(ref)))
+    assert np.max(np.abs(res1)) > 1e-3

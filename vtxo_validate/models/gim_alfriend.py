@@ -37,9 +37,17 @@ false, the long-period terms left out, as there).
 
 import numpy as np
 
-from vtxo_validate.models._mean_elements import MeanStart, absolute, nonsingular_apply, start_problems, time_blocks
+from vtxo_validate.models import _j2_kernel
+from vtxo_validate.models._mean_elements import (
+    MeanStart,
+    _rate_gradient,
+    absolute,
+    nonsingular_apply,
+    start_problems,
+    time_blocks,
+)
 from vtxo_validate.models._pole import AXES, requires_epoch
-from vtxo_validate.orbital import brouwer
+from vtxo_validate.orbital import brouwer, jit
 
 #: Central-difference step in the scaled elements (da / a, d lam, ...).
 STEP = 1e-6
@@ -58,16 +66,16 @@ class GimAlfriend:
     source = ("Gim and Alfriend, JGCD 26(6), 2003; Alfriend et al., Spacecraft Formation Flying, 2010, sec. 7.3; "
               "Schaub and Junkins, App. F")
     supports_control = False
-    options = {"j2": True, "axis": "auto", "long_period": False}
+    options = {"j2": True, "axis": "auto", "long_period": False, "compiled": True}
     option_choices = {"axis": AXES}
     requires_epoch = staticmethod(requires_epoch)
 
-    def case_problems(self, batch, j2=True, axis="auto", long_period=False):
+    def case_problems(self, batch, j2=True, axis="auto", long_period=False, compiled=True):
         """[(case index, problem, fix)] of the cases this model refuses,
         checked at load: the mean-element start's."""
         return start_problems(batch, self.name, axis, j2, bool(long_period) and bool(j2))[0]
 
-    def propagate(self, batch, j2=True, axis="auto", long_period=False):
+    def propagate(self, batch, j2=True, axis="auto", long_period=False, compiled=True):
         N = len(batch)
         if N == 0:
             return np.zeros((0,) + batch.t.shape[1:] + (3,))
@@ -79,6 +87,12 @@ class GimAlfriend:
         J0 = np.swapaxes((_state(st, plus) - _state(st, minus)) / (2.0 * STEP), 1, 2)
         dx0 = st.deputy - st.chief
         dm0 = np.linalg.solve(J0, dx0[..., None])[..., 0]
+        if compiled and jit.available():
+            _, grad = _rate_gradient(st.mc, st.mu, st.j2)
+            fast = _j2_kernel.rho(st, np.arange(N), "ns", "gim",
+                                  np.column_stack([dm0, np.einsum("nkj,nj->nk", grad, dm0)]), batch.n)
+            if fast is not None:
+                return batch.mask_padding(st.unrotate(fast))
         E = st.chief_anomaly()
         rho = np.empty(E.shape + (3,))
         every = np.arange(N)

@@ -47,8 +47,10 @@ inclination (63.43 deg), where a case with them is refused.
 import numpy as np
 
 from vtxo_validate.errors import InputError
+from vtxo_validate.models import _j2_kernel
 from vtxo_validate.models._mean_elements import (
     MeanStart,
+    _rate_gradient,
     absolute,
     nonsingular_apply,
     relative,
@@ -56,7 +58,7 @@ from vtxo_validate.models._mean_elements import (
     time_blocks,
 )
 from vtxo_validate.models._pole import AXES, requires_epoch
-from vtxo_validate.orbital import brouwer
+from vtxo_validate.orbital import brouwer, jit
 
 STATES = ("auto", "quasi-nonsingular", "nonsingular")
 #: Below this mean inclination ``state = "auto"`` takes the nonsingular state.
@@ -154,6 +156,20 @@ def qns_apply(mc, mu, tau, d0, j2=brouwer.J2_EARTH):
     return out
 
 
+def _kernel_rho(st, sel, use_qns, d0, n):
+    """The compiled kernel's rho (:mod:`vtxo_validate.models._j2_kernel`)
+    for cases ``sel``, or None where it cannot serve."""
+    mc, mu = st.mc[sel], st.mu[sel]
+    if use_qns:
+        wdot, exi, eyi, g_lam, g_w, g_iy = _qns_gradients(mc, mu, st.j2)
+        z = [np.sum(g * d0, axis=1) for g in (g_lam, g_w, g_iy)]
+        percase = np.column_stack([d0, wdot, exi, eyi] + z)
+    else:
+        _, grad = _rate_gradient(mc, mu, st.j2)
+        percase = np.column_stack([d0, np.einsum("nkj,nj->nk", grad, d0)])
+    return _j2_kernel.rho(st, sel, "qns" if use_qns else "ns", "koenig", percase, n)
+
+
 class KoenigJ2:
     name = "koenig-j2"
     description = ("Koenig-Guffanti-D'Amico J2 STM in relative orbital elements, Brouwer-Lyddane mean elements "
@@ -161,11 +177,11 @@ class KoenigJ2:
     source = ("Koenig, Guffanti and D'Amico, JGCD 40(7), 2017, eqs. 2, 14-16, A6; Schaub and Junkins, "
               "Analytical Mechanics of Space Systems, App. F")
     supports_control = False
-    options = {"j2": True, "axis": "auto", "state": "auto", "long_period": False}
+    options = {"j2": True, "axis": "auto", "state": "auto", "long_period": False, "compiled": True}
     option_choices = {"axis": AXES, "state": STATES}
     requires_epoch = staticmethod(requires_epoch)
 
-    def case_problems(self, batch, j2=True, axis="auto", state="auto", long_period=False):
+    def case_problems(self, batch, j2=True, axis="auto", state="auto", long_period=False, compiled=True):
         """[(case index, problem, fix)] of the cases this model refuses,
         checked at load (:func:`vtxo_validate.cases.variants.refusals`):
         the mean-element start's (:func:`~vtxo_validate.models._mean_elements.start_problems`)
@@ -184,12 +200,12 @@ class KoenigJ2:
                                 'use state = "nonsingular" or "auto"'))
         return sorted(out)
 
-    def propagate(self, batch, j2=True, axis="auto", state="auto", long_period=False):
+    def propagate(self, batch, j2=True, axis="auto", state="auto", long_period=False, compiled=True):
         N = len(batch)
         if N == 0:
             return np.zeros((0,) + batch.t.shape[1:] + (3,))
         st = MeanStart(batch, self.name, axis, j2, long_period)
-        E = st.chief_anomaly()
+        E = None
         inc = 2.0 * np.degrees(np.arctan(np.hypot(st.mc[:, 4], st.mc[:, 5])))
         qns = np.full(N, state == "quasi-nonsingular") | ((state == "auto") & (inc >= AUTO_MIN_INC_DEG))
         if state == "quasi-nonsingular" and np.any(np.sin(np.radians(inc)) < 1e-9):
@@ -197,13 +213,19 @@ class KoenigJ2:
             i = int(np.flatnonzero(np.sin(np.radians(inc)) < 1e-9)[0])
             raise InputError(f"model {self.name}: case {batch.case_ids[i] if batch.case_ids else i} is equatorial, "
                              "where the quasi-nonsingular state is singular; use state = \"nonsingular\" or \"auto\"")
-        rho = np.empty(E.shape + (3,))
+        rho = np.empty(st.tau.shape + (3,))
         for use_qns, rel, ab, apply in ((True, qns_relative, qns_absolute, qns_apply),
                                         (False, relative, absolute, nonsingular_apply)):
             sel = np.flatnonzero(qns == use_qns)
             if not len(sel):
                 continue
             mc, d0 = st.mc[sel], rel(st.md[sel], st.mc[sel])
+            fast = _kernel_rho(st, sel, use_qns, d0, batch.n) if compiled and jit.available() else None
+            if fast is not None:
+                rho[sel] = fast
+                continue
+            if E is None:
+                E = st.chief_anomaly()
             for ts in time_blocks(len(sel), E.shape[1]):
                 mct, Et = st.chief_mean(sel, ts), E[sel, ts]
                 md_t = ab(apply(mc, st.mu[sel], st.tau[sel, ts], d0, st.j2), mct)

@@ -92,13 +92,32 @@ def true_from_mean(M, e):
     return np.arctan2(np.sqrt(1.0 - e * e) * np.sin(E), np.cos(E) - e)
 
 
-def center(E, e, sE=None, cE=None):
+class _Numpy:
+    """The functions the map's formulas call, on numpy arrays; the compiled
+    kernels (:mod:`vtxo_validate.orbital.jit`) pass heyoka's, so the
+    formulas of App. F are written once."""
+    sqrt, sin, cos, atan2 = staticmethod(np.sqrt), staticmethod(np.sin), staticmethod(np.cos), \
+        staticmethod(np.arctan2)
+
+    @staticmethod
+    def positive(x):
+        return x > 0
+
+    @staticmethod
+    def where(cond, a, b):
+        return np.where(cond, a, b)
+
+
+NUMPY = _Numpy()
+
+
+def center(E, e, sE=None, cE=None, ops=NUMPY):
     """f - E, branch-free: 2 atan(beta sin E / (1 - beta cos E)), beta = e /
     (1 + sqrt(1 - e^2))."""
-    sE = np.sin(E) if sE is None else sE
-    cE = np.cos(E) if cE is None else cE
-    beta = e / (1.0 + np.sqrt(1.0 - e * e))
-    return 2.0 * np.arctan2(beta * sE, 1.0 - beta * cE)
+    sE = ops.sin(E) if sE is None else sE
+    cE = ops.cos(E) if cE is None else cE
+    beta = e / (1.0 + ops.sqrt(1.0 - e * e))
+    return 2.0 * ops.atan2(beta * sE, 1.0 - beta * cE)
 
 
 def mean_from_true(f, e):
@@ -175,14 +194,24 @@ def _short_period(el, E, trig, long_period, j2, re):
     is E, with (sin E, cos E) ``trig``: a', lam' and Lyddane's d1..d4
     (Schaub and Junkins, F.1-F.19)."""
     a, lam, ex, ey, ix, iy = np.moveaxis(np.asarray(el, dtype=float), -1, 0)
+    return short_period_terms((a, lam, ex, ey, ix, iy), E, trig, long_period, j2, re)[:6]
+
+
+def short_period_terms(el, E, trig, long_period, j2, re, ops=NUMPY):
+    """:func:`_short_period` on the elements' components ``el`` = (a, lam,
+    ex, ey, ix, iy), numpy arrays or (``ops``) compiled expressions;
+    returns a', lam', d1..d4 and sin M, cos M of M = E - e sin E."""
+    a, lam, ex, ey, ix, iy = el
     e2 = ex * ex + ey * ey
-    e = np.sqrt(e2)
-    pos = e > 0
-    cv, sv = np.where(pos, ex / np.where(pos, e, 1.0), 1.0), np.where(pos, ey / np.where(pos, e, 1.0), 0.0)
+    e = ops.sqrt(e2)
+    pos = ops.positive(e)
+    safe_e = ops.where(pos, e, 1.0)
+    cv, sv = ops.where(pos, ex / safe_e, 1.0), ops.where(pos, ey / safe_e, 0.0)
     t2 = ix * ix + iy * iy
-    tn = np.sqrt(t2)
-    inc = tn > 0
-    cO, sO = np.where(inc, ix / np.where(inc, tn, 1.0), 1.0), np.where(inc, iy / np.where(inc, tn, 1.0), 0.0)
+    tn = ops.sqrt(t2)
+    inc = ops.positive(tn)
+    safe_t = ops.where(inc, tn, 1.0)
+    cO, sO = ops.where(inc, ix / safe_t, 1.0), ops.where(inc, iy / safe_t, 0.0)
     c = (1.0 - t2) / (1.0 + t2)
     s = 2.0 * tn / (1.0 + t2)
     c2, s2 = c * c, s * s
@@ -190,14 +219,14 @@ def _short_period(el, E, trig, long_period, j2, re):
     c2w, s2w = cw * cw - sw * sw, 2.0 * sw * cw
     sE, cE = trig
     eta2 = 1.0 - e2
-    eta = np.sqrt(eta2)
+    eta = ops.sqrt(eta2)
     den = 1.0 - e * cE
     cf, sf = (cE - e) / den, eta * sE / den
     g2 = 0.5 * j2 * (re / a) ** 2                                                          # F.1
     eta3, eta6 = eta2 * eta, eta2 ** 3
     g2p = g2 / (eta2 * eta2)                                                               # F.3
     aor = (1.0 + e * cf) / eta2                                                            # F.6
-    eoc = center(E, e, sE, cE) + e * sE + e * sf                                          # f - M + e sin f
+    eoc = center(E, e, sE, cE, ops) + e * sE + e * sf                                          # f - M + e sin f
     cf2, sf2 = cf * cf - sf * sf, 2.0 * sf * cf
     cf3, sf3 = cf * (4.0 * cf * cf - 3.0), sf * (3.0 - 4.0 * sf * sf)
     c1f, s1f = c2w * cf - s2w * sf, s2w * cf + c2w * sf                                    # 2 omega + f
@@ -233,14 +262,14 @@ def _short_period(el, E, trig, long_period, j2, re):
         dOm = dOm + lp_Om                                                                  # F.13, long period
     # sin M, cos M of M = varpi-relative mean anomaly: M = E - e sin E.
     Mv = E - e * sE
-    sM, cM = np.sin(Mv), np.cos(Mv)
+    sM, cM = ops.sin(Mv), ops.cos(Mv)
     d1 = (e + de) * sM + edM * cM                                                          # F.14
     d2 = (e + de) * cM - edM * sM                                                          # F.15
-    ch = 1.0 / np.sqrt(1.0 + t2)                                                           # cos(i/2)
+    ch = 1.0 / ops.sqrt(1.0 + t2)                                                           # cos(i/2)
     sh = tn * ch                                                                           # sin(i/2)
     d3 = (sh + 0.5 * ch * di) * sO + sh * dOm * cO                                         # F.18
     d4 = (sh + 0.5 * ch * di) * cO - sh * dOm * sO                                         # F.19
-    return a_o, lam + dlam, d1, d2, d3, d4
+    return a_o, lam + dlam, d1, d2, d3, d4, sM, cM
 
 
 def _mean_anomaly(el):

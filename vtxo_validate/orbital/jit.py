@@ -1,0 +1,121 @@
+"""Elementwise kernels compiled by heyoka's ``cfunc`` (LLVM, SIMD), for
+the models' per-sample work.
+
+A kernel is built once per process from heyoka expressions (heyoka keeps
+the machine code on disk, ``~/.cache/heyoka``, so a machine compiles it
+once) and evaluated on (inputs, points) arrays. Two rules keep a case's
+numbers independent of its batch, bit for bit:
+
+- every point goes through the SIMD path: the points are padded to a
+  whole number of SIMD widths (the scalar remainder loop may call another
+  sin or cos, whose last bits differ);
+- nothing in a kernel couples the lanes of a SIMD vector. heyoka's own
+  ``kepE`` iterates until every lane of a vector has converged, so a
+  lane's root depends on its neighbours' (measured: 38 of 1,140 roots
+  moved by an ulp with the neighbour); the kernels here solve Kepler's
+  equation by a fixed number of Halley steps instead and return their
+  residual, which the caller checks.
+
+Where heyoka is missing (it has Linux wheels only), :func:`available` is
+false and the callers take their numpy path, which is also the kernels'
+oracle in the tests.
+"""
+
+import sys
+
+import numpy as np
+
+_KERNELS = {}
+#: Points per call: the kernels' working set stays in cache.
+BLOCK = 8192
+
+
+def heyoka():
+    """heyoka, imported without its optional sympy bridge (0.27 s of import
+    this project never uses); None where it is not installed."""
+    if "heyoka" in sys.modules:
+        return sys.modules["heyoka"]
+    hide = "sympy" not in sys.modules
+    if hide:
+        sys.modules["sympy"] = None
+    try:
+        import heyoka as hy
+    except ImportError:
+        return None
+    finally:
+        if hide and sys.modules.get("sympy", 0) is None:
+            del sys.modules["sympy"]
+    return hy
+
+
+def available():
+    return heyoka() is not None
+
+
+class HeyokaOps:
+    """The few functions the shared formulas call, on heyoka expressions
+    (:data:`vtxo_validate.orbital.brouwer.NUMPY` is their numpy twin)."""
+
+    def __init__(self, hy):
+        self.hy = hy
+        self.sqrt, self.sin, self.cos, self.atan2 = hy.sqrt, hy.sin, hy.cos, hy.atan2
+
+    def positive(self, x):
+        return self.hy.gt(x, 0.0)
+
+    def where(self, cond, a, b):
+        hy = self.hy
+        return hy.select(cond, a if isinstance(a, hy.expression) else hy.expression(float(a)),
+                         b if isinstance(b, hy.expression) else hy.expression(float(b)))
+
+
+class Kernel:
+    """A compiled map of ``nin`` inputs to ``nout`` outputs per point.
+    ``build(hy, ops)`` returns (input variables, output expressions)."""
+
+    def __init__(self, key, build):
+        hy = heyoka()
+        ins, outs = build(hy, HeyokaOps(hy))
+        self.key = key
+        self.nin, self.nout = len(ins), len(outs)
+        self.width = hy.recommended_simd_size()
+        self.cf = hy.cfunc(outs, vars=list(ins), batch_size=self.width)
+
+    def __call__(self, inputs):
+        """outputs (nout, P) of inputs (nin, P), P any."""
+        inputs = np.asarray(inputs, dtype=float)
+        P = inputs.shape[1]
+        out = np.empty((self.nout, P))
+        for a in range(0, P, BLOCK):
+            b = min(P, a + BLOCK)
+            pad = -(b - a) % self.width
+            chunk = np.empty((self.nin, b - a + pad))
+            chunk[:, :b - a] = inputs[:, a:b]
+            if pad:  # whole SIMD widths: the padding repeats a real point
+                chunk[:, b - a:] = inputs[:, a:a + 1]
+            out[:, a:b] = self.cf(chunk)[:, :b - a]
+        return out
+
+
+def kernel(key, build):
+    """The kernel of ``key``, built by ``build`` on first use in a process."""
+    k = _KERNELS.get(key)
+    if k is None:
+        k = _KERNELS[key] = Kernel(key, build)
+    return k
+
+
+def halley_kepler(hy, E, e, M, steps):
+    """E of Kepler's equation E - e sin E = M by ``steps`` Halley steps from
+    the start E (expressions; E on M's branch), with its sin, cos and the
+    residual left, scaled as numpy's solver scales its stopping bound:
+    (E - e sin E - M) / (1 + |M|), at round-off when below 16 eps (the
+    numpy solver stops at 8 eps). Cubic convergence: a start within 1e-2
+    rad is at round-off after three steps, Danby's after five to e = 0.99."""
+    for _ in range(steps):
+        s, c = hy.sin(E), hy.cos(E)
+        f = E - e * s - M
+        d1 = 1.0 - e * c
+        E = E - f / (d1 - 0.5 * f * e * s / d1)
+    s, c = hy.sin(E), hy.cos(E)
+    return E, s, c, (E - e * s - M) / (1.0 + hy.sqrt(M * M))
