@@ -448,3 +448,21 @@ def test_the_kernels_kepler_steps_reach_round_off():
     assert np.max(np.abs(res)) <= 16 * eps
     assert np.all(np.abs(E - ref) <= 16 * eps * (1.0 + np.abs(M)) / (1.0 - e * np.cos(ref)))
     assert np.max(np.abs(res1)) > 1e-3
+
+
+@needs_heyoka
+def test_a_case_the_kernel_hands_back_is_handed_back_alone():
+    """Craft 30 km apart drifting for ten orbits end up 41,000 km apart, on
+    the far side of the orbit, where the deputy's anomaly is outside the
+    Halley steps' reach from the chief's: that case, and no other, takes
+    the numpy path, and each case's numbers are the same alone and in the
+    batch, bit for bit."""
+    from vtxo_validate.models import _j2_kernel
+    bs = [batch(24471.0, 0.724, inc=20.0, sep=(30.0, -20.0, 10.0), orbits=10.0), batch(24471.0, 0.724, orbits=2.0)]
+    m = models.get("koenig-j2")
+    before = _j2_kernel.fallbacks
+    both = m.propagate(mixed_batch(bs))
+    assert _j2_kernel.fallbacks - before == 1
+    assert np.array_equal(both[0], m.propagate(bs[0], compiled=False)[0], equal_nan=True)
+    for i, b in enumerate(bs):
+        assert np.array_equal(m.propagate(b)[0], both[i, :b.t.shape[1]])

@@ -35,8 +35,18 @@ from vtxo_validate.orbital import brouwer, jit
 #: may leave: 16 eps, twice the numpy solver's stopping bound. A miss means
 #: a start outside the fixed steps' reach.
 MAX_STEP = 16 * np.finfo(float).eps
-CHIEF_STEPS = 5
-STEPS = 3
+#: Halley steps: the chief's from Danby's start (at round-off to e = 0.99
+#: after five); another element set's mean anomaly, and each osculating
+#: one, from a start linearized about a solved anomaly and then put once
+#: through E = M + e sin E. The linearization is off by the square of the
+#: anomalies' difference (1e-4 rad for craft 200 km apart on a GTO; O(J2^2)
+#: between mean and osculating), and on a near-circular orbit, where the
+#: perigee is ill-defined, by O(e); the fixed-point pass multiplies either
+#: by e cos E < 1 (by e on a near-circular orbit), so two steps and one
+#: step reach round-off.
+CHIEF_STEPS, MEAN_STEPS, OSC_STEPS = 5, 2, 1
+#: Cases the kernel handed back to the numpy path in this process.
+fallbacks = 0
 TWO_PI = 2.0 * np.pi
 
 
@@ -53,12 +63,13 @@ def _position(hy, ops, el, M, E_start, e, long_period, j2, solved=None):
     """Osculating position of mean elements el whose mean anomaly (from
     varpi, on E_start's branch) is M; brouwer._osc_position's steps.
     ``solved``: (E, sin E, cos E, residual) already at the root."""
-    E, sE, cE, r1 = solved or jit.halley_kepler(hy, E_start, e, M, STEPS)
+    E, sE, cE, r1 = solved or jit.halley_kepler(hy, M + e * hy.sin(E_start), e, M, MEAN_STEPS)
     a_o, lam_o, d1, d2, d3, d4, sM, cM = brouwer.short_period_terms(el, E, (sE, cE), long_period, j2,
                                                                     R_EARTH_J2_km, ops)
     e_o = hy.sqrt(d1 * d1 + d2 * d2)
     dMo = hy.atan2(d1 * cM - d2 * sM, d2 * cM + d1 * sM)          # M' - M, branch-free
-    Eo, sEo, cEo, r2 = jit.halley_kepler(hy, E + (dMo + (e_o - e) * sE) / (1.0 - e * cE), e_o, M + dMo, STEPS)
+    E_lin = E + (dMo + (e_o - e) * sE) / (1.0 - e * cE)
+    Eo, sEo, cEo, r2 = jit.halley_kepler(hy, M + dMo + e_o * hy.sin(E_lin), e_o, M + dMo, OSC_STEPS)
     L = lam_o + brouwer.center(Eo, e_o, sEo, cEo, ops) + e_o * sEo
     ch_o = hy.sqrt(1.0 - d3 * d3 - d4 * d4)
     ix, iy = d4 / ch_o, d3 / ch_o
@@ -168,14 +179,18 @@ def _qns_absolute(hy, chief, dq):
 
 
 def kernel(state, mode, long_period):
-    return jit.kernel(("j2-stm", state, mode, bool(long_period)), _build(state, mode, bool(long_period)))
+    key = ("j2-stm", state, mode, bool(long_period), CHIEF_STEPS, MEAN_STEPS, OSC_STEPS)
+    return jit.kernel(key, _build(state, mode, bool(long_period)))
 
 
 def rho(st, sel, state, mode, percase, n):
-    """rho (len(sel), T, 3) in the pole frame of cases ``sel`` of MeanStart
-    ``st`` by the compiled kernel, NaN past each case's n samples; None
-    where a sample's Kepler solves missed :data:`MAX_STEP` (the caller then
-    takes the numpy path). ``percase``: the state's inputs (len(sel), k)."""
+    """(rho, ok): rho (len(sel), T, 3) in the pole frame of cases ``sel``
+    of MeanStart ``st`` by the compiled kernel, NaN past each case's n
+    samples, and ``ok`` (len(sel),), false for a case one of whose Kepler
+    solves missed :data:`MAX_STEP` (the caller takes the numpy path for
+    it: case by case, so no case's numbers depend on its batch).
+    ``percase``: the state's inputs (len(sel), k)."""
+    global fallbacks
     mc = st.mc[sel]
     dl, dw, dO = brouwer.secular_rates(mc, st.mu[sel], st.j2)
     M0 = mc[:, 1] - np.arctan2(mc[:, 3], mc[:, 2])
@@ -187,8 +202,10 @@ def rho(st, sel, state, mode, percase, n):
     inputs[0] = st.tau[sel][valid]
     inputs[1:] = np.repeat(cols.T, counts, axis=1)
     out = kernel(state, mode, st.long_period)(inputs)
-    if not np.all(out[3] <= MAX_STEP):
-        return None
     rho = np.full((len(sel), T, 3), np.nan)
     rho[valid] = out[:3].T
-    return rho
+    miss = np.zeros((len(sel), T), dtype=bool)
+    miss[valid] = ~(out[3] <= MAX_STEP)
+    ok = ~miss.any(axis=1)
+    fallbacks += int((~ok).sum())
+    return rho, ok

@@ -108,8 +108,11 @@ class MeanStart:
         return np.einsum("...ij,...j->...i", R, x)
 
     def unrotate(self, x):
-        R = self.R.reshape(self.R.shape[:1] + (1,) * (x.ndim - 2) + (3, 3))
-        return np.einsum("...ji,...j->...i", R, x)
+        """The pole frame's (N, T, 3) back to inertial: x R, written out
+        elementwise (numpy's einsum took 4x as long; a batched matmul's
+        BLAS kernel, and with it the last bits, depends on the batch)."""
+        R = self.R[:, None]
+        return x[..., 0:1] * R[..., 0, :] + x[..., 1:2] * R[..., 1, :] + x[..., 2:3] * R[..., 2, :]
 
     def chief_anomaly(self):
         """The chief's mean eccentric anomaly (N, T) on the grid: Kepler's

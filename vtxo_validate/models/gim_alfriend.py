@@ -87,20 +87,21 @@ class GimAlfriend:
         J0 = np.swapaxes((_state(st, plus) - _state(st, minus)) / (2.0 * STEP), 1, 2)
         dx0 = st.deputy - st.chief
         dm0 = np.linalg.solve(J0, dx0[..., None])[..., 0]
+        rho = np.empty(st.tau.shape + (3,))
+        idx = np.arange(N)
         if compiled and jit.available():
             _, grad = _rate_gradient(st.mc, st.mu, st.j2)
-            fast = _j2_kernel.rho(st, np.arange(N), "ns", "gim",
-                                  np.column_stack([dm0, np.einsum("nkj,nj->nk", grad, dm0)]), batch.n)
-            if fast is not None:
-                return batch.mask_padding(st.unrotate(fast))
-        E = st.chief_anomaly()
-        rho = np.empty(E.shape + (3,))
-        every = np.arange(N)
-        for ts in time_blocks(N, E.shape[1]):
-            dm = nonsingular_apply(st.mc, st.mu, st.tau[:, ts], dm0, st.j2)
-            size = np.linalg.norm(dm, axis=-1, keepdims=True)
-            u = dm / np.where(size > 0, size, 1.0)
-            mct, Et = st.chief_mean(every, ts), E[:, ts]
-            rho[:, ts] = (st.position(absolute(STEP * u, mct), Et) - st.position(absolute(-STEP * u, mct), Et)) \
-                * (size / (2.0 * STEP))
+            fast, ok = _j2_kernel.rho(st, idx, "ns", "gim",
+                                      np.column_stack([dm0, np.einsum("nkj,nj->nk", grad, dm0)]), batch.n)
+            rho[ok] = fast[ok]
+            idx = idx[~ok]                       # the numpy path for the cases the kernel handed back
+        if len(idx):
+            E = st.chief_anomaly()
+            for ts in time_blocks(len(idx), E.shape[1]):
+                dm = nonsingular_apply(st.mc[idx], st.mu[idx], st.tau[idx, ts], dm0[idx], st.j2)
+                size = np.linalg.norm(dm, axis=-1, keepdims=True)
+                u = dm / np.where(size > 0, size, 1.0)
+                mct, Et = st.chief_mean(idx, ts), E[idx, ts]
+                rho[idx, ts] = (st.position(absolute(STEP * u, mct), Et)
+                                - st.position(absolute(-STEP * u, mct), Et)) * (size / (2.0 * STEP))
         return batch.mask_padding(st.unrotate(rho))

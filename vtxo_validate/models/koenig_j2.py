@@ -158,7 +158,7 @@ def qns_apply(mc, mu, tau, d0, j2=brouwer.J2_EARTH):
 
 def _kernel_rho(st, sel, use_qns, d0, n):
     """The compiled kernel's rho (:mod:`vtxo_validate.models._j2_kernel`)
-    for cases ``sel``, or None where it cannot serve."""
+    for cases ``sel``, and which cases it served."""
     mc, mu = st.mc[sel], st.mu[sel]
     if use_qns:
         wdot, exi, eyi, g_lam, g_w, g_iy = _qns_gradients(mc, mu, st.j2)
@@ -219,11 +219,14 @@ class KoenigJ2:
             sel = np.flatnonzero(qns == use_qns)
             if not len(sel):
                 continue
-            mc, d0 = st.mc[sel], rel(st.md[sel], st.mc[sel])
-            fast = _kernel_rho(st, sel, use_qns, d0, batch.n) if compiled and jit.available() else None
-            if fast is not None:
-                rho[sel] = fast
-                continue
+            d0 = rel(st.md[sel], st.mc[sel])
+            if compiled and jit.available():
+                fast, ok = _kernel_rho(st, sel, use_qns, d0, batch.n)
+                rho[sel[ok]] = fast[ok]
+                sel, d0 = sel[~ok], d0[~ok]      # the numpy path for the cases the kernel handed back
+                if not len(sel):
+                    continue
+            mc = st.mc[sel]
             if E is None:
                 E = st.chief_anomaly()
             for ts in time_blocks(len(sel), E.shape[1]):
