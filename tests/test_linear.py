@@ -116,3 +116,60 @@ def test_exact_method_refuses_gains():
     with pytest.raises(ValueError, match="free drift only"):
         propagate_linear(l0, [[0.1, 0, 0]], np.zeros((1, 6)), [[0.0, 60.0]], MU,
                          kp=np.eye(3)[None], method="exact")
+
+
+# --- the compiled closed form (orbital/tangent_kernel.py) --------------------
+
+needs_heyoka = pytest.mark.skipif(not __import__("vtxo_validate.orbital.jit", fromlist=["jit"]).available(),
+                                  reason="heyoka is not installed (Linux wheels only)")
+KERNEL_ORBITS = dict(ORBITS, **{"e095-inclined": (140000.0, 0.95, 10.0, 30.0, 60.0, 90.0)})
+
+
+@needs_heyoka
+@pytest.mark.parametrize("name", sorted(KERNEL_ORBITS))
+def test_the_compiled_free_drift_is_the_closed_form(name):
+    """Positions (velocity = False, the engine's call) by the kernel against
+    the finite-difference STM of truth's Kepler (TOL_REL) and against the
+    numpy closed form, to 1e-11 of the separation over 12 orbits (both are
+    exact to round-off: measured 4e-14 on 200 generated four-orbit cases,
+    1.0e-12 at e = 0.95, where 1 - e cos E = 0.05 at perigee multiplies
+    the round-off of Kepler's root by 20)."""
+    from vtxo_validate.orbital.linear import free_drift_exact
+    l0 = leader_state(*KERNEL_ORBITS[name])[None]
+    t = grid(l0[0], orbits=12.0, step=120.0)
+    R, v0 = np.array([[0.06, -0.05, 0.07]]), np.array([[1e-6, -2e-6, 1.5e-6]])
+    d0 = np.concatenate([np.zeros((1, 3)), v0], axis=1)
+    fast = free_drift_exact(l0, R, d0, t[None], MU, velocity=False)[0]
+    slow = free_drift_exact(l0, R, d0, t[None], MU, velocity=False, compiled=False)[0]
+    assert np.all(np.isnan(fast[:, 3:])) and np.array_equal(np.isnan(fast), np.isnan(slow))
+    sep = np.linalg.norm(R[0] + slow[:, :3], axis=1)
+    assert np.max(np.linalg.norm(fast[:, :3] - slow[:, :3], axis=1) / sep) < 1e-11
+    ref = _stm_response(l0, np.concatenate([R, v0], axis=1), t[:400])
+    assert np.max(np.linalg.norm(R[0] + fast[:400, :3] - ref[:, :3], axis=1) / sep[:400]) < TOL_REL
+
+
+@needs_heyoka
+def test_the_compiled_free_drift_is_batch_invariant_and_hands_back_case_by_case(monkeypatch):
+    """Bit for bit: each case alone and beside others of other lengths and
+    orbits. And with no residual allowed (MAX_RESIDUAL below zero) every
+    case is handed back, and the numbers are the numpy form's, bit for bit."""
+    from vtxo_validate.orbital import tangent_kernel
+    from vtxo_validate.orbital.linear import free_drift_exact
+    names = ("skewed-gto", "leo-circular", "e095-inclined")
+    l0 = np.array([leader_state(*KERNEL_ORBITS[k]) for k in names])
+    grids = [grid(x, orbits=o) for x, o in zip(l0, (2.0, 5.0, 1.0))]
+    T = max(len(g) for g in grids)
+    t = np.stack([np.concatenate([g, np.full(T - len(g), g[-1])]) for g in grids])
+    n = np.array([len(g) for g in grids])
+    R = np.array([[0.06, -0.05, 0.07], [0.3, 0.1, -0.2], [-0.5, 0.4, 0.45]])
+    d0 = np.concatenate([np.zeros((3, 3)), np.full((3, 3), 1e-6)], axis=1)
+    both = free_drift_exact(l0, R, d0, t, MU, n, velocity=False)
+    for i, g in enumerate(grids):
+        alone = free_drift_exact(l0[i:i + 1], R[i:i + 1], d0[i:i + 1], g[None], MU, velocity=False)
+        assert np.array_equal(alone[0], both[i, :len(g)], equal_nan=True)
+    monkeypatch.setattr(tangent_kernel, "MAX_RESIDUAL", -1.0)
+    before = tangent_kernel.fallbacks
+    handed = free_drift_exact(l0, R, d0, t, MU, n, velocity=False)
+    assert tangent_kernel.fallbacks - before == 3
+    assert np.array_equal(handed, free_drift_exact(l0, R, d0, t, MU, n, velocity=False, compiled=False),
+                          equal_nan=True)

@@ -442,7 +442,10 @@ def test_the_kernels_kepler_steps_reach_round_off():
         _, _, _, res1 = jit.halley_kepler(hy, E0, e, M, 1)
         return [e, M], [E, res, res1]
     e, M = (x.ravel() for x in np.meshgrid(np.linspace(0.0, 0.99, 100), np.linspace(-2.0, 25.0, 2001)))
-    E, res, res1 = jit.kernel(("test-halley",), build)(np.stack([e, M]))
+    k = jit.kernel(("test-halley",), build)
+    inputs = k.inputs(len(e))
+    inputs[:, :len(e)] = np.stack([e, M])
+    E, res, res1 = k(inputs, len(e))
     ref = brouwer.eccentric_anomaly(M, e, start=M)
     eps = np.finfo(float).eps
     assert np.max(np.abs(res)) <= 16 * eps

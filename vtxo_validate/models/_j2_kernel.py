@@ -198,10 +198,12 @@ def rho(st, sel, state, mode, percase, n):
     T = st.tau.shape[1]
     counts = np.asarray(n)[sel]
     valid = np.arange(T)[None, :] < counts[:, None]
-    inputs = np.empty((1 + cols.shape[1], int(counts.sum())))
-    inputs[0] = st.tau[sel][valid]
-    inputs[1:] = np.repeat(cols.T, counts, axis=1)
-    out = kernel(state, mode, st.long_period)(inputs)
+    k = kernel(state, mode, st.long_period)
+    P = int(counts.sum())
+    inputs = k.inputs(P)
+    inputs[0, :P] = st.tau[sel][valid]
+    inputs[1:, :P] = np.repeat(cols.T, counts, axis=1)
+    out = k(inputs, P)
     rho = np.full((len(sel), T, 3), np.nan)
     rho[valid] = out[:3].T
     miss = np.zeros((len(sel), T), dtype=bool)

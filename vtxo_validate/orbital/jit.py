@@ -26,8 +26,6 @@ import sys
 import numpy as np
 
 _KERNELS = {}
-#: Points per call: the kernels' working set stays in cache.
-BLOCK = 8192
 
 
 def heyoka():
@@ -81,20 +79,21 @@ class Kernel:
         self.width = hy.recommended_simd_size()
         self.cf = hy.cfunc(outs, vars=list(ins), batch_size=self.width)
 
-    def __call__(self, inputs):
-        """outputs (nout, P) of inputs (nin, P), P any."""
-        inputs = np.asarray(inputs, dtype=float)
-        P = inputs.shape[1]
-        out = np.empty((self.nout, P))
-        for a in range(0, P, BLOCK):
-            b = min(P, a + BLOCK)
-            pad = -(b - a) % self.width
-            chunk = np.empty((self.nin, b - a + pad))
-            chunk[:, :b - a] = inputs[:, a:b]
-            if pad:  # whole SIMD widths: the padding repeats a real point
-                chunk[:, b - a:] = inputs[:, a:a + 1]
-            out[:, a:b] = self.cf(chunk)[:, :b - a]
-        return out
+    def inputs(self, P):
+        """An empty inputs array (nin, P) for P points, its columns padded
+        to whole SIMD widths (fill the first P; the padding is filled by
+        :meth:`__call__`)."""
+        return np.empty((self.nin, P + (-P % self.width)))
+
+    def __call__(self, inputs, P):
+        """outputs (nout, P) of the first P columns of ``inputs`` (from
+        :meth:`inputs`), in one pass: each point is read once, so no
+        blocking is needed for the cache."""
+        if P < inputs.shape[1]:  # the padding repeats a real point
+            inputs[:, P:] = inputs[:, :1] if P else 0.0
+        out = np.empty((self.nout, inputs.shape[1]))
+        self.cf(inputs, outputs=out)
+        return out[:, :P]
 
 
 def kernel(key, build):

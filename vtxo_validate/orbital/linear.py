@@ -48,6 +48,7 @@ delta_ddot at the two nodes.
 
 import numpy as np
 
+from vtxo_validate.orbital import jit
 from vtxo_validate.orbital.hermite import quintic_on_panels
 from vtxo_validate.orbital.kepler import anomaly_constants, anomaly_guess, kepler_increment, kepler_tangent
 
@@ -253,7 +254,7 @@ def propagate_linear(leader0, R_ref, delta0, t_eval, mu, n_eval=None, kp=None, k
 _CHUNK_SAMPLES = 16_384
 
 
-def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=True):
+def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=True, compiled=True):
     """Eq. 1 with u = 0, solved in closed form.
 
     With Gamma_GG on the leader's Keplerian position and R_ref fixed in ECI,
@@ -262,7 +263,11 @@ def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=T
     matrix and w(0) = [R_ref + delta0_p; delta0_v]. Phi w(0) comes from
     :func:`vtxo_validate.orbit.kepler_tangent` on the sample times directly:
     no steps, no interpolation, exact to round-off. Arguments and return as
-    :func:`propagate_linear`.
+    :func:`propagate_linear`. With ``velocity`` false and heyoka installed,
+    the positions come from a compiled kernel of the same closed form
+    (:mod:`vtxo_validate.orbital.tangent_kernel`, Lagrange's f and g in the
+    eccentric anomaly, to round-off of this one); ``compiled = False``
+    keeps this numpy form, the kernel's oracle.
     """
     leader0 = np.atleast_2d(np.asarray(leader0, dtype=float))
     N = leader0.shape[0]
@@ -273,14 +278,24 @@ def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=T
     delta0 = np.broadcast_to(np.asarray(delta0, dtype=float), (N, 6))
     w0 = np.concatenate([R_ref + delta0[:, 0:3], delta0[:, 3:6]], axis=1)
     mu = np.broadcast_to(np.asarray(mu, dtype=float), (N,))
-    w = np.full((N, T, 6), np.nan)
+    todo = np.arange(N)
+    if not velocity and compiled and jit.available():
+        # Positions by the compiled kernel; the cases it hands back, and only
+        # those, by the numpy form below (tangent_kernel.py).
+        from vtxo_validate.orbital.tangent_kernel import free_drift_positions
+        w = np.empty((N, T, 6))
+        w[..., 3:6] = np.nan
+        ok = free_drift_positions(leader0, w0, t_eval, mu, n_eval, w[..., 0:3], R_ref)
+        todo = np.flatnonzero(~ok)
+    else:
+        w = np.full((N, T, 6), np.nan)
     # In chunks of cases whose temporaries stay in the CPU cache (the
     # tangent is ~80 elementwise operations; on whole batches they ran from
     # memory at 2-3x the cost). Elementwise, so chunking changes no bit.
     step = max(1, _CHUNK_SAMPLES // max(T, 1))
     ac = anomaly_constants(leader0, mu)
-    for a in range(0, N, step):
-        b = slice(a, a + step)
+    for a in range(0, len(todo), step):
+        b = todo[a:a + step]
         # Kepler's equation on the dense grid, from a quintic start (round-off only).
         guess = anomaly_guess(ac.n[b, None] * t_eval[b], ac.esinE0[b], ac.ecosE0[b])
         if velocity:
@@ -288,7 +303,7 @@ def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=T
         else:
             w[b, :, 0:3] = kepler_tangent(leader0[b], w0[b], t_eval[b], mu[b], positions_only=True,
                                           anomaly_guess=guess)[1]
-    w[..., 0:3] -= R_ref[:, None, :]
+        w[b, :, 0:3] -= R_ref[b, None, :]
     w[np.arange(T)[None, :] >= n_eval[:, None]] = np.nan
     return w
 
