@@ -60,7 +60,7 @@ def _build(hy, ops):
     df = -v["q"] * omc - v["a_r0"] * s * dx
     dg = -omc * dx / n + (x - s) * v["d_n"] / (n * n)
     out = [df * v[f"r0{k}"] + f * v[f"dr{k}"] + dg * v[f"v0{k}"] + g * v[f"dv{k}"] for k in "xyz"]
-    return [v[k] for k in NAMES], out + [res * res]
+    return [v[k] for k in NAMES], out + [hy.sqrt(res * res)]
 
 
 def free_drift_positions(leader0, w0, t_eval, mu, n_eval, into, less):
@@ -92,6 +92,6 @@ def free_drift_positions(leader0, w0, t_eval, mu, n_eval, into, less):
     out = k(inputs, P)
     np.subtract(out[:3].reshape(3, N, T), np.asarray(less).T[:, :, None], out=into.transpose(2, 0, 1))
     live = np.arange(T)[None, :] < np.asarray(n_eval)[:, None]
-    ok = ~((out[3].reshape(N, T) > MAX_RESIDUAL * MAX_RESIDUAL) & live).any(axis=1)
+    ok = ~(~(out[3].reshape(N, T) <= MAX_RESIDUAL) & live).any(axis=1)
     fallbacks += int((~ok).sum())
     return ok
