@@ -89,6 +89,16 @@ def main():
         return out, t / a.n * 1e3
 
     res, eng = best(lambda: run_batch(cases))
+    # The named baseline of the compiled kernels: the same engine on its numpy
+    # paths (VTXO_JIT=0), interleaved with the compiled runs.
+    from vtxo_validate.orbital import jit
+    eng_np = eng_c = float("inf")
+    for _ in range(a.repeat):
+        jit.ENABLED = False
+        eng_np = min(eng_np, best_of(lambda: run_batch(cases), 1)[1] / a.n * 1e3)
+        jit.ENABLED = True
+        eng_c = min(eng_c, best_of(lambda: run_batch(cases), 1)[1] / a.n * 1e3)
+    eng = min(eng, eng_c)
     l0 = np.array([c.leader_state0_km_kms for c in cases])
     f0 = np.array([c.follower_state0_km_kms for c in cases])
     mu = np.array([c.mu_km3_s2 for c in cases])
@@ -117,6 +127,8 @@ def main():
     print(f"    of which linear model, closed form:           {lin_exact:9.2f} ms/case"
           f"   GL3 integrator: {lin_gl3:6.2f} ms/case ({lin_gl3 / lin_exact:4.1f}x)")
     print(f"  engine vs naive error curves: max |diff| = {agree:.2e} percentage points")
+    print(f"  engine / its truth = {eng / tru:.2f} (target <= 2); the engine on its numpy paths "
+          f"(VTXO_JIT=0): {eng_np:.2f} ms/case, {eng_np / tru:.2f}x its truth, {eng_np / eng:.2f}x the engine")
     # The review's target, <= 2 ms/case, was set on a machine where this naive
     # baseline took 830 ms/case (README of 0.1.0): >= 415x the naive, in any machine's units.
     print(f"  target: <= 2 ms/case where naive took 830 ms/case, i.e. >= {830 / 2:.0f}x the naive: "

@@ -3,7 +3,7 @@ harness's default model; vtxo_validate.orbital.linear)."""
 
 import numpy as np
 
-from vtxo_validate.orbital.linear import propagate_linear
+from vtxo_validate.orbital.linear import free_drift_rho, propagate_linear
 
 
 class CalhounShah:
@@ -18,8 +18,10 @@ class CalhounShah:
 
     def propagate(self, batch):
         controlled = batch.controlled
-        delta0 = np.concatenate([np.zeros_like(batch.sep0), batch.relv0], axis=1)
         any_ctl = bool(np.any(controlled))
+        if not any_ctl:
+            return free_drift_rho(batch.leader0, batch.sep0, batch.relv0, batch.t, batch.mu, batch.n)
+        delta0 = np.concatenate([np.zeros_like(batch.sep0), batch.relv0], axis=1)
         delta = propagate_linear(batch.leader0, batch.sep0, delta0, batch.t, batch.mu, n_eval=batch.n,
                                  kp=batch.kp if any_ctl else None, kd=batch.kd if any_ctl else None,
                                  velocity=False)

@@ -16,16 +16,20 @@ numbers independent of its batch, bit for bit:
   equation by a fixed number of Halley steps instead and return their
   residual, which the caller checks.
 
-Where heyoka is missing (it has Linux wheels only), :func:`available` is
-false and the callers take their numpy path, which is also the kernels'
-oracle in the tests.
+Where heyoka is missing (it has Linux wheels only), or with ``VTXO_JIT=0``,
+:func:`available` is false and the callers take their numpy path, which is
+also the kernels' oracle in the tests.
 """
 
+import os
 import sys
 
 import numpy as np
 
 _KERNELS = {}
+#: ``VTXO_JIT=0`` in the environment turns every kernel off (the numpy paths
+#: run instead); the benchmarks set it to time those as their baseline.
+ENABLED = os.environ.get("VTXO_JIT", "1") != "0"
 
 
 def heyoka():
@@ -47,7 +51,7 @@ def heyoka():
 
 
 def available():
-    return heyoka() is not None
+    return ENABLED and heyoka() is not None
 
 
 class HeyokaOps:

@@ -285,7 +285,7 @@ def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=T
         from vtxo_validate.orbital.tangent_kernel import free_drift_positions
         w = np.empty((N, T, 6))
         w[..., 3:6] = np.nan
-        ok = free_drift_positions(leader0, w0, t_eval, mu, n_eval, w[..., 0:3], R_ref)
+        ok = free_drift_positions(leader0, w0, t_eval, mu, n_eval, w[..., 0:3].transpose(2, 0, 1), R_ref)
         todo = np.flatnonzero(~ok)
     else:
         w = np.full((N, T, 6), np.nan)
@@ -306,6 +306,34 @@ def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=T
         w[b, :, 0:3] -= R_ref[b, None, :]
     w[np.arange(T)[None, :] >= n_eval[:, None]] = np.nan
     return w
+
+
+def free_drift_rho(leader0, sep0, relv0, t_eval, mu, n_eval):
+    """The paper's model's rho_lin = R_ref + delta (N, T, 3), NaN past each
+    case's n_eval samples, for free drift with R_ref = sep0 and delta(0) =
+    [0, relv0] (the engine's and ``calhoun-shah``'s call): w's positions,
+    which the compiled kernel gives directly (no delta formed and R_ref
+    added back). Where the kernel serves, the array is a view of a
+    component-major (3, N, T) one, the layout the comparator's kernel
+    reads; :func:`free_drift_exact` otherwise, and for a case it hands
+    back."""
+    leader0 = np.asarray(leader0, dtype=float)
+    N, T = np.shape(t_eval)
+    n_eval = np.asarray(n_eval, dtype=int)
+    delta0 = np.concatenate([np.zeros_like(sep0), relv0], axis=1)
+    if not jit.available():
+        return sep0[:, None, :] + free_drift_exact(leader0, sep0, delta0, t_eval, mu, n_eval, velocity=False)[..., 0:3]
+    from vtxo_validate.orbital.tangent_kernel import free_drift_positions
+    mu = np.broadcast_to(np.asarray(mu, dtype=float), (N,))
+    cm = np.empty((3, N, T))
+    ok = free_drift_positions(leader0, np.concatenate([sep0, relv0], axis=1), t_eval, mu, n_eval, cm)
+    rho = cm.transpose(1, 2, 0)
+    if not ok.all():
+        b = np.flatnonzero(~ok)
+        rho[b] = sep0[b, None, :] + free_drift_exact(leader0[b], sep0[b], delta0[b], t_eval[b], mu[b], n_eval[b],
+                                                     velocity=False, compiled=False)[..., 0:3]
+    rho[np.arange(T)[None, :] >= n_eval[:, None]] = np.nan
+    return rho
 
 
 def _stage_matrices(consts, mu, kp, kd, R_ref, tableau, E0, Hc, has_kd):

@@ -63,11 +63,13 @@ def _build(hy, ops):
     return [v[k] for k in NAMES], out + [hy.sqrt(res * res)]
 
 
-def free_drift_positions(leader0, w0, t_eval, mu, n_eval, into, less):
-    """The position part of Phi(t, 0) w0 less ``less`` (N, 3), written into
-    ``into`` (N, T, 3), on the grids t_eval (each case's first n_eval
-    samples are its own; the caller masks the rest); returns ``ok`` (N,),
-    false for a case the kernel hands back (a Kepler solve off round-off)."""
+def free_drift_positions(leader0, w0, t_eval, mu, n_eval, into, less=None):
+    """The position part of Phi(t, 0) w0, less ``less`` (N, 3) if given,
+    written into ``into``, component-major (3, N, T) (a transposed view of
+    an (N, T, 3) array serves), on the grids t_eval (each case's first
+    n_eval samples are its own; the caller masks the rest); returns ``ok``
+    (N,), false for a case the kernel hands back (a Kepler solve off
+    round-off)."""
     global fallbacks
     N, T = t_eval.shape
     ac = anomaly_constants(leader0, mu)
@@ -90,7 +92,10 @@ def free_drift_positions(leader0, w0, t_eval, mu, n_eval, into, less):
     inputs[0, :P] = t_eval.reshape(-1)
     inputs[1:, :P].reshape(len(NAMES) - 1, N, T)[...] = cols.T[:, :, None]
     out = k(inputs, P)
-    np.subtract(out[:3].reshape(3, N, T), np.asarray(less).T[:, :, None], out=into.transpose(2, 0, 1))
+    if less is None:
+        into[...] = out[:3].reshape(3, N, T)
+    else:
+        np.subtract(out[:3].reshape(3, N, T), np.asarray(less).T[:, :, None], out=into)
     live = np.arange(T)[None, :] < np.asarray(n_eval)[:, None]
     ok = ~(~(out[3].reshape(N, T) <= MAX_RESIDUAL) & live).any(axis=1)
     fallbacks += int((~ok).sum())

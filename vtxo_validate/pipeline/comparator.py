@@ -69,6 +69,44 @@ def _rtn_error(leader_state, rho_truth_km, rho_linear_km):
     return out
 
 
+def _compare_kernel(hy, ops):
+    """error_curves and _rtn_error per sample, as one compiled pass
+    (:mod:`vtxo_validate.orbital.jit`), their formulas in their order."""
+    v = hy.make_vars("rx", "ry", "rz", "vx", "vy", "vz", "ax", "ay", "az", "bx", "by", "bz")
+    rx, ry, rz, vx, vy, vz, ax, ay, az, bx, by, bz = v
+    sep = hy.sqrt(ax * ax + ay * ay + az * az)
+    ex, ey, ez = bx - ax, by - ay, bz - az
+    err = hy.sqrt(ex * ex + ey * ey + ez * ez)
+    hx, hy_, hz = ry * vz - rz * vy, rz * vx - rx * vz, rx * vy - ry * vx
+    r = hy.sqrt(rx * rx + ry * ry + rz * rz)
+    h = hy.sqrt(hx * hx + hy_ * hy_ + hz * hz)
+    tx, ty, tz = hy_ * rz - hz * ry, hz * rx - hx * rz, hx * ry - hy_ * rx
+    return list(v), [sep, err, 100.0 * err / sep, (ex * rx + ey * ry + ez * rz) / r,
+                     (ex * tx + ey * ty + ez * tz) / (h * r), (ex * hx + ey * hy_ + ez * hz) / h]
+
+
+def compare(leader_state, rho_truth_km, rho_linear_km, compiled=True):
+    """(separation_km, error_km, error_percent, error_rtn_km) of (N, T, ...)
+    arrays: :func:`error_curves` and :func:`rtn_error` together, in one
+    compiled pass where heyoka is installed (to round-off of theirs: 3e-16
+    relative for the first three, 1e-15 of the error for RTN; numpy's are
+    the oracle, ``compiled = False``)."""
+    from vtxo_validate.orbital import jit
+    if not (compiled and jit.available()):
+        return error_curves(rho_truth_km, rho_linear_km) + (rtn_error(leader_state, rho_truth_km, rho_linear_km),)
+    N, T = rho_truth_km.shape[:2]
+    k = jit.kernel(("comparator",), _compare_kernel)
+    P = N * T
+    inputs = k.inputs(P)
+    for row, arr in ((0, leader_state[..., 0:6]), (6, rho_truth_km), (9, rho_linear_km)):
+        inputs[row:row + arr.shape[-1], :P].reshape(arr.shape[-1], N, T)[...] = np.moveaxis(arr, -1, 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = k(inputs, P)
+    rtn = np.empty((N, T, 3))
+    rtn.transpose(2, 0, 1)[...] = out[3:6].reshape(3, N, T)
+    return out[0].reshape(N, T), out[1].reshape(N, T), out[2].reshape(N, T), rtn
+
+
 def summarize(separation_km, error_percent, error_rtn_km=None):
     """Per-case figures of one error curve (1-D arrays on the case grid),
     and of its RTN components (T, 3): each one's largest magnitude and its

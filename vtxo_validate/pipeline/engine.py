@@ -8,8 +8,8 @@ import numpy as np
 
 import truth
 from vtxo_validate.cases.schema import padded_grids
-from vtxo_validate.orbital.linear import fastest_pd_pole, propagate_linear
-from vtxo_validate.pipeline.comparator import error_curves, passes, rtn_error, summarize, threshold_checks
+from vtxo_validate.orbital.linear import fastest_pd_pole, free_drift_rho, propagate_linear
+from vtxo_validate.pipeline.comparator import compare, passes, summarize, threshold_checks
 
 #: Cases per array program, the one batch size of the harness (campaigns,
 #: the pytest plugin, the API). 100 runs at 8.4 ms/case against 7.7 at 200
@@ -110,12 +110,12 @@ def _truth_and_paper_model(cases, paper_model):
                                         control=(kp, kd, sep0) if controlled else None,
                                         j2=np.ones(len(sub), dtype=bool) if j2 else None)
         if any(c.case_id in paper_model for c in sub):
-            # Free drift: R_ref is the initial separation and delta(0) = [0, relv].
-            delta0 = np.concatenate([np.zeros_like(sep0), relv], axis=1)
-            delta = propagate_linear(leader0, sep0, delta0, t, mu, n_eval=n,
-                                     kp=kp if controlled else None, kd=kd if controlled else None,
-                                     velocity=False)
-            lin = sep0[:, None, :] + delta[..., 0:3]
+            if controlled:
+                delta0 = np.concatenate([np.zeros_like(sep0), relv], axis=1)
+                delta = propagate_linear(leader0, sep0, delta0, t, mu, n_eval=n, kp=kp, kd=kd, velocity=False)
+                lin = sep0[:, None, :] + delta[..., 0:3]
+            else:  # free drift: R_ref is the initial separation and delta(0) = [0, relv]
+                lin = free_drift_rho(leader0, sep0, relv, t, mu, n)
         else:
             lin = np.full(rt[..., 0:3].shape, np.nan)
         if len(groups) == 1:  # the common case: the group is the batch, nothing to scatter
@@ -205,8 +205,7 @@ def run_batch(cases):
         leader_s, rho_t = lead_b[base_of], rho_tb[base_of]
         rho_l = rho_lb[base_of].copy()
         _other_models(bases, cases, base_of, lead_b, rho_l)
-    sep, err, pct = error_curves(rho_t, rho_l)  # whole batch at once, elementwise
-    rtn = rtn_error(leader_s, rho_t, rho_l)
+    sep, err, pct, rtn = compare(leader_s, rho_t, rho_l)  # whole batch at once, elementwise
     out = []
     for i, c in enumerate(cases):
         k = n_all[i]
