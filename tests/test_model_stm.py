@@ -391,9 +391,9 @@ def _kernel_batch():
 
 
 @needs_heyoka
-@pytest.mark.parametrize("name", STMS)
-@pytest.mark.parametrize("opts", [{}, {"long_period": True}, {"j2": False}, {"state": "nonsingular"}],
-                         ids=["default", "long-period", "no-j2", "nonsingular"])
+@pytest.mark.parametrize("name,opts", [(n, o) for n in STMS for o in ({}, {"long_period": True}, {"j2": False})]
+                         + [("koenig-j2", {"state": "nonsingular"})],
+                         ids=lambda x: x if isinstance(x, str) else ",".join(x) or "default")
 def test_the_compiled_kernel_is_the_numpy_path(name, opts):
     """The same model by both paths, to 1e-7 of the separation plus 1e-9 km.
     What separates them is round-off: the numpy solver stops Kepler's
@@ -401,8 +401,6 @@ def test_the_compiled_kernel_is_the_numpy_path(name, opts):
     a GTO), the kernel's Halley steps at the last bit; gim-alfriend divides
     a position's round-off by its 1e-6 step (1e-9 / (24,471 x 1e-6) = 4e-8
     of the separation, measured 5e-8 on separations grown to 200 km)."""
-    if name == "gim-alfriend" and "state" in opts:
-        pytest.skip("gim-alfriend has no state option")
     b = _kernel_batch()
     m = models.get(name)
     fast, slow = m.propagate(b, **opts), m.propagate(b, compiled=False, **opts)
@@ -443,9 +441,15 @@ def test_the_kernels_kepler_steps_reach_round_off():
         return [e, M], [E, res, res1]
     e, M = (x.ravel() for x in np.meshgrid(np.linspace(0.0, 0.99, 100), np.linspace(-2.0, 25.0, 2001)))
     k = jit.kernel(("test-halley",), build)
-    inputs = k.inputs(len(e))
-    inputs[:, :len(e)] = np.stack([e, M])
-    E, res, res1 = k(inputs, len(e))
+    out = np.empty((3, len(e)))
+
+    def fill(buf, a, b):
+        buf[0], buf[1] = e[a:b], M[a:b]
+
+    def emit(o, a, b):
+        out[:, a:b] = o
+    k.by_points(len(e), fill, emit)
+    E, res, res1 = out
     ref = brouwer.eccentric_anomaly(M, e, start=M)
     eps = np.finfo(float).eps
     assert np.max(np.abs(res)) <= 16 * eps

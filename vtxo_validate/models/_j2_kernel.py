@@ -200,14 +200,22 @@ def rho(st, sel, state, mode, percase, n):
     valid = np.arange(T)[None, :] < counts[:, None]
     k = kernel(state, mode, st.long_period)
     P = int(counts.sum())
-    inputs = k.inputs(P)
-    inputs[0, :P] = st.tau[sel][valid]
-    inputs[1:, :P] = np.repeat(cols.T, counts, axis=1)
-    out = k(inputs, P)
+    tau = st.tau[sel][valid]
+    case = np.repeat(np.arange(len(sel)), counts)
+    percase = np.ascontiguousarray(cols.T)
+    flat = np.empty((4, P))
+
+    def fill(buf, a, b):
+        buf[0] = tau[a:b]
+        buf[1:] = percase[:, case[a:b]]
+
+    def emit(out, a, b):
+        flat[:, a:b] = out
+    k.by_points(P, fill, emit)
     rho = np.full((len(sel), T, 3), np.nan)
-    rho[valid] = out[:3].T
+    rho[valid] = flat[:3].T
     miss = np.zeros((len(sel), T), dtype=bool)
-    miss[valid] = ~(out[3] <= MAX_STEP)
+    miss[valid] = ~(flat[3] <= MAX_STEP)
     ok = ~miss.any(axis=1)
     fallbacks += int((~ok).sum())
     return rho, ok

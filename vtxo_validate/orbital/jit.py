@@ -83,21 +83,46 @@ class Kernel:
         self.width = hy.recommended_simd_size()
         self.cf = hy.cfunc(outs, vars=list(ins), batch_size=self.width)
 
-    def inputs(self, P):
-        """An empty inputs array (nin, P) for P points, its columns padded
-        to whole SIMD widths (fill the first P; the padding is filled by
-        :meth:`__call__`)."""
-        return np.empty((self.nin, P + (-P % self.width)))
+    def by_cases(self, N, T, fill, emit, samples=4096):
+        """Evaluate over N cases of T samples each, a few cases at a time
+        (about ``samples`` points: the inputs are written and read in
+        cache, and no buffer of the whole batch's inputs is ever faulted
+        in). ``fill(buf, cases)`` writes the inputs (nin, c, T) of the
+        cases of slice ``cases``; ``emit(out, cases)`` takes their
+        outputs (nout, c, T)."""
+        c = max(1, samples // max(T, 1))
+        bufs = {}
+        for a in range(0, N, c):
+            b = min(N, a + c)
+            m = (b - a) * T
+            if m not in bufs:
+                mp = m + (-m % self.width)
+                bufs[m] = (np.empty((self.nin, mp)), np.empty((self.nout, mp)))
+            inp, out = bufs[m]
+            fill(inp[:, :m].reshape(self.nin, b - a, T), slice(a, b))
+            if m < inp.shape[1]:  # the padding repeats a real point
+                inp[:, m:] = inp[:, :1]
+            self.cf(inp, outputs=out)
+            emit(out[:, :m].reshape(self.nout, b - a, T), slice(a, b))
 
-    def __call__(self, inputs, P):
-        """outputs (nout, P) of the first P columns of ``inputs`` (from
-        :meth:`inputs`), in one pass: each point is read once, so no
-        blocking is needed for the cache."""
-        if P < inputs.shape[1]:  # the padding repeats a real point
-            inputs[:, P:] = inputs[:, :1] if P else 0.0
-        out = np.empty((self.nout, inputs.shape[1]))
-        self.cf(inputs, outputs=out)
-        return out[:, :P]
+
+    def by_points(self, P, fill, emit, samples=4096):
+        """Evaluate P points, about ``samples`` at a time (as
+        :meth:`by_cases`): ``fill(buf, a, b)`` writes the inputs (nin, b -
+        a) of points a..b, ``emit(out, a, b)`` takes their outputs."""
+        bufs = {}
+        for a in range(0, P, samples):
+            b = min(P, a + samples)
+            m = b - a
+            if m not in bufs:
+                mp = m + (-m % self.width)
+                bufs[m] = (np.empty((self.nin, mp)), np.empty((self.nout, mp)))
+            inp, out = bufs[m]
+            fill(inp[:, :m], a, b)
+            if m < inp.shape[1]:
+                inp[:, m:] = inp[:, :1]
+            self.cf(inp, outputs=out)
+            emit(out[:, :m], a, b)
 
 
 def kernel(key, build):

@@ -85,18 +85,23 @@ def free_drift_positions(leader0, w0, t_eval, mu, n_eval, into, less=None):
     cols = np.column_stack([r0v, v0v, dr, dv, n, ac.esinE0, ac.ecosE0, np.arctan2(ac.esinE0, ac.ecosE0), a / r0,
                             d_es, d_ec, d_n, q])
     # Every sample of the padded grid (padding repeats a case's last
-    # instant): no gather or scatter; the per-case inputs broadcast in place.
+    # instant), a few cases at a time: no gather or scatter.
     k = jit.kernel(("free-drift", STEPS), _build)
-    P = N * T
-    inputs = k.inputs(P)
-    inputs[0, :P] = t_eval.reshape(-1)
-    inputs[1:, :P].reshape(len(NAMES) - 1, N, T)[...] = cols.T[:, :, None]
-    out = k(inputs, P)
-    if less is None:
-        into[...] = out[:3].reshape(3, N, T)
-    else:
-        np.subtract(out[:3].reshape(3, N, T), np.asarray(less).T[:, :, None], out=into)
+    miss = np.empty((N, T))
+    percase = np.ascontiguousarray(cols.T)
+
+    def fill(buf, cs):
+        buf[0] = t_eval[cs]
+        buf[1:] = percase[:, cs, None]
+
+    def emit(out, cs):
+        if less is None:
+            into[:, cs] = out[:3]
+        else:
+            np.subtract(out[:3], np.asarray(less)[cs].T[:, :, None], out=into[:, cs])
+        miss[cs] = out[3]
+    k.by_cases(N, T, fill, emit)
     live = np.arange(T)[None, :] < np.asarray(n_eval)[:, None]
-    ok = ~(~(out[3].reshape(N, T) <= MAX_RESIDUAL) & live).any(axis=1)
+    ok = ~(~(miss <= MAX_RESIDUAL) & live).any(axis=1)
     fallbacks += int((~ok).sum())
     return ok

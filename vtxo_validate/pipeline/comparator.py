@@ -96,15 +96,17 @@ def compare(leader_state, rho_truth_km, rho_linear_km, compiled=True):
         return error_curves(rho_truth_km, rho_linear_km) + (rtn_error(leader_state, rho_truth_km, rho_linear_km),)
     N, T = rho_truth_km.shape[:2]
     k = jit.kernel(("comparator",), _compare_kernel)
-    P = N * T
-    inputs = k.inputs(P)
-    for row, arr in ((0, leader_state[..., 0:6]), (6, rho_truth_km), (9, rho_linear_km)):
-        inputs[row:row + arr.shape[-1], :P].reshape(arr.shape[-1], N, T)[...] = np.moveaxis(arr, -1, 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = k(inputs, P)
-    rtn = np.empty((N, T, 3))
-    rtn.transpose(2, 0, 1)[...] = out[3:6].reshape(3, N, T)
-    return out[0].reshape(N, T), out[1].reshape(N, T), out[2].reshape(N, T), rtn
+    sep, err, pct, rtn = np.empty((N, T)), np.empty((N, T)), np.empty((N, T)), np.empty((N, T, 3))
+    srcs = [np.moveaxis(a, -1, 0) for a in (leader_state[..., 0:6], rho_truth_km, rho_linear_km)]
+
+    def fill(buf, cs):
+        buf[0:6], buf[6:9], buf[9:12] = (a[:, cs] for a in srcs)
+
+    def emit(out, cs):
+        sep[cs], err[cs], pct[cs] = out[0], out[1], out[2]
+        rtn[cs] = np.moveaxis(out[3:6], 0, -1)
+    k.by_cases(N, T, fill, emit)
+    return sep, err, pct, rtn
 
 
 def summarize(separation_km, error_percent, error_rtn_km=None):
