@@ -441,15 +441,15 @@ def test_the_kernels_kepler_steps_reach_round_off():
         return [e, M], [E, res, res1]
     e, M = (x.ravel() for x in np.meshgrid(np.linspace(0.0, 0.99, 100), np.linspace(-2.0, 25.0, 2001)))
     k = jit.kernel(("test-halley",), build)
-    out = np.empty((3, len(e)))
+    out = np.empty((3, 1, len(e)))
 
-    def fill(buf, a, b):
-        buf[0], buf[1] = e[a:b], M[a:b]
+    def fill(buf, cs, w):
+        buf[0, 0], buf[1, 0] = e[:w], M[:w]
 
-    def emit(o, a, b):
-        out[:, a:b] = o
-    k.by_points(len(e), fill, emit)
-    E, res, res1 = out
+    def emit(o, cs, w):
+        out[:, :, :w] = o
+    k.by_cases(1, len(e), fill, emit)
+    E, res, res1 = out[:, 0]
     ref = brouwer.eccentric_anomaly(M, e, start=M)
     eps = np.finfo(float).eps
     assert np.max(np.abs(res)) <= 16 * eps

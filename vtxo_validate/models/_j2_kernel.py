@@ -83,8 +83,10 @@ def _position(hy, ops, el, M, E_start, e, long_period, j2, solved=None):
 
 #: Each kernel's per-case inputs after the common ones (the chief's mean
 #: elements a, lam, ex, ey, ix, iy, its secular rates lam', varpi', Omega',
-#: its mean anomaly M0 and the J2 coefficient).
-COMMON = ("a", "lam", "ex", "ey", "ix", "iy", "dl", "dw", "dO", "M0", "j2")
+#: its mean anomaly M0, the J2 coefficient and the rows of the pole frame R,
+#: whose transpose turns the output back to inertial).
+COMMON = ("a", "lam", "ex", "ey", "ix", "iy", "dl", "dw", "dO", "M0", "j2",
+          "R00", "R01", "R02", "R10", "R11", "R12", "R20", "R21", "R22")
 STATE = {"ns": ("d0", "d1", "d2", "d3", "d4", "d5", "z0", "z1", "z2"),
          "qns": ("d0", "d1", "d2", "d3", "d4", "d5", "wdot", "exi", "eyi", "zl", "zw", "zi")}
 
@@ -149,6 +151,7 @@ def _build(state, mode, long_period):
             pos.append(p)
             res += r
         rho = [(pa - pb) * scale for pa, pb in zip(*pos)]
+        rho = [rho[0] * v[f"R0{k}"] + rho[1] * v[f"R1{k}"] + rho[2] * v[f"R2{k}"] for k in range(3)]
         big = res[0] * res[0]
         for r in res[1:]:
             big = hy.select(hy.gt(r * r, big), r * r, big)
@@ -184,8 +187,8 @@ def kernel(state, mode, long_period):
 
 
 def rho(st, sel, state, mode, percase, n):
-    """(rho, ok): rho (len(sel), T, 3) in the pole frame of cases ``sel``
-    of MeanStart ``st`` by the compiled kernel, NaN past each case's n
+    """(rho, ok): rho (len(sel), T, 3), inertial, of cases ``sel`` of
+    MeanStart ``st`` by the compiled kernel, NaN past each case's n
     samples, and ``ok`` (len(sel),), false for a case one of whose Kepler
     solves missed :data:`MAX_STEP` (the caller takes the numpy path for
     it: case by case, so no case's numbers depend on its batch).
@@ -194,28 +197,24 @@ def rho(st, sel, state, mode, percase, n):
     mc = st.mc[sel]
     dl, dw, dO = brouwer.secular_rates(mc, st.mu[sel], st.j2)
     M0 = mc[:, 1] - np.arctan2(mc[:, 3], mc[:, 2])
-    cols = np.column_stack([mc, dl, dw, dO, M0, np.full(len(sel), st.j2), percase])
-    T = st.tau.shape[1]
+    cols = np.column_stack([mc, dl, dw, dO, M0, np.full(len(sel), st.j2), st.R[sel].reshape(-1, 9), percase])
+    N, T = len(sel), st.tau.shape[1]
     counts = np.asarray(n)[sel]
-    valid = np.arange(T)[None, :] < counts[:, None]
-    k = kernel(state, mode, st.long_period)
-    P = int(counts.sum())
-    tau = st.tau[sel][valid]
-    case = np.repeat(np.arange(len(sel)), counts)
+    tau = st.tau[sel]
     percase = np.ascontiguousarray(cols.T)
-    flat = np.empty((4, P))
+    out_rho = np.empty((N, T, 3))
+    res = np.zeros((N, T))
 
-    def fill(buf, a, b):
-        buf[0] = tau[a:b]
-        buf[1:] = percase[:, case[a:b]]
+    def fill(buf, cs, w):
+        buf[0] = tau[cs, :w]
+        buf[1:] = percase[:, cs, None]
 
-    def emit(out, a, b):
-        flat[:, a:b] = out
-    k.by_points(P, fill, emit)
-    rho = np.full((len(sel), T, 3), np.nan)
-    rho[valid] = flat[:3].T
-    miss = np.zeros((len(sel), T), dtype=bool)
-    miss[valid] = ~(flat[3] <= MAX_STEP)
-    ok = ~miss.any(axis=1)
+    def emit(out, cs, w):
+        out_rho[cs, :w] = np.moveaxis(out[:3], 0, -1)
+        res[cs, :w] = out[3]
+    kernel(state, mode, st.long_period).by_cases(N, T, fill, emit, counts)
+    live = np.arange(T)[None, :] < counts[:, None]
+    out_rho[~live] = np.nan
+    ok = ~(~(res <= MAX_STEP) & live).any(axis=1)
     fallbacks += int((~ok).sum())
-    return rho, ok
+    return out_rho, ok

@@ -107,11 +107,12 @@ class MeanStart:
         R = self.R.reshape(self.R.shape[:1] + (1,) * (x.ndim - 2) + (3, 3))
         return np.einsum("...ij,...j->...i", R, x)
 
-    def unrotate(self, x):
-        """The pole frame's (N, T, 3) back to inertial: x R, written out
-        elementwise (numpy's einsum took 4x as long; a batched matmul's
-        BLAS kernel, and with it the last bits, depends on the batch)."""
-        R = self.R[:, None]
+    def unrotate(self, x, rows=slice(None)):
+        """The pole frame's (n, T, 3) of cases ``rows`` back to inertial: x
+        R, written out elementwise (numpy's einsum took 4x as long; a
+        batched matmul's BLAS kernel, and with it the last bits, depends
+        on the batch)."""
+        R = self.R[rows][:, None]
         return x[..., 0:1] * R[..., 0, :] + x[..., 1:2] * R[..., 1, :] + x[..., 2:3] * R[..., 2, :]
 
     def chief_anomaly(self):

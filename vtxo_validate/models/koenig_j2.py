@@ -214,6 +214,7 @@ class KoenigJ2:
             raise InputError(f"model {self.name}: case {batch.case_ids[i] if batch.case_ids else i} is equatorial, "
                              "where the quasi-nonsingular state is singular; use state = \"nonsingular\" or \"auto\"")
         rho = np.empty(st.tau.shape + (3,))
+        inertial = np.empty(st.tau.shape + (3,))
         for use_qns, rel, ab, apply in ((True, qns_relative, qns_absolute, qns_apply),
                                         (False, relative, absolute, nonsingular_apply)):
             sel = np.flatnonzero(qns == use_qns)
@@ -222,7 +223,7 @@ class KoenigJ2:
             d0 = rel(st.md[sel], st.mc[sel])
             if compiled and jit.available():
                 fast, ok = _kernel_rho(st, sel, use_qns, d0, batch.n)
-                rho[sel[ok]] = fast[ok]
+                inertial[sel[ok]] = fast[ok]     # the kernel's rho is inertial already
                 sel, d0 = sel[~ok], d0[~ok]      # the numpy path for the cases the kernel handed back
                 if not len(sel):
                     continue
@@ -233,4 +234,5 @@ class KoenigJ2:
                 mct, Et = st.chief_mean(sel, ts), E[sel, ts]
                 md_t = ab(apply(mc, st.mu[sel], st.tau[sel, ts], d0, st.j2), mct)
                 rho[sel, ts] = st.position(md_t, Et) - st.position(mct, Et)
-        return batch.mask_padding(st.unrotate(rho))
+            inertial[sel] = st.unrotate(rho[sel], sel)
+        return batch.mask_padding(inertial)

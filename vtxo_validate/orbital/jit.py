@@ -83,47 +83,35 @@ class Kernel:
         self.width = hy.recommended_simd_size()
         self.cf = hy.cfunc(outs, vars=list(ins), batch_size=self.width)
 
-    def by_cases(self, N, T, fill, emit, samples=4096):
-        """Evaluate over N cases of T samples each, a few cases at a time
-        (about ``samples`` points: the inputs are written and read in
-        cache, and no buffer of the whole batch's inputs is ever faulted
-        in). ``fill(buf, cases)`` writes the inputs (nin, c, T) of the
-        cases of slice ``cases``; ``emit(out, cases)`` takes their
-        outputs (nout, c, T)."""
+    def by_cases(self, N, T, fill, emit, lengths=None, samples=4096):
+        """Evaluate over N cases of T samples each (of which the first
+        ``lengths[i]`` are case i's own), a few cases at a time, about
+        ``samples`` points: the inputs are written and read in cache, no
+        buffer of the whole batch's inputs is faulted in, and a chunk runs
+        to its longest case's length only. ``fill(buf, cases, w)`` writes
+        the inputs (nin, c, w) of the cases of slice ``cases`` on their
+        first w samples; ``emit(out, cases, w)`` takes their outputs
+        (nout, c, w)."""
+        lengths = np.full(N, T) if lengths is None else np.minimum(np.asarray(lengths), T)
         c = max(1, samples // max(T, 1))
-        bufs = {}
+        # One flat buffer each for inputs and outputs, reused by every chunk
+        # (a buffer per chunk size faulted fresh pages in for each case).
+        most = c * T + self.width
+        flat_in, flat_out = np.empty(self.nin * most), np.empty(self.nout * most)
         for a in range(0, N, c):
             b = min(N, a + c)
-            m = (b - a) * T
-            if m not in bufs:
-                mp = m + (-m % self.width)
-                bufs[m] = (np.empty((self.nin, mp)), np.empty((self.nout, mp)))
-            inp, out = bufs[m]
-            fill(inp[:, :m].reshape(self.nin, b - a, T), slice(a, b))
+            w = int(lengths[a:b].max(initial=0))
+            m = (b - a) * w
+            if m == 0:
+                continue
+            mp = m + (-m % self.width)
+            inp = flat_in[:self.nin * mp].reshape(self.nin, mp)
+            out = flat_out[:self.nout * mp].reshape(self.nout, mp)
+            fill(inp[:, :m].reshape(self.nin, b - a, w), slice(a, b), w)
             if m < inp.shape[1]:  # the padding repeats a real point
                 inp[:, m:] = inp[:, :1]
             self.cf(inp, outputs=out)
-            emit(out[:, :m].reshape(self.nout, b - a, T), slice(a, b))
-
-
-    def by_points(self, P, fill, emit, samples=4096):
-        """Evaluate P points, about ``samples`` at a time (as
-        :meth:`by_cases`): ``fill(buf, a, b)`` writes the inputs (nin, b -
-        a) of points a..b, ``emit(out, a, b)`` takes their outputs."""
-        bufs = {}
-        for a in range(0, P, samples):
-            b = min(P, a + samples)
-            m = b - a
-            if m not in bufs:
-                mp = m + (-m % self.width)
-                bufs[m] = (np.empty((self.nin, mp)), np.empty((self.nout, mp)))
-            inp, out = bufs[m]
-            fill(inp[:, :m], a, b)
-            if m < inp.shape[1]:
-                inp[:, m:] = inp[:, :1]
-            self.cf(inp, outputs=out)
-            emit(out[:, :m], a, b)
-
+            emit(out[:, :m].reshape(self.nout, b - a, w), slice(a, b), w)
 
 def kernel(key, build):
     """The kernel of ``key``, built by ``build`` on first use in a process."""

@@ -84,23 +84,23 @@ def free_drift_positions(leader0, w0, t_eval, mu, n_eval, into, less=None):
     q = d_a / r0 - a * d_r0 / (r0 * r0)
     cols = np.column_stack([r0v, v0v, dr, dv, n, ac.esinE0, ac.ecosE0, np.arctan2(ac.esinE0, ac.ecosE0), a / r0,
                             d_es, d_ec, d_n, q])
-    # Every sample of the padded grid (padding repeats a case's last
-    # instant), a few cases at a time: no gather or scatter.
+    # A few cases at a time, each on its own samples (jit.Kernel.by_cases).
     k = jit.kernel(("free-drift", STEPS), _build)
-    miss = np.empty((N, T))
+    miss = np.zeros((N, T))
     percase = np.ascontiguousarray(cols.T)
+    less = None if less is None else np.asarray(less)
 
-    def fill(buf, cs):
-        buf[0] = t_eval[cs]
+    def fill(buf, cs, w):
+        buf[0] = t_eval[cs, :w]
         buf[1:] = percase[:, cs, None]
 
-    def emit(out, cs):
+    def emit(out, cs, w):
         if less is None:
-            into[:, cs] = out[:3]
+            into[:, cs, :w] = out[:3]
         else:
-            np.subtract(out[:3], np.asarray(less)[cs].T[:, :, None], out=into[:, cs])
-        miss[cs] = out[3]
-    k.by_cases(N, T, fill, emit)
+            np.subtract(out[:3], less[cs].T[:, :, None], out=into[:, cs, :w])
+        miss[cs, :w] = out[3]
+    k.by_cases(N, T, fill, emit, n_eval)
     live = np.arange(T)[None, :] < np.asarray(n_eval)[:, None]
     ok = ~(~(miss <= MAX_RESIDUAL) & live).any(axis=1)
     fallbacks += int((~ok).sum())

@@ -85,12 +85,13 @@ def _compare_kernel(hy, ops):
                      (ex * tx + ey * ty + ez * tz) / (h * r), (ex * hx + ey * hy_ + ez * hz) / h]
 
 
-def compare(leader_state, rho_truth_km, rho_linear_km, compiled=True):
+def compare(leader_state, rho_truth_km, rho_linear_km, lengths=None, compiled=True):
     """(separation_km, error_km, error_percent, error_rtn_km) of (N, T, ...)
     arrays: :func:`error_curves` and :func:`rtn_error` together, in one
     compiled pass where heyoka is installed (to round-off of theirs: 3e-16
     relative for the first three, 1e-15 of the error for RTN; numpy's are
-    the oracle, ``compiled = False``)."""
+    the oracle, ``compiled = False``). With ``lengths`` (N,), case i's
+    samples past lengths[i] are NaN (not computed)."""
     from vtxo_validate.orbital import jit
     if not (compiled and jit.available()):
         return error_curves(rho_truth_km, rho_linear_km) + (rtn_error(leader_state, rho_truth_km, rho_linear_km),)
@@ -99,13 +100,14 @@ def compare(leader_state, rho_truth_km, rho_linear_km, compiled=True):
     sep, err, pct, rtn = np.empty((N, T)), np.empty((N, T)), np.empty((N, T)), np.empty((N, T, 3))
     srcs = [np.moveaxis(a, -1, 0) for a in (leader_state[..., 0:6], rho_truth_km, rho_linear_km)]
 
-    def fill(buf, cs):
-        buf[0:6], buf[6:9], buf[9:12] = (a[:, cs] for a in srcs)
+    def fill(buf, cs, w):
+        buf[0:6], buf[6:9], buf[9:12] = (a[:, cs, :w] for a in srcs)
 
-    def emit(out, cs):
-        sep[cs], err[cs], pct[cs] = out[0], out[1], out[2]
-        rtn[cs] = np.moveaxis(out[3:6], 0, -1)
-    k.by_cases(N, T, fill, emit)
+    def emit(out, cs, w):
+        sep[cs, :w], err[cs, :w], pct[cs, :w] = out[0], out[1], out[2]
+        rtn[cs, :w] = np.moveaxis(out[3:6], 0, -1)
+        sep[cs, w:], err[cs, w:], pct[cs, w:], rtn[cs, w:] = np.nan, np.nan, np.nan, np.nan
+    k.by_cases(N, T, fill, emit, lengths)
     return sep, err, pct, rtn
 
 

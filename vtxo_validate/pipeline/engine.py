@@ -205,7 +205,7 @@ def run_batch(cases):
         leader_s, rho_t = lead_b[base_of], rho_tb[base_of]
         rho_l = rho_lb[base_of].copy()
         _other_models(bases, cases, base_of, lead_b, rho_l)
-    sep, err, pct, rtn = compare(leader_s, rho_t, rho_l)  # whole batch at once, elementwise
+    sep, err, pct, rtn = compare(leader_s, rho_t, rho_l, n_all)  # whole batch at once, elementwise
     out = []
     for i, c in enumerate(cases):
         k = n_all[i]
