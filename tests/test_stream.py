@@ -339,3 +339,46 @@ def test_plain_cases_beside_a_dispersed_family_stream_with_it(tmp_path, monkeypa
     v = vv.open_run(out).gate()
     assert [f.family for f in v.families] == ["mc-gto"] and v.families[0].cases == 12
     assert {c.case_id for c in v.failing} <= {"plain-gto", "plain-heo"} and v.failing
+
+
+def test_the_dataset_is_verified_file_by_file_and_names_the_file(tmp_path, monkeypatch):
+    """dataset.load reads one file at a time and keeps no statistical
+    family's check rows; each tampering is refused with the file it is in:
+    check rows out of order, a max_error check off its case's summary, a
+    case id in two files, a file's case missing. (load is called on the
+    files directly, past the manifest's digests, which would refuse any
+    tampering first.)"""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    d = _cases(tmp_path, thr=0.45)
+    out = tmp_path / "o"
+    monkeypatch.setattr(dataset, "CSV_MAX_ROWS", 10)
+    run = vv.run(vv.load_cases(d, lazy=True), out=out, summary_only=True, jobs=1, batch_size=7)
+    man = run.manifest
+    cols = dataset.load(out, man)
+    assert len(cols["plain"]["owner"]) == 0 and len(cols["ok"]) == 40 and cols["ok"].sum() == 35
+    rels = man["summary_dataset"]
+    check_rel = "checks" + rels[1][len("summary"):]
+
+    def tampered(rel, edit):
+        t = pq.read_table(out / rel)
+        keep = t
+        pq.write_table(edit(t), out / rel)
+        try:
+            with pytest.raises(vv.RunError) as e:
+                dataset.load(out, man)
+            return str(e.value)
+        finally:
+            pq.write_table(keep, out / rel)
+    msg = tampered(check_rel, lambda t: t.take(pa.array(list(range(1, t.num_rows)) + [0])))
+    assert check_rel in msg and "out of order" in msg
+    col = "value_percent"
+    msg = tampered(check_rel, lambda t: t.set_column(t.schema.get_field_index(col), col,
+                                                     pa.array([v + 1.0 for v in t.column(col).to_pylist()])))
+    assert check_rel in msg and "max_error check does not match" in msg
+    first = pq.read_table(out / rels[0]).column("case_id")[0].as_py()
+    msg = tampered(rels[1], lambda t: t.set_column(0, "case_id", pa.array([first] + t.column(0).to_pylist()[1:])))
+    assert "out of order" in msg or "appears twice" in msg
+    msg = tampered(rels[1], lambda t: t.slice(1))
+    assert rels[1] in msg
+    assert dataset.load(out, man)["ok"].sum() == 35          # every file put back: read as before

@@ -10,7 +10,7 @@ and threshold checks are written as soon as the batch finishes::
     <out>/checks/batch-<index>-<key>.parquet    checks.csv's columns (model always)
 
 Nothing is held in the client but the batch in hand; the family statistics
-are computed from these columns (:func:`columns`). ``summary.csv`` and
+are computed from these columns, read one file at a time (:func:`load`). ``summary.csv`` and
 ``checks.csv`` are written beside them for a run of at most
 :data:`CSV_MAX_ROWS` cases, with the classic manifest (case ids and
 thresholds), so every reader of an ordinary run reads such a run too.
@@ -131,11 +131,12 @@ class Labels:
     """A string column of few distinct values (family, model, check name):
     ``codes`` (numpy int32 per row) into ``values`` (the distinct strings)."""
 
-    def __init__(self, arr):
-        import pyarrow.compute as pc
-        enc = pc.dictionary_encode(arr)
-        self.codes = enc.indices.to_numpy(zero_copy_only=False).astype(np.int32)
-        self.values = enc.dictionary.to_pylist()
+    def __init__(self, arr=None, codes=None, values=None):
+        if arr is not None:
+            import pyarrow.compute as pc
+            enc = pc.dictionary_encode(arr)
+            codes, values = enc.indices.to_numpy(zero_copy_only=False).astype(np.int32), enc.dictionary.to_pylist()
+        self.codes, self.values = codes, values
 
     def __eq__(self, value):
         """Rows equal to ``value`` (a boolean array)."""
@@ -147,56 +148,65 @@ class Labels:
         return np.asarray(self.values, dtype=object)[self.codes[rows]]
 
 
+class _LabelCodes:
+    """Codes of one string column across files, one table of values."""
+
+    def __init__(self):
+        self.index, self.parts = {}, []
+
+    def add(self, arr):
+        import pyarrow.compute as pc
+        enc = pc.dictionary_encode(arr)
+        local = np.array([self.index.setdefault(v, len(self.index)) for v in enc.dictionary.to_pylist()],
+                         dtype=np.int32)
+        self.parts.append(local[enc.indices.to_numpy(zero_copy_only=False)] if len(local)
+                          else np.zeros(0, dtype=np.int32))
+
+    def labels(self):
+        codes = np.concatenate(self.parts) if self.parts else np.zeros(0, dtype=np.int32)
+        return Labels(codes=codes, values=list(self.index))
+
+
 #: Columns added after the dataset's first version, and the value an earlier
 #: dataset's rows stand for.
 DEFAULTS = {"kind": "requirement"}
-#: String columns with one value per case (kept as Arrow strings, never as
-#: 10^6 Python objects) and string columns of few values (kept as Labels).
-_IDS = {"case_id"}
 
 
-def columns(out, rels, names):
-    """{name: column} of the columns ``names`` across the dataset files
-    ``rels``, in order, one file at a time: numbers as numpy arrays, case
-    ids as one Arrow string array (about 20 bytes a case), other strings as
-    :class:`Labels`. Nothing is a Python object per row."""
+def _tables(out, pairs, names):
+    """(summary table, checks table) of each (summary rel, checks rel) in
+    ``pairs``, in order, the columns ``names`` = (summary's, checks'), a
+    few files at a time on threads: one ParquetFile a file (its schema and
+    columns in one open; 10^4 files of 100 rows read 4x faster than by
+    read_schema + read_table one by one, benchmarks/bench_report.py), and
+    no more than a chunk's tables wait in memory."""
     import os
     from concurrent.futures import ThreadPoolExecutor
 
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    def read(rel):
-        # One ParquetFile a file (its schema and columns in one open), a few
-        # files at a time: 10^4 files of 100 rows read 4x faster than by
-        # read_schema + read_table one by one (benchmarks/bench_report.py).
+    def one(rel, want):
         with pq.ParquetFile(Path(out) / rel) as f:
             have = f.schema_arrow.names
-            return have, f.read(columns=[n for n in names if n in have], use_threads=False)
-    def tables():
-        # In chunks, so no more than a chunk's tables wait beside the columns.
-        with ThreadPoolExecutor(max(1, min(4, os.cpu_count() or 1))) as pool:
-            for i in range(0, len(rels), 64):
-                yield from pool.map(read, rels[i:i + 64])
-    parts = {n: [] for n in names}
-    for have, t in tables():
-        for n in names:
+            t = f.read(columns=[n for n in want if n in have], use_threads=False)
+        for n in want:
             if n not in have and n in DEFAULTS:  # a column a dataset of an earlier version does not hold
-                parts[n].append(pa.array([DEFAULTS[n]] * t.num_rows, type=pa.string()))
-                continue
-            parts[n].append(t.column(n).combine_chunks() if t.num_rows else pa.array([], t.schema.field(n).type))
-    out_ = {}
-    for n in names:
-        arr = pa.concat_arrays(parts[n]) if parts[n] else pa.array([])
-        if arr.type == pa.string():
-            out_[n] = arr if n in _IDS else Labels(arr)
-        else:
-            out_[n] = arr.to_numpy(zero_copy_only=False)
-    return out_
+                t = t.append_column(n, pa.array([DEFAULTS[n]] * t.num_rows, type=pa.string()))
+        return t
+
+    def read(pair):
+        return one(pair[0], names[0]), one(pair[1], names[1])
+    with ThreadPoolExecutor(max(1, min(4, os.cpu_count() or 1))) as pool:
+        for i in range(0, len(pairs), 64):
+            yield from zip(pairs[i:i + 64], pool.map(read, pairs[i:i + 64]))
 
 
 _SUMMARY_READ = ("case_id", "family", MODEL_COLUMN, "max_error_percent", "final_error_percent", "threshold_percent",
                  "final_threshold_percent", "percentile", "confidence", "n_checks", "kind")
+#: The summary's number columns read from each file, and those kept past it.
+_NUMBERS = ("max_error_percent", "final_error_percent", "threshold_percent", "final_threshold_percent", "percentile",
+            "confidence", "n_checks")
+_KEPT = ("max_error_percent", "threshold_percent", "percentile", "confidence")
 _CHECKS_READ = ("case_id", "check", "t_s", "value_percent", "threshold_percent")
 
 
@@ -207,14 +217,24 @@ def _same(a, b):
 
 def load(run_dir, man):
     """The verified columns of a streamed run's summary dataset (the run's
-    files already checked against the manifest's digests): ``summary``
-    ({column: array}), ``checks`` ({column: array}) and ``ok`` (per case:
-    every check passes, by :func:`vtxo_validate.pipeline.comparator.passes_array`).
+    files already checked against the manifest's digests), accumulated one
+    file at a time: ``summary`` ({column: array}: the case ids as one Arrow
+    string array, family, model and kind as :class:`Labels`, the max error,
+    threshold, percentile and confidence as numpy arrays), ``ok`` (per case:
+    every check passes, by :func:`vtxo_validate.pipeline.comparator.passes_array`)
+    and ``plain`` (the check rows of the cases judged one by one, whose
+    percentile is unset, with ``owner``, their case's row). A statistical
+    family's check rows are judged in their file and not kept: a 10^6-case
+    run holds about 60 bytes a case here (ids 23, four numbers 32, codes and
+    the pass flag), none of its 2 x 10^6 check rows.
 
     Each check row must belong to its case, in order (``n_checks`` per
     case), its ``max_error`` and ``final_error`` values must be the
     summary's, and its thresholds the case's resolved thresholds; RunError
-    naming the first row that is not."""
+    naming the file and the first row that is not."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
     from vtxo_validate.errors import RunError
     from vtxo_validate.pipeline.comparator import passes_array
     d = Path(run_dir)
@@ -222,47 +242,76 @@ def load(run_dir, man):
     if not isinstance(rels, list) or not all(isinstance(r, str) and r.startswith(f"{SUMMARY_DIR}/") for r in rels) \
             or not rels:
         raise RunError(f"{d / 'manifest.json'}: lists no summary dataset; re-run `vtxo-validate run --out {d}`")
-    for r in rels:
-        for rel in (r, CHECKS_DIR + r[len(SUMMARY_DIR):]):
+    pairs = [(r, CHECKS_DIR + r[len(SUMMARY_DIR):]) for r in rels]
+    for pair in pairs:
+        for rel in pair:
             if rel not in man["files"]:
                 raise RunError(f"{d / rel}: not vouched for by the manifest; re-run `vtxo-validate run --out {d}`")
+
+    def bad(what, where=SUMMARY_DIR):
+        raise RunError(f"{d / where}: {what}; re-run `vtxo-validate run --out {d}`")
+    ids, nums, ok, labels = [], {k: [] for k in _KEPT}, [], {k: _LabelCodes() for k in ("family", MODEL_COLUMN,
+                                                                                        "kind")}
+    plain = {k: [] for k in ("owner", "case_id", "check", "t_s", "value_percent", "threshold_percent")}
+    n = 0
     try:
-        s = columns(d, rels, _SUMMARY_READ)
-        c = columns(d, [CHECKS_DIR + r[len(SUMMARY_DIR):] for r in rels], _CHECKS_READ)
+        for (rel, crel), (ts, tc) in _tables(d, pairs, (_SUMMARY_READ, _CHECKS_READ)):
+            s = {k: ts.column(k).combine_chunks() for k in _SUMMARY_READ}
+            c = {k: tc.column(k).combine_chunks() for k in _CHECKS_READ}
+            f = {k: s[k].to_numpy(zero_copy_only=False) for k in _NUMBERS}
+            cv, ct = (c[k].to_numpy(zero_copy_only=False) for k in ("value_percent", "threshold_percent"))
+            name = c["check"].to_numpy(zero_copy_only=False)
+            m = ts.num_rows
+            k = f["n_checks"].astype(np.int64)
+            if np.any(k < 1) or int(k.sum()) != tc.num_rows:
+                bad(f"{tc.num_rows} check rows for the {int(k.sum())} checks of the cases of {rel}", crel)
+            if not pc.all(pc.equal(s["case_id"].take(pa.array(np.repeat(np.arange(m), k))), c["case_id"])).as_py():
+                bad("a check row is not its case's (the checks are out of order)", crel)
+            first = np.concatenate([[0], np.cumsum(k)[:-1]]).astype(np.int64)
+            if m and not (np.all(name[first] == "max_error") and np.all(_same(cv[first], f["max_error_percent"]))
+                          and np.all(ct[first] == f["threshold_percent"])):
+                bad("a max_error check does not match its case's summary and threshold", crel)
+            fin = np.isfinite(f["final_threshold_percent"])
+            if np.any(fin):
+                j = first[fin] + 1
+                if np.any(j >= tc.num_rows) or not (np.all(name[j] == "final_error") and np.all(
+                        _same(cv[j], f["final_error_percent"][fin]))
+                        and np.all(ct[j] == f["final_threshold_percent"][fin])):
+                    bad("a final_error check does not match its case's summary and threshold", crel)
+            if not np.all(np.isfinite(f["threshold_percent"]) & (f["threshold_percent"] > 0)):
+                bad("a case has no positive max_error_percent threshold", rel)
+            ok.append(np.logical_and.reduceat(passes_array(cv, ct), first) if m else np.zeros(0, dtype=bool))
+            one = ~np.isfinite(f["percentile"])
+            if one.any():      # the check rows of the cases judged one by one
+                rows = np.flatnonzero(np.repeat(one, k))
+                plain["owner"].append(n + np.repeat(np.arange(m), k)[rows])
+                plain["case_id"] += c["case_id"].take(pa.array(rows)).to_pylist()
+                plain["check"] += name[rows].tolist()
+                for key, col in (("t_s", c["t_s"].to_numpy(zero_copy_only=False)), ("value_percent", cv),
+                                 ("threshold_percent", ct)):
+                    plain[key].append(col[rows])
+            ids.append(s["case_id"])
+            for key in _KEPT:
+                nums[key].append(f[key])
+            for key, lab in labels.items():
+                lab.add(s[key])
+            n += m
+    except RunError:
+        raise
     except (OSError, ValueError, KeyError) as exc:
         raise RunError(f"{d}: its summary dataset is unreadable ({exc}); re-run `vtxo-validate run --out {d}`") \
             from None
-    import pyarrow as pa
-    import pyarrow.compute as pc
-    n = len(s["case_id"])
-
-    def bad(what):
-        raise RunError(f"{d / SUMMARY_DIR}: {what}; re-run `vtxo-validate run --out {d}`")
     if n == 0:
         bad("the run holds zero cases; a gate over zero cases never passes")
     if n != man.get("case_count"):
         bad(f"{n} cases for the manifest's {man.get('case_count')}")
-    if pc.count_distinct(s["case_id"]).as_py() != n:
+    summary = {"case_id": pa.concat_arrays(ids)}
+    del ids
+    if pc.count_distinct(summary["case_id"]).as_py() != n:
         bad("a case id appears twice")
-    k = s["n_checks"].astype(np.int64)
-    if np.any(k < 1) or int(k.sum()) != len(c["case_id"]):
-        bad(f"{len(c['case_id'])} check rows for {int(k.sum())} checks")
-    owner = pa.array(np.repeat(np.arange(n, dtype=np.int64), k))
-    if not pc.all(pc.equal(s["case_id"].take(owner), c["case_id"])).as_py():
-        bad("a check row is not its case's (the checks are out of order)")
-    first = np.concatenate([[0], np.cumsum(k)[:-1]])
-    if not (np.all((c["check"] == "max_error")[first]) and np.all(_same(c["value_percent"][first],
-                                                                         s["max_error_percent"]))
-            and np.all(c["threshold_percent"][first] == s["threshold_percent"])):
-        bad("a max_error check does not match its case's summary and threshold")
-    fin = np.isfinite(s["final_threshold_percent"])
-    if np.any(fin):
-        j = first[fin] + 1
-        if np.any(j >= len(c["case_id"])) or not (np.all((c["check"] == "final_error")[j]) and np.all(
-                _same(c["value_percent"][j], s["final_error_percent"][fin]))
-                and np.all(c["threshold_percent"][j] == s["final_threshold_percent"][fin])):
-            bad("a final_error check does not match its case's summary and threshold")
-    if not np.all(np.isfinite(s["threshold_percent"]) & (s["threshold_percent"] > 0)):
-        bad("a case has no positive max_error_percent threshold")
-    ok = np.logical_and.reduceat(passes_array(c["value_percent"], c["threshold_percent"]), first)
-    return {"summary": s, "checks": c, "ok": ok, "rels": rels}
+    summary.update({key: np.concatenate(v) for key, v in nums.items()})
+    summary.update({key: lab.labels() for key, lab in labels.items()})
+    for key in ("owner", "t_s", "value_percent", "threshold_percent"):
+        plain[key] = np.concatenate(plain[key]) if plain[key] else np.zeros(0, dtype=np.int64 if key == "owner"
+                                                                                else float)
+    return {"summary": summary, "ok": np.concatenate(ok), "plain": plain, "rels": rels}

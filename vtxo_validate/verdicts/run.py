@@ -300,7 +300,9 @@ class DatasetRun(Run):
 
     @property
     def case_ids(self):
-        return self._cols["summary"]["case_id"].to_pylist()
+        """The run's case ids, in order: a sequence over their Arrow column
+        (no Python string per case until one is asked for)."""
+        return _Ids(self._cols["summary"]["case_id"])
 
     @property
     def summary_rows(self):
@@ -382,6 +384,17 @@ class _Ids(Sequence):
         for chunk in range(0, len(self._arr), 65_536):
             yield from self._arr[chunk:chunk + 65_536].to_pylist()
 
+    def __eq__(self, other):
+        """Equal to any sequence of the same ids in the same order."""
+        if isinstance(other, _Ids):
+            return self._arr.equals(other._arr)
+        try:
+            return len(other) == len(self) and all(a == b for a, b in zip(self, other))
+        except TypeError:
+            return NotImplemented
+
+    __hash__ = None
+
 
 def _column_verdict(run_id, cols):
     """The Verdict of a DatasetRun, on its columns: each statistical group
@@ -392,7 +405,7 @@ def _column_verdict(run_id, cols):
     import pyarrow as pa
 
     from vtxo_validate.verdicts.statistics import family_statistics, groups
-    s, c, ok = cols["summary"], cols["checks"], cols["ok"]
+    s, ok = cols["summary"], cols["ok"]
     stat = np.isfinite(s["percentile"])
     fams = []
     rows = np.flatnonzero(stat)
@@ -416,15 +429,11 @@ def _column_verdict(run_id, cols):
             fams.append(family_statistics(fam, pct, conf, _Ids(s["case_id"].take(pa.array(sel))), ok[sel],
                                           s["max_error_percent"][sel], model, str(s["kind"][sel[:1]][0])))
     # The checks of the cases judged one by one (a statistical family's are in checks()).
-    k = s["n_checks"].astype(np.int64)
-    plain = np.flatnonzero(np.repeat(~stat, k))
-    owner = np.repeat(np.arange(len(k)), k)[plain] if len(plain) else []
-    family = s["family"][owner] if len(plain) else []
-    kind = s["kind"][owner] if len(plain) else []
-    ids = c["case_id"].take(pa.array(plain)).to_pylist() if len(plain) else []
-    names = c["check"][plain] if len(plain) else []
-    checks = [Check(ids[i], str(family[i]), str(names[i]), float(c["t_s"][j]), float(c["value_percent"][j]),
-                    float(c["threshold_percent"][j]), bool(c["value_percent"][j] <= c["threshold_percent"][j]),
-                    False, str(kind[i]))
-              for i, j in enumerate(plain)]
+    pl = cols["plain"]
+    owner = pl["owner"]
+    family, kind = (s[k][owner] if len(owner) else [] for k in ("family", "kind"))
+    checks = [Check(pl["case_id"][i], str(family[i]), str(pl["check"][i]), float(pl["t_s"][i]),
+                    float(pl["value_percent"][i]), float(pl["threshold_percent"][i]),
+                    bool(pl["value_percent"][i] <= pl["threshold_percent"][i]), False, str(kind[i]))
+              for i in range(len(owner))]
     return Verdict(run_id, tuple(checks), _Ids(s["case_id"]), tuple(fams))
