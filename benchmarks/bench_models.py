@@ -1,6 +1,8 @@
 """Each model under test's cost per case, side by side in one run, on N
 generated four-orbit cases (bench_engine's: eccentric, inclined, skew
-offsets), with the truth's cost and the paper's model as the baselines.
+offsets), with the truth's cost and the paper's model as the baselines:
+``calhoun-shah`` as it runs (its compiled closed form) and on its numpy
+closed form (``VTXO_JIT=0``), the paper's model as issue 26 found it.
 
 Usage: python3 benchmarks/bench_models.py [--n 200] [--repeat 3]
 """
@@ -31,7 +33,7 @@ def main():
                                                           n_eval=b.n), a.repeat)
     b.leader_truth = lt
     print(f"{a.n} generated four-orbit cases; ms per case (best of {a.repeat} interleaved rounds)")
-    print(f"  {'truth (encke, taylor)':<26} {t_truth / a.n * 1e3:8.2f}   (baseline)")
+    print(f"  {'truth (encke, taylor)':<32} {t_truth / a.n * 1e3:8.2f}   (baseline)")
     # Rounds interleave the models (each timed once a round, best of the
     # rounds kept), so a slow phase of the machine lands on all of them.
     plan = []
@@ -42,17 +44,27 @@ def main():
         if getattr(m, "needs_leader_truth", False) and bb is not b:
             bb.leader_truth = lt[:k, :bb.t.shape[1]]
         plan.append((name, m, bb, k))
+    # A second named baseline: the paper's model on its numpy closed form
+    # (VTXO_JIT=0: universal-variable Kepler and its exact tangent), the
+    # paper's model as issue 26 found it, timed in the same rounds.
+    from vtxo_validate.orbital import jit
+    NUMPY = "calhoun-shah, numpy closed form"
+    plan.insert(1, (NUMPY, models.get(models.DEFAULT), b, a.n))
     best = {}
     for r in range(a.repeat):
         for name, m, bb, k in plan:
             if k < a.n and r > 0:
                 continue
+            jit.ENABLED = name != NUMPY
             _, t = best_of(lambda m=m, bb=bb: m.propagate(bb), 1)
             best[name] = min(best.get(name, t), t)
+    jit.ENABLED = True
     base = best[models.DEFAULT] / a.n * 1e3
+    old = best[NUMPY] / a.n * 1e3
     for name, _, _, k in plan:
         ms = best[name] / k * 1e3
-        print(f"  {name:<26} {ms:8.2f}   ({ms / base:6.1f}x calhoun-shah{'' if k == a.n else f', {k} cases'})")
+        print(f"  {name:<32} {ms:8.2f}   ({ms / base:6.1f}x calhoun-shah, {ms / old:6.2f}x its numpy closed form"
+              f"{'' if k == a.n else f'; {k} cases'})")
 
 if __name__ == "__main__":
     main()
