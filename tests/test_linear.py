@@ -173,3 +173,25 @@ def test_the_compiled_free_drift_is_batch_invariant_and_hands_back_case_by_case(
     assert tangent_kernel.fallbacks - before == 3
     assert np.array_equal(handed, free_drift_exact(l0, R, d0, t, MU, n, velocity=False, compiled=False),
                           equal_nan=True)
+
+
+@needs_heyoka
+def test_the_engine_on_its_kernels_is_the_engine_on_numpy(monkeypatch):
+    """run_batch on the registry's encke cases (the paper's GTO at 100 m and
+    1 km, the PD-controlled runs, the J2 truth) with the compiled kernels and
+    with VTXO_JIT=0's numpy paths: every error curve to 1e-9 percentage
+    points, every rho and RTN component to 1e-9 km (round-off of 40,000 km
+    positions differenced to 100 m; measured 2e-11), the verdicts equal."""
+    from vtxo_validate.cases.registry import load_registry
+    from vtxo_validate.orbital import jit
+    from vtxo_validate.pipeline.engine import run_batch
+    cases = [c for c in load_registry() if c.truth_backend == "encke"]
+    assert len(cases) >= 10
+    fast = run_batch(cases)
+    monkeypatch.setattr(jit, "ENABLED", False)
+    slow = run_batch(cases)
+    for a, b in zip(fast, slow):
+        assert a["passed"] == b["passed"]
+        assert np.max(np.abs(a["error_percent"] - b["error_percent"])) < 1e-9
+        for k in ("rho_linear_km", "error_rtn_km", "rho_truth_km"):
+            assert np.max(np.abs(a[k] - b[k])) < 1e-9, k
