@@ -33,6 +33,9 @@ first-order J2 theory about the leader, and ``j2 = false`` leaves the
 linearized Kepler problem, Yamanaka-Ankersen's (its oracle).
 Options as ``koenig-j2``'s: ``axis``, ``j2``, ``long_period`` (default
 false, the long-period terms left out, as there).
+Option ``compiled`` as ``koenig-j2``'s (the kernel's central difference is
+the numpy path's to 1e-7 of the separation: the numpy solver's round-off
+over the 1e-6 step).
 """
 
 import numpy as np

@@ -37,6 +37,13 @@ Cartesian one. The state (option ``state``):
 Keplerian drift -3/2 n tau da / a), which equals Yamanaka-Ankersen to first
 order in the separation.
 
+``compiled`` (default true): steps 1's and 3's per-sample work (the drift,
+the STM applied, both element sets' osculating positions with their Kepler
+solves) runs as one compiled kernel (:mod:`vtxo_validate.models._j2_kernel`,
+heyoka's ``cfunc``; the same formulas, to 1e-9 of the separation); false,
+or ``VTXO_JIT=0``, runs the numpy path, the kernel's oracle, which also
+takes any case whose Kepler solves the kernel's fixed steps miss.
+
 ``long_period`` (default false) adds Brouwer's long-period terms to the
 map. Over a few orbits they move both craft alike: on six orbits from LEO
 to HEO (tests/test_model_stm.py's) they changed either STM's error by at
