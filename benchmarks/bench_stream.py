@@ -13,11 +13,13 @@ in a fresh process and reports:
 - the client's peak RSS (its own VmHWM: it starts no children);
 - each worker's peak RSS (VmHWM of the worker processes, sampled after the
   run; a fresh cluster per point, so the peak is that point's);
-- the wall time and the disk the run directory takes.
+- the wall time and the disk the run directory takes;
+- then `vtxo-validate gate` and `vtxo-validate report` on the finished run,
+  each in its own process: wall time and peak RSS.
 
-Named baselines in the same run: the 10^4 point is the reference for the
-client's memory (flat means the 10^5 and 10^6 points are within 30 % of
-it), and the same 10^4 cases through a local process pool (``--jobs 2``),
+Named baselines in the same run: the 10^4 point's client is the reference
+for the memory of every later process (flat means the 10^5 and 10^6 runs,
+and their gate and report, are within 30 % of it), and the same 10^4 cases through a local process pool (``--jobs 2``),
 the harness's default executor.
 
 Usage: python3 benchmarks/bench_stream.py [--workers 2] [--million]
@@ -145,9 +147,18 @@ def point(tmp, n, workers, scheduler=True):
     disk = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
     man = json.loads((out / "manifest.json").read_text())
     last = [x for x in r.stdout.splitlines() if x.startswith("family ")]
+    after = {}
+    if scheduler:  # the verdict read back: `gate` and `report` on the finished run, each its own process
+        for cmd in ("gate", "report"):
+            t0 = time.perf_counter()
+            g = subprocess.run([sys.executable, "-c", _WRAP, sys.executable, "-m", "vtxo_validate", cmd, str(out)],
+                               capture_output=True, text=True)
+            if g.returncode not in (0, 1):
+                raise SystemExit(g.stderr[-3000:])
+            after[cmd] = (time.perf_counter() - t0, int(g.stdout.strip().splitlines()[-1]) / 1024)
     shutil.rmtree(out, ignore_errors=True)
     return {"n": n, "wall": wall, "client_mb": peak, "workers_mb": wpeak, "disk": disk,
-            "cases": man["case_count"], "verdict": last[0] if last else ""}
+            "cases": man["case_count"], "verdict": last[0] if last else "", "after": after}
 
 
 def main():
@@ -171,9 +182,13 @@ def main():
                   f"{p['client_mb']:5.0f} MB, workers {', '.join(f'{w:.0f}' for w in p['workers_mb'])} MB, "
                   f"{p['disk'] / 1e6:7.1f} MB on disk", flush=True)
             print(f"    {p['verdict']}", flush=True)
+            print("    then " + "; ".join(f"`{k}` {w:.1f} s at {mb:.0f} MB peak" for k, (w, mb) in p["after"].items()),
+                  flush=True)
         ref = res[0]["client_mb"]
         for p in res[1:]:
-            print(f"  client peak RSS at N = {p['n']:,} vs N = {res[0]['n']:,}: {p['client_mb'] / ref:.2f}x")
+            print(f"  client peak RSS at N = {p['n']:,} vs N = {res[0]['n']:,}: {p['client_mb'] / ref:.2f}x (target "
+                  f"<= 1.3); gate {p['after']['gate'][1] / ref:.2f}x, report {p['after']['report'][1] / ref:.2f}x "
+                  f"the N = {res[0]['n']:,} run's client")
         print(f"  dask vs process pool at N = {base['n']:,}: {base['wall'] / res[0]['wall']:.2f}x the pool's speed")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

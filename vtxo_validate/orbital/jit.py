@@ -113,6 +113,7 @@ class Kernel:
             self.cf(inp, outputs=out)
             emit(out[:, :m].reshape(self.nout, b - a, w), slice(a, b), w)
 
+
 def kernel(key, build):
     """The kernel of ``key``, built by ``build`` on first use in a process."""
     k = _KERNELS.get(key)
