@@ -396,37 +396,74 @@ class _Ids(Sequence):
     __hash__ = None
 
 
+def _one_group(s):
+    """Whether every row is of one family, one model, one percentile and
+    one confidence (their codes and values all the first row's)."""
+    import numpy as np
+    c0 = s["confidence"][0]
+    same_conf = np.all(np.isnan(s["confidence"])) if np.isnan(c0) else np.all(s["confidence"] == c0)
+    return bool(np.all(s["family"].codes == s["family"].codes[0]) and np.all(s["model"].codes == s["model"].codes[0])
+                and np.all(s["percentile"] == s["percentile"][0]) and same_conf)
+
+
+class _Rows(Sequence):
+    """The ids of rows ``rows`` of an Arrow id column, read one at a time
+    (a statistical family names its few worst cases: no copy of its ids)."""
+
+    def __init__(self, arr, rows):
+        self._arr, self._rows = arr, rows
+
+    def __len__(self):
+        return len(self._rows)
+
+    def __getitem__(self, i):
+        return self._arr[int(self._rows[i])].as_py()
+
+
 def _column_verdict(run_id, cols):
     """The Verdict of a DatasetRun, on its columns: each statistical group
     (family and model variant) by
     :func:`~vtxo_validate.verdicts.statistics.family_statistics` on its
     rows, each other case by its checks (materialized for those cases only)."""
     import numpy as np
-    import pyarrow as pa
 
     from vtxo_validate.verdicts.statistics import family_statistics, groups
     s, ok = cols["summary"], cols["ok"]
     stat = np.isfinite(s["percentile"])
     fams = []
     rows = np.flatnonzero(stat)
+    if len(rows) and len(rows) == len(stat) and _one_group(s):
+        # The common run, one family of one model at one setting: no grouping
+        # pass (its sorts held 8 bytes a case several times over).
+        fams.append(family_statistics(s["family"].values[s["family"].codes[0]], float(s["percentile"][0]),
+                                      None if np.isnan(s["confidence"][0]) else float(s["confidence"][0]),
+                                      _Ids(s["case_id"]), ok, s["max_error_percent"], None,
+                                      str(s["kind"][:1][0])))
+        rows = rows[:0]
     if len(rows):
         # Group the statistical rows by (family code, model code, percentile,
         # confidence), in first-seen order, without a Python object per row.
-        f, m = s["family"].codes[rows], s["model"].codes[rows]
-        p, cf = s["percentile"][rows], s["confidence"][rows]
-        keys = np.stack([f.astype(float), m.astype(float), p, np.where(np.isnan(cf), -1.0, cf)], axis=1)
-        uniq, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        # One int64 key a row (the codes and the settings' ranks), so the
+        # grouping sorts 8 bytes a case (a row-wise unique of four floats
+        # a case took 100 MB at 10^6 cases).
+        f, m = s["family"].codes[rows].astype(np.int64), s["model"].codes[rows].astype(np.int64)
+        pu, pi = np.unique(s["percentile"][rows], return_inverse=True)
+        cu, ci = np.unique(np.nan_to_num(s["confidence"][rows], nan=-1.0), return_inverse=True)
+        key = ((f * (int(m.max()) + 1) + m) * len(pu) + pi.reshape(-1)) * len(cu) + ci.reshape(-1)
+        del f, m, pi, ci
+        uniq, first, inv = np.unique(key, return_index=True, return_inverse=True)
+        del key
         order = np.argsort(first, kind="stable")
-        fam_names = [s["family"].values[int(u[0])] for u in uniq[order]]
-        model_names = [s["model"].values[int(u[1])] for u in uniq[order]]
-        g = groups(fam_names, model_names, [u[2] for u in uniq[order]],
-                   [None if u[3] < 0 else u[3] for u in uniq[order]])
+        at = rows[first[order]]                          # each group's first row
+        g = groups([s["family"].values[c] for c in s["family"].codes[at]],
+                   [s["model"].values[c] for c in s["model"].codes[at]], list(s["percentile"][at]),
+                   [None if np.isnan(c) else c for c in s["confidence"][at]])
         rank = np.empty(len(order), dtype=np.int64)
         rank[order] = np.arange(len(order))
         member = rank[inv.reshape(-1)]
         for (fam, model), (pct, conf, ks) in g.items():
-            sel = rows[np.isin(member, ks)]
-            fams.append(family_statistics(fam, pct, conf, _Ids(s["case_id"].take(pa.array(sel))), ok[sel],
+            sel = rows if len(ks) == len(order) else rows[np.isin(member, ks)]
+            fams.append(family_statistics(fam, pct, conf, _Rows(s["case_id"], sel), ok[sel],
                                           s["max_error_percent"][sel], model, str(s["kind"][sel[:1]][0])))
     # The checks of the cases judged one by one (a statistical family's are in checks()).
     pl = cols["plain"]

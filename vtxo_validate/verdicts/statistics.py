@@ -133,15 +133,20 @@ def family_statistics(family, percentile, confidence, case_ids, passed, max_erro
     if n == 0:
         return FamilyStatistics(family, percentile, confidence, 0, 0, math.nan, (math.nan, math.nan), None, (), (),
                                 False, model, kind)
-    k = int(sum(bool(p) for p in passed))
+    k = int(np.count_nonzero(np.asarray(passed, dtype=bool)))
     interval, lower = clopper_pearson(k, n, confidence if confidence is not None else 0.95)
     err = np.asarray(max_errors, dtype=float)
     bad = np.where(np.isfinite(err), err, np.inf)          # a NaN error counts as the worst
     # The empirical quantile (the smallest value with at least p % of the
     # cases at or below it): no interpolation, so an inf stays an inf.
-    pcts = tuple((p, float(np.percentile(bad, p, method="inverted_cdf"))) for p in PERCENTILES) \
+    pcts = tuple((p, float(v)) for p, v in zip(PERCENTILES, np.percentile(bad, PERCENTILES, method="inverted_cdf"))) \
         + ((100, float(np.max(bad))),)
-    order = np.argsort(-bad, kind="stable")[:WORST]
+    # The WORST largest, ties in run order (a stable argsort's first WORST),
+    # from the few at or above the WORST-th largest value: no sort of 10^6.
+    top = min(WORST, n)
+    cut = np.partition(bad, n - top)[n - top]
+    cand = np.flatnonzero(bad >= cut)
+    order = cand[np.argsort(-bad[cand], kind="stable")][:WORST]
     worst = tuple((case_ids[int(i)], float(err[i])) for i in order)
     need = percentile / 100.0
     ok = k / n >= need and (confidence is None or lower >= need)
