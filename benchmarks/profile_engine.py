@@ -4,8 +4,8 @@ inclined, skew separations), in batches of 100 as the campaign runs them.
 
 - The engine: the stages of ``pipeline.engine.run_batch`` called in its
   order on the same batch, each timed (best of --repeat): the truth
-  (``truth.propagate``), the paper's model (``propagate_linear``), the
-  comparator's arrays (``error_curves``, ``rtn_error``) and the per-case
+  (``truth.propagate``), the paper's model (``free_drift_rho``), the
+  comparator's arrays (``compare``: the error curves and RTN) and the per-case
   summaries and checks; and ``run_batch`` whole, the named baseline of the
   shares.
 - Each model under test: its ``propagate`` on the whole batch (ms a case,
@@ -25,8 +25,8 @@ from bench_engine import generated_cases
 
 import truth
 from vtxo_validate.cases.schema import padded_grids
-from vtxo_validate.orbital.linear import propagate_linear
-from vtxo_validate.pipeline.comparator import error_curves, rtn_error, summarize, threshold_checks
+from vtxo_validate.orbital.linear import free_drift_rho
+from vtxo_validate.pipeline.comparator import compare, summarize, threshold_checks
 from vtxo_validate.pipeline.engine import model_batch, run_batch
 
 
@@ -38,11 +38,8 @@ def engine_stages(cases, repeat):
     sep0 = np.array([c.separation_km for c in cases])
     relv = np.array([c.relative_velocity_km_s for c in cases])
     (lt, rt, _), s_truth = best_of(lambda: truth.propagate(l0, f0, t, mu, n_eval=n), repeat)
-    delta0 = np.concatenate([np.zeros_like(sep0), relv], axis=1)
-    delta, s_model = best_of(lambda: propagate_linear(l0, sep0, delta0, t, mu, n_eval=n, velocity=False), repeat)
-    lin = sep0[:, None, :] + delta[..., 0:3]
-    (sep, err, pct), s_err = best_of(lambda: error_curves(rt[..., 0:3], lin), repeat)
-    rtn, s_rtn = best_of(lambda: rtn_error(lt, rt[..., 0:3], lin), repeat)
+    lin, s_model = best_of(lambda: free_drift_rho(l0, sep0, relv, t, mu, n), repeat)
+    (sep, err, pct, rtn), s_cmp = best_of(lambda: compare(lt, rt[..., 0:3], lin, n), repeat)
 
     def per_case():
         for i, c in enumerate(cases):
@@ -51,8 +48,8 @@ def engine_stages(cases, repeat):
             threshold_checks(c, t[i, :k], pct[i, :k])
     _, s_cases = best_of(per_case, repeat)
     _, s_all = best_of(lambda: run_batch(cases), repeat)
-    return {"truth (truth.propagate)": s_truth, "the paper's model (propagate_linear)": s_model,
-            "comparator: error_curves": s_err, "comparator: rtn_error": s_rtn,
+    return {"truth (truth.propagate)": s_truth, "the paper's model (free_drift_rho)": s_model,
+            "comparator (compare: error curves and RTN)": s_cmp,
             "per case: summarize + threshold_checks": s_cases}, s_all, int(n.sum())
 
 
