@@ -307,6 +307,7 @@ def test_the_statistics_equal_an_independent_computation_from_the_time_series(tm
     (lambda t: t.replace("max_eigen_ratio = 2.0", "max_eigen_ratio = 0.5"), "must exceed 1"),
     (lambda t: t.replace("nees_confidence = 0.9\nmax_eigen_ratio = 2.0\n", "from_orbit = 1\n"), "sets neither test"),
     (lambda t: t.replace("nees_confidence = 0.9", "nees_confidense = 0.9"), "unknown key"),
+    (lambda t: t.replace("nees_confidence = 0.9", 'nees_confidence = "high"'), "nees_confidence = 0.95"),
 ])
 def test_case_file_errors_name_the_key_and_the_fix(tmp_path, capsys, edit, message):
     d = tmp_path / "c"

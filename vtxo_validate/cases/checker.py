@@ -48,7 +48,7 @@ class Checker:
         return kind
 
     def number(self, table, key, where, *, required=True, default=None, positive=False,
-               nonneg=False):
+               nonneg=False, example=1.0):
         full = f"{where}.{key}" if where else key
         if key not in table:
             if required:
@@ -56,7 +56,7 @@ class Checker:
             return default
         v = table[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            self.bad(full, f"expected a number, got {v!r}", f"write it as e.g. `{key} = 1.0`")
+            self.bad(full, f"expected a number, got {v!r}", f"write it as e.g. `{key} = {example!r}`")
             return default
         v = float(v)
         if not math.isfinite(v):

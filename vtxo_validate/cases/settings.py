@@ -211,7 +211,7 @@ def gate_covariance(chk, gate):
         if k not in COVARIANCE_KEYS:
             chk.bad(f"gate.covariance.{k}", "unknown key", f"use one of {', '.join(COVARIANCE_KEYS)}")
     out = {}
-    c = chk.number(cov, "nees_confidence", "gate.covariance", required=False, positive=True)
+    c = chk.number(cov, "nees_confidence", "gate.covariance", required=False, positive=True, example=0.95)
     if c is not None and not c < 1.0:
         chk.bad("gate.covariance.nees_confidence", f"must be below 1, got {c:g}", "give e.g. 0.95")
     elif c is not None:
