@@ -435,7 +435,7 @@ def test_the_kernels_kepler_steps_reach_round_off():
 
     def build(hy, ops):
         e, M = hy.make_vars("e", "M")
-        E0 = M + 0.85 * e * hy.select(hy.gt(hy.sin(M), 0.0), hy.expression(1.0), hy.expression(-1.0))
+        E0 = jit.danby(hy, M, e)
         E, _, _, res = jit.halley_kepler(hy, E0, e, M, 5)
         _, _, _, res1 = jit.halley_kepler(hy, E0, e, M, 1)
         return [e, M], [E, res, res1]

@@ -18,12 +18,11 @@ those of :mod:`vtxo_validate.models._mean_elements` and
 - ``qns`` (qns_apply, then qns_absolute, rewritten without angles: the
   deputy's Omega and i are the chief's turned by dOmega = d5 / sin i and d4).
 
-Kepler's equation is solved by fixed Halley steps (the chief's from
-Danby's start, five steps, at round-off to e = 0.99; every other from its
-linearization about a solved anomaly, three steps), and the kernel returns
-the largest scaled residual left; :func:`rho` checks it against :data:`MAX_STEP` and
-falls back to the numpy path for a batch that misses it. The numpy path is
-the kernel's oracle (tests/test_model_stm.py).
+Kepler's equation is solved by fixed Halley steps (:data:`CHIEF_STEPS`
+and the rest, below), and the kernel returns the largest scaled residual
+left; :func:`rho` checks it against :data:`MAX_STEP` and hands a case that
+misses it back to the numpy path, case by case. The numpy path is the
+kernel's oracle (tests/test_model_stm.py).
 """
 
 import numpy as np
@@ -31,10 +30,8 @@ import numpy as np
 from vtxo_validate.constants import R_EARTH_J2_km
 from vtxo_validate.orbital import brouwer, jit
 
-#: Largest scaled residual (jit.halley_kepler's) a sample's Kepler solves
-#: may leave: 16 eps, twice the numpy solver's stopping bound. A miss means
-#: a start outside the fixed steps' reach.
-MAX_STEP = 16 * np.finfo(float).eps
+#: Largest scaled residual a sample's Kepler solves may leave (jit's).
+MAX_STEP = jit.MAX_RESIDUAL
 #: Halley steps: the chief's from Danby's start (at round-off to e = 0.99
 #: after five); another element set's mean anomaly, and each osculating
 #: one, from a start linearized about a solved anomaly and then put once
@@ -62,7 +59,8 @@ def _wrap1(hy, d):
 def _position(hy, ops, el, M, E_start, e, long_period, j2, solved=None):
     """Osculating position of mean elements el whose mean anomaly (from
     varpi, on E_start's branch) is M; brouwer._osc_position's steps.
-    ``solved``: (E, sin E, cos E, residual) already at the root."""
+    ``solved``: (E, sin E, cos E, residual) already at the root. Returns
+    the position and the solves' residuals."""
     E, sE, cE, r1 = solved or jit.halley_kepler(hy, M + e * hy.sin(E_start), e, M, MEAN_STEPS)
     a_o, lam_o, d1, d2, d3, d4, sM, cM = brouwer.short_period_terms(el, E, (sE, cE), long_period, j2,
                                                                     R_EARTH_J2_km, ops)
@@ -78,7 +76,7 @@ def _position(hy, ops, el, M, E_start, e, long_period, j2, solved=None):
     g = (2.0 * ix * iy / den, (1.0 + iy * iy - ix * ix) / den, 2.0 * ix / den)
     rr = a_o * (1.0 - e_o * cEo)
     x, y = rr * hy.cos(L), rr * hy.sin(L)
-    return [x * fi + y * gi for fi, gi in zip(f, g)], (E, sE, cE), [r1, r2]
+    return [x * fi + y * gi for fi, gi in zip(f, g)], [r1, r2]
 
 
 #: Each kernel's per-case inputs after the common ones (the chief's mean
@@ -106,8 +104,7 @@ def _build(state, mode, long_period):
         e_c = hy.sqrt(ex * ex + ey * ey)
         # Its mean anomaly from varpi: M0 + (lam' - varpi') tau (varpi = 0 on a circle).
         Mc = v["M0"] + (v["dl"] - ops.where(ops.positive(e_c), v["dw"], 0.0)) * tau
-        Ec0 = Mc + 0.85 * e_c * hy.select(hy.gt(hy.sin(Mc), 0.0), hy.expression(1.0), hy.expression(-1.0))
-        Ec, sEc, cEc, r0 = jit.halley_kepler(hy, Ec0, e_c, Mc, CHIEF_STEPS)
+        Ec, sEc, cEc, r0 = jit.halley_kepler(hy, jit.danby(hy, Mc, e_c), e_c, Mc, CHIEF_STEPS)
         d = [v[f"d{k}"] for k in range(6)]
         if state == "ns":     # _mean_elements.nonsingular_apply, then absolute
             q = [d[0], d[1] + tau * v["z0"]]
@@ -121,33 +118,28 @@ def _build(state, mode, long_period):
             dx, dy = _rot(d[2], d[3], cwq, swq)
             q = [d[0], d[1] + tau * v["zl"], dx - eyf * tau * v["zw"], dy + exf * tau * v["zw"], d[4],
                  d[5] + tau * v["zi"]]
+        # The two element sets whose positions are differenced (None: the chief).
         if mode == "koenig":
-            sets = [(1.0, q), (0.0, None)]
-            scale = 1.0
+            sets, scale = [q, None], 1.0
         else:                 # gim-alfriend: the central difference along d(t), STEP on each side
             size = hy.sqrt(sum(x * x for x in q))
             u = [x / ops.where(ops.positive(size), size, 1.0) for x in q]
-            sets = [(1.0, [STEP * x for x in u]), (1.0, [-STEP * x for x in u])]
-            scale = size / (2.0 * STEP)
+            sets, scale = [[STEP * x for x in u], [-STEP * x for x in u]], size / (2.0 * STEP)
         pos, res = [], [r0]
-        for _, dq in sets:
-            if dq is None:
-                el = chief
-            elif state == "ns":
-                el = (a * (1.0 + dq[0]),) + tuple(c + x for c, x in zip(chief[1:], dq[1:]))
-            else:
-                el = _qns_absolute(hy, chief, dq)
+        for dq in sets:
             if dq is None:    # the chief itself, its anomaly solved
-                p, _, r = _position(hy, ops, el, Mc, Ec, e_c, long_period, j2, (Ec, sEc, cEc, r0))
+                p, r = _position(hy, ops, chief, Mc, Ec, e_c, long_period, j2, (Ec, sEc, cEc, r0))
                 pos.append(p)
                 res += r[1:]
                 continue
+            el = ((a * (1.0 + dq[0]),) + tuple(c + x for c, x in zip(chief[1:], dq[1:])) if state == "ns"
+                  else _qns_absolute(hy, chief, dq))
             ed = hy.sqrt(el[2] * el[2] + el[3] * el[3])
             # Its mean anomaly on the chief's branch: Mc + its lam's and varpi's changes.
             dv = _wrap1(hy, hy.atan2(el[3], el[2]) - hy.atan2(ey, ex))
             Md = Mc + (el[1] - lam) - dv
             Es = Ec + (Md - Mc + (ed - e_c) * sEc) / (1.0 - e_c * cEc)
-            p, _, r = _position(hy, ops, el, Md, Es, ed, long_period, j2)
+            p, r = _position(hy, ops, el, Md, Es, ed, long_period, j2)
             pos.append(p)
             res += r
         rho = [(pa - pb) * scale for pa, pb in zip(*pos)]

@@ -33,17 +33,12 @@ _CACHE = {}
 
 
 def _heyoka():
-    import sys
-    if "heyoka" in sys.modules or "sympy" in sys.modules:
-        import heyoka
-        return heyoka
-    sys.modules["sympy"] = None  # heyoka's optional sympy bridge costs 0.27 s of import; this module needs none
-    try:
-        import heyoka
-    finally:
-        if sys.modules.get("sympy", 0) is None:
-            del sys.modules["sympy"]
-    return heyoka
+    from vtxo_validate.orbital import jit
+    hy = jit.heyoka()
+    if hy is None:
+        raise ModuleNotFoundError('calhoun-shah-j2: integrator = "taylor" needs heyoka (Linux wheels); '
+                                  'use integrator = "ode45"')
+    return hy
 
 
 def _integrator(lanes, tol):

@@ -90,14 +90,13 @@ class GimAlfriend:
         J0 = np.swapaxes((_state(st, plus) - _state(st, minus)) / (2.0 * STEP), 1, 2)
         dx0 = st.deputy - st.chief
         dm0 = np.linalg.solve(J0, dx0[..., None])[..., 0]
-        rho = np.zeros(st.tau.shape + (3,))
+        rho = np.empty(st.tau.shape + (3,))
         idx = np.arange(N)
         if compiled and jit.available():
             _, grad = _rate_gradient(st.mc, st.mu, st.j2)
             fast, ok = _j2_kernel.rho(st, idx, "ns", "gim",
                                       np.column_stack([dm0, np.einsum("nkj,nj->nk", grad, dm0)]), batch.n)
-            if ok.all():
-                return batch.mask_padding(fast)  # the kernel's rho is inertial already
+            rho[ok] = fast[ok]                   # the kernel's rho is inertial already
             idx = idx[~ok]                       # the numpy path for the cases the kernel handed back
         if len(idx):
             E = st.chief_anomaly()
@@ -108,7 +107,5 @@ class GimAlfriend:
                 mct, Et = st.chief_mean(idx, ts), E[idx, ts]
                 rho[idx, ts] = (st.position(absolute(STEP * u, mct), Et)
                                 - st.position(absolute(-STEP * u, mct), Et)) * (size / (2.0 * STEP))
-        inertial = st.unrotate(rho)
-        if len(idx) < N:
-            inertial[ok] = fast[ok]
-        return batch.mask_padding(inertial)
+            rho[idx] = st.unrotate(rho[idx], idx)
+        return batch.mask_padding(rho)

@@ -27,6 +27,11 @@ import sys
 import numpy as np
 
 _KERNELS = {}
+#: Largest scaled Kepler residual (:func:`halley_kepler`'s) a sample may
+#: leave: 16 eps, twice the numpy solver's stopping bound (8 eps (1 + |M|),
+#: :mod:`vtxo_validate.orbital.newton`). A miss means a start outside the
+#: fixed steps' reach, and the caller hands the case back.
+MAX_RESIDUAL = 16 * np.finfo(float).eps
 #: ``VTXO_JIT=0`` in the environment turns every kernel off (the numpy paths
 #: run instead); the benchmarks set it to time those as their baseline.
 ENABLED = os.environ.get("VTXO_JIT", "1") != "0"
@@ -78,7 +83,6 @@ class Kernel:
     def __init__(self, key, build):
         hy = heyoka()
         ins, outs = build(hy, HeyokaOps(hy))
-        self.key = key
         self.nin, self.nout = len(ins), len(outs)
         self.width = hy.recommended_simd_size()
         self.cf = hy.cfunc(outs, vars=list(ins), batch_size=self.width)
@@ -120,6 +124,13 @@ def kernel(key, build):
     if k is None:
         k = _KERNELS[key] = Kernel(key, build)
     return k
+
+
+def danby(hy, M, e):
+    """Danby's start for Kepler's equation, M + 0.85 e sgn(sin M) (Vallado,
+    sec. 2.2), on any branch of M: five Halley steps reach round-off from it
+    to e = 0.99 (tests/test_model_stm.py)."""
+    return M + 0.85 * e * hy.select(hy.gt(hy.sin(M), 0.0), hy.expression(1.0), hy.expression(-1.0))
 
 
 def halley_kepler(hy, E, e, M, steps):

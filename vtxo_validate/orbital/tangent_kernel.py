@@ -33,8 +33,8 @@ import numpy as np
 from vtxo_validate.orbital import jit
 from vtxo_validate.orbital.kepler import anomaly_constants
 
-#: Largest scaled Kepler residual a sample may leave (jit.halley_kepler's).
-MAX_RESIDUAL = 16 * np.finfo(float).eps
+#: Largest scaled Kepler residual a sample may leave (jit's).
+MAX_RESIDUAL = jit.MAX_RESIDUAL
 STEPS = 5
 #: Cases the kernel handed back to the numpy closed form in this process.
 fallbacks = 0
@@ -48,8 +48,7 @@ def _build(hy, ops):
     t, n, es, ec, E0 = v["t"], v["n"], v["es"], v["ec"], v["E0"]
     e = hy.sqrt(es * es + ec * ec)
     M = E0 - es + n * t
-    start = M + 0.85 * e * hy.select(hy.gt(hy.sin(M), 0.0), hy.expression(1.0), hy.expression(-1.0))
-    E, _, _, res = jit.halley_kepler(hy, start, e, M, STEPS)
+    E, _, _, res = jit.halley_kepler(hy, jit.danby(hy, M, e), e, M, STEPS)
     x = E - E0
     s, c = hy.sin(x), hy.cos(x)
     omc = hy.select(hy.gt(c, 0.0), s * s / (1.0 + c), 1.0 - c)     # 1 - cos x without cancellation

@@ -10,6 +10,7 @@ between the two spacecraft, section "Validation").
 
 import numpy as np
 
+from vtxo_validate.orbital import jit
 from vtxo_validate.store import MODEL_COLUMN, RTN_SUMMARY_COLUMNS
 
 
@@ -92,7 +93,6 @@ def compare(leader_state, rho_truth_km, rho_linear_km, lengths=None, compiled=Tr
     relative for the first three, 1e-15 of the error for RTN; numpy's are
     the oracle, ``compiled = False``). With ``lengths`` (N,), case i's
     samples past lengths[i] are NaN (not computed)."""
-    from vtxo_validate.orbital import jit
     if not (compiled and jit.available()):
         return error_curves(rho_truth_km, rho_linear_km) + (rtn_error(leader_state, rho_truth_km, rho_linear_km),)
     N, T = rho_truth_km.shape[:2]

@@ -196,13 +196,9 @@ def _tables(out, pairs, names):
 
     def read(pair):
         return one(pair[0], names[0]), one(pair[1], names[1])
-    pool_ = pa.default_memory_pool()
     with ThreadPoolExecutor(max(1, min(4, os.cpu_count() or 1))) as pool:
         for i in range(0, len(pairs), 64):
             yield from zip(pairs[i:i + 64], pool.map(read, pairs[i:i + 64]))
-            # Arrow's allocator keeps what a file's decoding freed: handed
-            # back a chunk at a time, a 10^6-case run reads in 100 MB less.
-            pool_.release_unused()
 
 
 _SUMMARY_READ = ("case_id", "family", MODEL_COLUMN, "max_error_percent", "final_error_percent", "threshold_percent",

@@ -433,17 +433,16 @@ def _column_verdict(run_id, cols):
     fams = []
     rows = np.flatnonzero(stat)
     if len(rows) and len(rows) == len(stat) and _one_group(s):
-        # The common run, one family of one model at one setting: no grouping
-        # pass (its sorts held 8 bytes a case several times over).
-        fams.append(family_statistics(s["family"].values[s["family"].codes[0]], float(s["percentile"][0]),
-                                      None if np.isnan(s["confidence"][0]) else float(s["confidence"][0]),
-                                      _Ids(s["case_id"]), ok, s["max_error_percent"], None,
-                                      str(s["kind"][:1][0])))
-        rows = rows[:0]
-    if len(rows):
+        # The common run, one family of one model at one setting, is grouped
+        # from its first row (the general grouping's sorts held 8 bytes a
+        # case several times over): every row is the group's.
+        g = groups([s["family"].values[s["family"].codes[0]]], [s["model"].values[s["model"].codes[0]]],
+                   [s["percentile"][0]], [None if np.isnan(s["confidence"][0]) else s["confidence"][0]])
+        members = {key: None for key in g}
+    elif len(rows):
         # Group the statistical rows by (family code, model code, percentile,
-        # confidence), in first-seen order, without a Python object per row.
-        # One int64 key a row (the codes and the settings' ranks), so the
+        # confidence), in first-seen order, without a Python object per row:
+        # one int64 key a row (the codes and the settings' ranks), so the
         # grouping sorts 8 bytes a case (a row-wise unique of four floats
         # a case took 100 MB at 10^6 cases).
         f, m = s["family"].codes[rows].astype(np.int64), s["model"].codes[rows].astype(np.int64)
@@ -461,10 +460,18 @@ def _column_verdict(run_id, cols):
         rank = np.empty(len(order), dtype=np.int64)
         rank[order] = np.arange(len(order))
         member = rank[inv.reshape(-1)]
-        for (fam, model), (pct, conf, ks) in g.items():
-            sel = rows if len(ks) == len(order) else rows[np.isin(member, ks)]
-            fams.append(family_statistics(fam, pct, conf, _Rows(s["case_id"], sel), ok[sel],
-                                          s["max_error_percent"][sel], model, str(s["kind"][sel[:1]][0])))
+        members = {k: rows if len(ks) == len(order) else rows[np.isin(member, ks)] for k, (_, _, ks) in g.items()}
+    else:
+        g, members = {}, {}
+    for (fam, model), (pct, conf, _) in g.items():
+        sel = members[(fam, model)]
+        if sel is None:    # every row: views, no copies
+            ids, sel = _Ids(s["case_id"]), slice(None)
+            first_row = 0
+        else:
+            ids, first_row = _Rows(s["case_id"], sel), sel[0]
+        fams.append(family_statistics(fam, pct, conf, ids, ok[sel], s["max_error_percent"][sel], model,
+                                      str(s["kind"][first_row:first_row + 1][0])))
     # The checks of the cases judged one by one (a statistical family's are in checks()).
     pl = cols["plain"]
     owner = pl["owner"]
