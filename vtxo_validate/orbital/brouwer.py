@@ -36,6 +36,8 @@ J2 and Re are EGM2008's (:mod:`vtxo_validate.constants`); every array
 has any leading shape and its elements on the last axis.
 """
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from vtxo_validate.constants import J2_EARTH, R_EARTH_J2_km
@@ -92,23 +94,11 @@ def true_from_mean(M, e):
     return np.arctan2(np.sqrt(1.0 - e * e) * np.sin(E), np.cos(E) - e)
 
 
-class _Numpy:
-    """The functions the map's formulas call, on numpy arrays; the compiled
-    kernels (:mod:`vtxo_validate.orbital.jit`) pass heyoka's, so the
-    formulas of App. F are written once."""
-    sqrt, sin, cos, atan2 = staticmethod(np.sqrt), staticmethod(np.sin), staticmethod(np.cos), \
-        staticmethod(np.arctan2)
-
-    @staticmethod
-    def positive(x):
-        return x > 0
-
-    @staticmethod
-    def where(cond, a, b):
-        return np.where(cond, a, b)
-
-
-NUMPY = _Numpy()
+#: The functions the map's formulas call, on numpy arrays; the compiled
+#: kernels (:mod:`vtxo_validate.orbital.jit`) pass heyoka's, so the
+#: formulas of App. F are written once.
+NUMPY = SimpleNamespace(sqrt=np.sqrt, sin=np.sin, cos=np.cos, atan2=np.arctan2, where=np.where,
+                        positive=lambda x: x > 0)
 
 
 def center(E, e, sE=None, cE=None, ops=NUMPY):

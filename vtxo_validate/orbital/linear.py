@@ -311,12 +311,9 @@ def free_drift_exact(leader0, R_ref, delta0, t_eval, mu, n_eval=None, velocity=T
 def free_drift_rho(leader0, sep0, relv0, t_eval, mu, n_eval):
     """The paper's model's rho_lin = R_ref + delta (N, T, 3), NaN past each
     case's n_eval samples, for free drift with R_ref = sep0 and delta(0) =
-    [0, relv0] (the engine's and ``calhoun-shah``'s call): w's positions,
-    which the compiled kernel gives directly (no delta formed and R_ref
-    added back). Where the kernel serves, the array is a view of a
-    component-major (3, N, T) one, the layout the comparator's kernel
-    reads; :func:`free_drift_exact` otherwise, and for a case it hands
-    back."""
+    [0, relv0]: w's positions, straight from the compiled kernel, as a
+    view of a component-major (3, N, T) array (the comparator kernel's
+    layout); :func:`free_drift_exact` without it, and for a case it hands back."""
     leader0 = np.asarray(leader0, dtype=float)
     N, T = np.shape(t_eval)
     n_eval = np.asarray(n_eval, dtype=int)

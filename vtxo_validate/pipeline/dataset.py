@@ -17,6 +17,7 @@ thresholds), so every reader of an ordinary run reads such a run too.
 """
 
 import io
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -337,3 +338,57 @@ def load(run_dir, man):
         plain[key] = np.concatenate(plain[key]) if plain[key] else np.zeros(0, dtype=np.int64 if key == "owner"
                                                                                 else float)
     return {"summary": summary, "ok": ok, "plain": plain, "rels": rels}
+
+
+class Ids(Sequence):
+    """A run's case ids as a sequence over their Arrow column: 10^6 ids
+    cost about 20 MB there, against 100 MB as Python strings."""
+
+    def __init__(self, arr):
+        self._arr = arr
+
+    def __len__(self):
+        return len(self._arr)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return self._arr[i].to_pylist()
+        return self._arr[i].as_py()
+
+    def __iter__(self):
+        for chunk in range(0, len(self._arr), 65_536):
+            yield from self._arr[chunk:chunk + 65_536].to_pylist()
+
+    def __eq__(self, other):
+        """Equal to any sequence of the same ids in the same order."""
+        if isinstance(other, Ids):
+            return self._arr.equals(other._arr)
+        try:
+            return len(other) == len(self) and all(a == b for a, b in zip(self, other))
+        except TypeError:
+            return NotImplemented
+
+    __hash__ = None
+
+
+def one_group(s):
+    """Whether every row is of one family, one model, one percentile and
+    one confidence (their codes and values all the first row's)."""
+    c0 = s["confidence"][0]
+    same_conf = np.all(np.isnan(s["confidence"])) if np.isnan(c0) else np.all(s["confidence"] == c0)
+    return bool(np.all(s["family"].codes == s["family"].codes[0]) and np.all(s["model"].codes == s["model"].codes[0])
+                and np.all(s["percentile"] == s["percentile"][0]) and same_conf)
+
+
+class Rows(Sequence):
+    """The ids of rows ``rows`` of an Arrow id column, read one at a time
+    (a statistical family names its few worst cases: no copy of its ids)."""
+
+    def __init__(self, arr, rows):
+        self._arr, self._rows = arr, rows
+
+    def __len__(self):
+        return len(self._rows)
+
+    def __getitem__(self, i):
+        return self._arr[int(self._rows[i])].as_py()

@@ -7,12 +7,12 @@ re-exports them; every verdict of the harness is computed here."""
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from vtxo_validate.errors import InputError, RunError
+from vtxo_validate.pipeline.dataset import Ids, Rows, one_group
 
 
 @dataclasses.dataclass(frozen=True)
@@ -302,7 +302,7 @@ class DatasetRun(Run):
     def case_ids(self):
         """The run's case ids, in order: a sequence over their Arrow column
         (no Python string per case until one is asked for)."""
-        return _Ids(self._cols["summary"]["case_id"])
+        return Ids(self._cols["summary"]["case_id"])
 
     @property
     def summary_rows(self):
@@ -350,7 +350,7 @@ class DatasetRun(Run):
         if not len(rows):
             return [], np.zeros(0), np.zeros(0, dtype=bool), None
         vals, counts = np.unique(s["threshold_percent"][rows], return_counts=True)
-        return (_Ids(s["case_id"].take(pa.array(rows))), np.asarray(s["max_error_percent"][rows], dtype=float),
+        return (Ids(s["case_id"].take(pa.array(rows))), np.asarray(s["max_error_percent"][rows], dtype=float),
                 np.asarray(self._cols["ok"][rows], dtype=bool), float(vals[np.argmax(counts)]))
 
     def timeseries(self, case_id):
@@ -365,61 +365,6 @@ class DatasetRun(Run):
         return self._verdict
 
 
-class _Ids(Sequence):
-    """A run's case ids as a sequence over their Arrow column: 10^6 ids
-    cost about 20 MB there, against 100 MB as Python strings."""
-
-    def __init__(self, arr):
-        self._arr = arr
-
-    def __len__(self):
-        return len(self._arr)
-
-    def __getitem__(self, i):
-        if isinstance(i, slice):
-            return self._arr[i].to_pylist()
-        return self._arr[i].as_py()
-
-    def __iter__(self):
-        for chunk in range(0, len(self._arr), 65_536):
-            yield from self._arr[chunk:chunk + 65_536].to_pylist()
-
-    def __eq__(self, other):
-        """Equal to any sequence of the same ids in the same order."""
-        if isinstance(other, _Ids):
-            return self._arr.equals(other._arr)
-        try:
-            return len(other) == len(self) and all(a == b for a, b in zip(self, other))
-        except TypeError:
-            return NotImplemented
-
-    __hash__ = None
-
-
-def _one_group(s):
-    """Whether every row is of one family, one model, one percentile and
-    one confidence (their codes and values all the first row's)."""
-    import numpy as np
-    c0 = s["confidence"][0]
-    same_conf = np.all(np.isnan(s["confidence"])) if np.isnan(c0) else np.all(s["confidence"] == c0)
-    return bool(np.all(s["family"].codes == s["family"].codes[0]) and np.all(s["model"].codes == s["model"].codes[0])
-                and np.all(s["percentile"] == s["percentile"][0]) and same_conf)
-
-
-class _Rows(Sequence):
-    """The ids of rows ``rows`` of an Arrow id column, read one at a time
-    (a statistical family names its few worst cases: no copy of its ids)."""
-
-    def __init__(self, arr, rows):
-        self._arr, self._rows = arr, rows
-
-    def __len__(self):
-        return len(self._rows)
-
-    def __getitem__(self, i):
-        return self._arr[int(self._rows[i])].as_py()
-
-
 def _column_verdict(run_id, cols):
     """The Verdict of a DatasetRun, on its columns: each statistical group
     (family and model variant) by
@@ -432,7 +377,7 @@ def _column_verdict(run_id, cols):
     stat = np.isfinite(s["percentile"])
     fams = []
     rows = np.flatnonzero(stat)
-    if len(rows) and len(rows) == len(stat) and _one_group(s):
+    if len(rows) and len(rows) == len(stat) and one_group(s):
         # The common run, one family of one model at one setting, is grouped
         # from its first row (the general grouping's sorts held 8 bytes a
         # case several times over): every row is the group's.
@@ -466,10 +411,10 @@ def _column_verdict(run_id, cols):
     for (fam, model), (pct, conf, _) in g.items():
         sel = members[(fam, model)]
         if sel is None:    # every row: views, no copies
-            ids, sel = _Ids(s["case_id"]), slice(None)
+            ids, sel = Ids(s["case_id"]), slice(None)
             first_row = 0
         else:
-            ids, first_row = _Rows(s["case_id"], sel), sel[0]
+            ids, first_row = Rows(s["case_id"], sel), sel[0]
         fams.append(family_statistics(fam, pct, conf, ids, ok[sel], s["max_error_percent"][sel], model,
                                       str(s["kind"][first_row:first_row + 1][0])))
     # The checks of the cases judged one by one (a statistical family's are in checks()).
@@ -480,4 +425,4 @@ def _column_verdict(run_id, cols):
                     float(pl["value_percent"][i]), float(pl["threshold_percent"][i]),
                     bool(pl["value_percent"][i] <= pl["threshold_percent"][i]), False, str(kind[i]))
               for i in range(len(owner))]
-    return Verdict(run_id, tuple(checks), _Ids(s["case_id"]), tuple(fams))
+    return Verdict(run_id, tuple(checks), Ids(s["case_id"]), tuple(fams))
