@@ -226,8 +226,8 @@ def load(run_dir, man):
     and ``plain`` (the check rows of the cases judged one by one, whose
     percentile is unset, with ``owner``, their case's row). A statistical
     family's check rows are judged in their file and not kept: a 10^6-case
-    run holds about 60 bytes a case here (ids 23, four numbers 32, codes and
-    the pass flag), none of its 2 x 10^6 check rows.
+    run holds 66 bytes a case here (ids 21 in Arrow, four numbers 32, three
+    label codes 12, the pass flag 1), none of its 2 x 10^6 check rows.
 
     Each check row must belong to its case, in order (``n_checks`` per
     case), its ``max_error`` and ``final_error`` values must be the
