@@ -113,7 +113,7 @@ def test_run_selected_ids_and_module_entry_point(tmp_path):
     r = subprocess.run([sys.executable, "-m", "vtxo_validate", "run", "drift-100m-gto", "--out",
                         str(tmp_path / "o"), "--no-figures"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert "drift-100m-gto" in r.stdout and "1 passed" in r.stdout
+    assert "drift-100m-gto" in r.stdout and "1 of 1 case passes" in r.stdout
     summ = pd.read_csv(tmp_path / "o" / "summary.csv")
     assert list(summ.case_id) == ["drift-100m-gto"]
 

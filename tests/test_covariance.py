@@ -234,8 +234,8 @@ def test_positive_control_the_papers_model_on_the_two_body_truth_is_consistent(t
     assert abs(np.mean(c.nees[c.used]) - 3.0) < 0.3
     assert np.mean(c.inside_3sigma[c.used]) > 0.99
     assert 0.5 < np.min(c.eig_min[c.used]) and np.max(c.eig_max[c.used]) < 2.0
-    said = capsys.readouterr().out
-    assert "covariance cov-gto@calhoun-shah (covariance: NEES at 90 %, eigenvalues within 2x): consistent" in said
+    said = " ".join(capsys.readouterr().out.split())   # the terminal's block, its lines joined
+    assert "consistent covariance cov-gto@calhoun-shah, NEES at 90 %, eigenvalues within 2x" in said
 
 
 def test_negative_controls_hcw_on_the_gto_and_the_papers_model_under_j2(tmp_path, capsys):
@@ -245,8 +245,8 @@ def test_negative_controls_hcw_on_the_gto_and_the_papers_model_under_j2(tmp_path
     assert st["calhoun-shah"].passed and not st["hcw"].passed
     assert st["hcw"].nees_share < 0.1 and np.nanmax(st["hcw"].eig_max) > 100
     assert main(["gate", str(out)]) == 1
-    said = capsys.readouterr().out
-    assert "INCONSISTENT  covariance cov-gto@hcw" in said and "1 of 2 covariance groups consistent" in said
+    said = " ".join(capsys.readouterr().out.split())   # the terminal's blocks, their lines joined
+    assert "INCONSISTENT covariance cov-gto@hcw" in said and "1 of 2 covariance groups consistent" in said
     code, run, _ = _run(tmp_path, _bounded(truth='[truth]\nperturbations = ["j2"]\n'), "--summary-only", name="b")
     assert code == 1
     (c,) = run.gate().covariance
@@ -384,7 +384,8 @@ def test_a_group_left_with_no_epoch_fails_and_says_why(tmp_path, capsys):
     code, run, _ = _run(tmp_path, text, "--summary-only")
     (c,) = run.gate().covariance
     assert code == 1 and not c.passed and "no epoch to judge" in c.why
-    assert "INCONSISTENT: no epoch to judge" in capsys.readouterr().out
+    said = " ".join(capsys.readouterr().out.split())
+    assert "INCONSISTENT covariance cov-gto@calhoun-shah, NEES at 90 %, from orbit 5 no epoch to judge" in said
     assert main(["report", str(run.path)]) == 0 and main(["gate", str(run.path)]) == 1
     assert "cov-gto@calhoun-shah: INCONSISTENT" in (run.path / "report.html").read_text()
 

@@ -335,7 +335,7 @@ def test_report_is_self_contained(runs, tmp_path, capsys):
     page.feed(raw)
     text = "".join(page.text)
     assert {"verdict", "provenance", "scoreboard", "cases"} <= page.ids
-    assert "FAILED: 7 of 8 cases within their thresholds." in text
+    assert "FAILED: 7 of 8 cases pass, 1 fails." in text
     assert man["git_commit"] is None or man["git_commit"][:12] in text
     for cid in man["case_ids"]:
         assert cid in text

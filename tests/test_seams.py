@@ -85,7 +85,7 @@ def test_a_case_without_a_percentile_is_judged_on_its_checks_whatever_its_family
     v = _verdict("r", ids, checks, dict.fromkeys(ids, "f"), thr, {"f-a": 5.0, "f-mc0": 0.5, "f-mc1": 0.5})
     assert not v.passed and v.failed_cases == ["f-a"] and v.families[0].passed
     assert v.families[0].cases == 2 and v.ordinary_cases == 1
-    assert "0 of 1 cases pass; 1 of 1 statistical families pass" in repr(v)
+    assert "0 of 1 case pass, 1 fails; 1 of 1 statistical family passes" in repr(v)
 
 
 def test_a_group_whose_cases_disagree_on_the_gate_is_refused():
@@ -116,20 +116,20 @@ def test_each_model_variant_of_a_percentile_family_is_judged_on_its_own_draws(tm
     (d / "mc.toml").write_text(text)
     out = tmp_path / "o"
     assert main(["run", "--cases", str(d), "--out", str(out), "--summary-only", "--no-progress", "--jobs", "1"]) == 1
-    said = capsys.readouterr().out
-    assert "family mc-gto@hcw (50th percentile): FAIL: 0 of 10 cases pass" in said, said
-    assert "family mc-gto@calhoun-shah (50th percentile): pass: 10 of 10 cases pass" in said
+    said = " ".join(capsys.readouterr().out.split())
+    assert "FAIL family mc-gto@hcw, gated at the 50th percentile 0 of 10 cases pass" in said, said
+    assert "pass family mc-gto@calhoun-shah, gated at the 50th percentile 10 of 10 cases pass" in said
     junit, md = tmp_path / "j.xml", tmp_path / "g.md"
     assert main(["gate", str(out), "--junit", str(junit), "--summary-md", str(md)]) == 1
-    said = capsys.readouterr().out
-    assert "FAIL  family mc-gto@hcw, gated at the 50th percentile: 0 of 10 cases pass" in said
-    assert "gate: 1 of 2 statistical families pass" in said
+    said = " ".join(capsys.readouterr().out.split())
+    assert "FAIL family mc-gto@hcw, gated at the 50th percentile 0 of 10 cases pass" in said
+    assert "gate: FAILED: 1 of 2 statistical families pass (10 of 20 of their cases), 1 fails" in said
     root = ET.parse(junit).getroot()
     # Past CSV_MAX_ROWS the statistical cases are listed by their statistics only.
     assert root.get("failures") == "1" and root.get("tests") == ("22" if csv_rows > 100 else "2")
     fails = [t.get("name") for t in root.iter("testcase") if t.find("failure") is not None]
     assert fails == ["mc-gto@hcw (50th percentile)"]
-    assert "FAILED (1/2 statistical families pass)" in md.read_text()
+    assert "FAILED (1 of 2 statistical families pass (10 of 20 of their cases), 1 fails)" in md.read_text()
     v = vv.open_run(out).gate()
     assert not v.passed and v.failed_families == ["mc-gto@hcw"]
     st = {f.name: f for f in v.families}
@@ -345,7 +345,7 @@ def test_a_verdict_of_statistical_families_alone_does_not_count_their_cases_as_p
     ids = [f"f-mc{i}" for i in range(20)]
     checks = {i: [{"check": "max_error", "t": 0.0, "value": 5.0, "threshold": 1.0}] for i in ids}
     v = _verdict("r", ids, checks, dict.fromkeys(ids, "f"), {i: {"percentile": 50.0} for i in ids}, {})
-    assert repr(v) == "<Verdict FAILED: 0 of 1 statistical families pass (0 of 20 of their cases)>"
+    assert repr(v) == "<Verdict FAILED: 0 of 1 statistical family pass (0 of 20 of their cases), 1 fails>"
 
 
 def test_a_draw_of_a_model_the_file_does_not_select_names_the_dispersion_key(tmp_path, capsys):

@@ -103,7 +103,7 @@ def test_the_report_draws_each_statistical_familys_cdf(tmp_path):
     page = (out / "report.html").read_text()
     assert "<h2>Statistical families</h2>" in page
     assert "mc-gto: FAIL at the 90th percentile with 90 % confidence" in page
-    assert "0 of 1 statistical families pass" in page
+    assert "0 of 1 statistical family pass" in page
     assert "class='bar'" in page and 'data-root-id' in page       # the bar and the Bokeh figures
     v = vv.open_run(out).gate()
     n_bad = v.families[0].cases - v.families[0].passing

@@ -123,7 +123,7 @@ def test_past_csv_max_rows_the_run_is_a_dataset_read_by_columns(tmp_path, monkey
     assert len(big.checks) == 40 and big.case_ids == small.case_ids
     assert main(["gate", str(out)]) == 1
     printed = capsys.readouterr().out
-    assert "FAIL  family mc-gto, gated at the 90th percentile with 90 % confidence" in printed
+    assert "FAIL          family mc-gto, gated at the 90th percentile with 90 % confidence" in printed
     assert "mc-gto-gto-mc0 " not in printed  # a family past the CSV rows is reported by its statistics
     with pytest.raises(vv.RunError, match="keeps its summary as a Parquet dataset"):
         vv.budget(out)

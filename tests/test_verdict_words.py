@@ -33,12 +33,14 @@ def test_a_regression_ceiling_never_reads_as_a_plain_pass(tmp_path, capsys):
     assert code == 1                                     # the tight orbit is over its ceiling
     assert re.search(r"^ceiling\s+\S+\s+\S+\s+pair-meo$", said, re.M), said
     assert re.search(r"^REGRESSED\s+\S+\s+\S+\s+pair-gto-tight$", said, re.M), said
-    assert "0 passed, 1 within regression ceilings (no claim of validity), 1 failed" in said
+    assert "FAILED: 0 of 2 cases pass, 1 within a regression ceiling (no claim of validity), 1 fails" in \
+        " ".join(said.split())
     junit, md = tmp_path / "j.xml", tmp_path / "g.md"
     assert main(["gate", str(out), "--junit", str(junit), "--summary-md", str(md), "--verbose"]) == 1
     said = capsys.readouterr().out
     assert re.search(r"^ceiling\s+pair-meo", said, re.M) and re.search(r"^REGRESSED\s+pair-gto-tight", said, re.M)
-    assert "gate: 0 of 2 cases pass, 1 within regression ceilings (no claim of validity), 1 fail" in said
+    assert "gate: FAILED: 0 of 2 cases pass, 1 within a regression ceiling (no claim of validity), 1 fails" in \
+        " ".join(said.split())
     tcs = {t.get("name"): t for t in ET.parse(junit).getroot().iter("testcase")}
     for t in tcs.values():
         assert t.find("properties/property[@name='kind']").get("value") == "regression"
@@ -46,20 +48,20 @@ def test_a_regression_ceiling_never_reads_as_a_plain_pass(tmp_path, capsys):
     assert tcs["pair-gto-tight"].find("failure").get("type") == "RegressionCeilingExceeded"
     text = md.read_text()
     assert "| `pair-meo` | ceiling (regression ceiling, no claim of validity) |" in text
-    assert "0/2 cases pass, 1 within regression ceilings" in text
+    assert "### vtxo-validate gate: FAILED (0 of 2 cases pass, 1 within a regression ceiling" in text
     v = vv.open_run(out).gate()
     assert v.ceilings == ["pair-meo", "pair-gto-tight"] and v.failed_cases == ["pair-gto-tight"]
-    assert "0 of 2 cases pass, 1 within regression ceilings" in repr(v)
+    assert "0 of 2 cases pass, 1 within a regression ceiling" in repr(v)
     assert main(["report", str(out)]) == 0
     page = (out / "report.html").read_text()
     assert "class='ceiling' data-fail='0'" in page and "<td class='l'>ceiling</td>" in page and "c-ceil" in page
-    assert "0 of 2 cases within their thresholds; 1 more within regression ceilings" in page
+    assert "FAILED: 0 of 2 cases pass, 1 within a regression ceiling (no claim of validity), 1 fails" in page
     # Every case held by a ceiling, none failing: the page's verdict claims nothing, in its ceiling style.
     held = tmp_path / "held"
     main(["run", "pair-meo", "--cases", str(d), "--out", str(held), "--no-progress", "--no-figures"])
     assert main(["report", str(held)]) == 0
     page = (held / "report.html").read_text()
-    assert "<p id='verdict' class='c-ceil'>NO CLAIM: the one case within regression ceilings" in page
+    assert "<p id='verdict' class='c-ceil'>NO CLAIM: 0 of 1 case pass, 1 within a regression ceiling" in page
     assert "PASSED" not in page.split("<p id='verdict'")[1].split("</p>")[0]
     r = subprocess.run([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", str(d)], capture_output=True,
                        text=True, timeout=600, cwd=tmp_path)
@@ -81,7 +83,7 @@ def test_a_model_can_carry_its_own_kind_and_a_bad_kind_names_the_key(tmp_path, c
 def test_the_shipped_j2_families_are_regression_ceilings():
     """docs/models.md: the paper's model does not hold under J2; its 70 %
     gates there are ceilings, and say so."""
-    kinds = {c.family: c.gate_kind for c in vv.load_cases()}
+    kinds = {c.family: c.gate_kind for c in vv.load_cases() if c.model == "calhoun-shah"}
     assert {f for f, k in kinds.items() if k == "regression"} == {
         "env-gto-2-j2", "env-gto-3-8x8", "env-gto-4-sunmoon", "env-gto-5-srp", "env-gto-6-drag"}
 
@@ -92,7 +94,7 @@ def test_runs_table_fits_80_columns_in_a_pipe_and_ends_with_the_next_commands(tm
     assert main(["run", "--out", str(out), "--no-progress", "--no-figures"]) == 0
     said = capsys.readouterr().out
     lines = said.splitlines()
-    assert lines[0].split()[:4] == ["result", "max", "err", "%"] and max(len(x) for x in lines[:27]) <= 80
+    assert lines[0].split()[:4] == ["result", "max", "err", "%"] and max(len(x) for x in lines[:37]) <= 80
     assert "\x1b[" not in said                           # a pipe: no colour
     assert f"next: vtxo-validate gate {out}" in said and (out / "report.html").resolve().as_uri() in said
 
@@ -176,3 +178,87 @@ def test_a_statistical_family_under_a_ceiling_reads_ceiling_in_the_plugin(tmp_pa
     r = subprocess.run([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", str(d)], capture_output=True,
                        text=True, timeout=600, cwd=tmp_path)
     assert r.returncode == 0 and "mc-gto (10th percentile) CEILING" in r.stdout, r.stdout
+
+
+# --- issue 31, item 1: families under a regression ceiling, on every surface ------------------------------
+
+def _family_ceiling_run(tmp_path, threshold):
+    """A dispersed family gated at its 90th percentile under ``kind =
+    "regression"`` (12 draws; max errors 0.24-1.2 %)."""
+    from .test_dispersion import DISP, _file
+    d = _file(tmp_path, DISP, extra='kind = "regression"\npercentile = 90')
+    text = (d / "mc.toml").read_text().replace("max_error_percent = 50.0", f"max_error_percent = {threshold}")
+    (d / "mc.toml").write_text(text)
+    out = tmp_path / f"o{threshold}"
+    code = main(["run", "--cases", str(d), "--out", str(out), "--no-progress", "--no-figures"])
+    return d, out, code
+
+
+def test_a_family_under_a_regression_ceiling_claims_nothing_on_every_surface(tmp_path, capsys):
+    """It read PASSED in the step summary, the report's headline and
+    Verdict, and "12 passed" on run's line: a family within a ceiling is
+    counted like a plain ceiling, and the one word is NO CLAIM."""
+    d, out, code = _family_ceiling_run(tmp_path, 50.0)
+    said = " ".join(capsys.readouterr().out.split())
+    assert code == 0
+    assert "NO CLAIM: 0 of 1 statistical family pass (12 of 12 of their cases), 1 within a regression ceiling " \
+           "(no claim of validity)" in said, said
+    assert "ceiling family mc-gto, gated at the 90th percentile (a regression ceiling, no claim of validity)" in said
+    junit, md = tmp_path / "j.xml", tmp_path / "g.md"
+    assert main(["gate", str(out), "--junit", str(junit), "--summary-md", str(md)]) == 0
+    said = " ".join(capsys.readouterr().out.split())
+    assert "gate: NO CLAIM: 0 of 1 statistical family pass" in said and "PASSED" not in said
+    head = md.read_text().splitlines()[0]
+    assert head.startswith("### vtxo-validate gate: NO CLAIM (") and "PASSED" not in head
+    assert "| `mc-gto` | 90th percentile | ceiling (regression ceiling, no claim of validity) |" in md.read_text()
+    (tc,) = [t for t in ET.parse(junit).getroot().iter("testcase") if t.get("name") == "mc-gto (90th percentile)"]
+    assert tc.find("properties/property[@name='kind']").get("value") == "regression"
+    assert tc.find("system-out").text.startswith("regression ceiling")
+    v = vv.open_run(out).gate()
+    assert v.word == "NO CLAIM" and v.family_ceilings == ["mc-gto"] and v.passed
+    assert repr(v).startswith("<Verdict NO CLAIM: 0 of 1 statistical family pass")
+    assert main(["report", str(out)]) == 0
+    page = (out / "report.html").read_text()
+    assert "<p id='verdict' class='c-ceil'>NO CLAIM: 0 of 1 statistical family pass" in page
+    r = subprocess.run([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", str(d)], capture_output=True,
+                       text=True, timeout=600, cwd=tmp_path)
+    assert "mc.toml::mc-gto (90th percentile) CEILING" in r.stdout, r.stdout
+    assert "1 within a regression ceiling (no claim of validity)" in r.stdout, r.stdout
+
+
+def test_a_family_over_its_regression_ceiling_reads_regressed(tmp_path, capsys):
+    d, out, code = _family_ceiling_run(tmp_path, 0.5)
+    said = " ".join(capsys.readouterr().out.split())
+    assert code == 1 and "REGRESSED family mc-gto" in said and "FAILED: 0 of 1 statistical family pass" in said
+    junit = tmp_path / "j.xml"
+    assert main(["gate", str(out), "--junit", str(junit)]) == 1
+    (tc,) = [t for t in ET.parse(junit).getroot().iter("testcase") if t.get("name") == "mc-gto (90th percentile)"]
+    assert tc.find("failure").get("type") == "RegressionCeilingExceeded"
+    r = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(d)], capture_output=True,
+                       text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 1 and "mc-gto: over its regression ceiling:" in r.stdout, r.stdout
+
+
+def test_a_covariance_group_under_a_regression_ceiling_claims_nothing(tmp_path, capsys):
+    from .test_covariance import _bounded, _run
+    text = _bounded(samples=40).replace("[gate]\n", '[gate]\nkind = "regression"\n', 1)
+    code, run, out = _run(tmp_path, text, "--summary-only")
+    (c,) = run.gate().covariance
+    assert code == 0 and c.passed and c.kind == "regression"
+    v = run.gate()
+    assert v.family_ceilings == ["cov-gto@calhoun-shah"]
+    assert "0 of 1 covariance group consistent, 1 within a regression ceiling" in v.text
+    assert main(["gate", str(out)]) == 0
+    said = " ".join(capsys.readouterr().out.split())
+    assert "ceiling covariance cov-gto@calhoun-shah" in said
+
+
+def test_the_registrys_j2_families_hold_koenig_j2_to_a_requirement():
+    """The README's "under J2, fly koenig-j2" is a claim the gate makes:
+    each J2 family gates koenig-j2 as a requirement and keeps the paper's
+    model under its regression ceiling."""
+    cases = [c for c in vv.load_cases() if c.family.startswith("env-gto-") and c.family != "env-gto-1-pm"]
+    assert len(cases) == 20
+    for c in cases:
+        want = ("requirement", 2.0) if c.model == "koenig-j2" else ("regression", 70.0)
+        assert (c.gate_kind, c.max_error_percent) == want, c.case_id

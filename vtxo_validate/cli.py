@@ -13,6 +13,7 @@ so ``vtxo-validate --help`` answers at once.
 import argparse
 import sys
 import traceback
+from pathlib import Path
 
 from vtxo_validate.argtypes import positive_int, positive_number
 from vtxo_validate.errors import InputError
@@ -209,9 +210,8 @@ def _cmd_analyze(args):
 
 def _cmd_report(args):
     from vtxo_validate.verdicts.report import write_report
-    path, n_fail = write_report(args.run_dir, args.out)
-    what = 'the gate passes' if not n_fail else f'{n_fail} case(s), statistical families or covariance groups fail'
-    print(f"report: {path} ({what})")
+    path, verdict = write_report(args.run_dir, args.out)
+    print(f"report: {Path(path).resolve().as_uri()}\n        {verdict.word}: {verdict.text}")
     return EXIT_OK
 
 
@@ -328,7 +328,7 @@ def _cmd_run(args):
     stat_families = any(c.gate_percentile is not None for c in cases)
     from vtxo_validate.cases.draws import is_draws
     cov_families = any((c.centre[0] if is_draws(c) else c).gate_covariance for c in cases)
-    v = r.gate() if n <= 60 or stat_families or cov_families else None
+    v = r.gate()
     if n <= 60:  # a table for a registry; a large campaign gets only the counts
         from vtxo_validate.verdicts.gate import run_table
         run_table(stats["first_rows"], v)
@@ -337,26 +337,16 @@ def _cmd_run(args):
     for fam, f in (stats.get("families") or {}).items():
         if f["rejected"]:
             print(rejection_line(fam, f["rejected"], f["draws"], files.get(fam, "")), file=sys.stderr)
-    n_fail = stats["failed"]
-    held = 0 if v is None else len(set(v.ceilings) - set(v.failed_cases))
     reuse = f", {stats['reused_batches']} of {stats['batches']} batches reused" if stats["reused_batches"] else ""
-    print(f"{n} cases, {n - n_fail - held} passed"
-          + (f", {held} within regression ceilings (no claim of validity)" if held else "")
-          + f", {n_fail} failed ({stats['compute_s']:.2f} s compute{reuse}); results in {args.out}/")
-    code = EXIT_FAILED if n_fail else EXIT_OK
-    if stat_families:  # statistical families: the verdict decides
-        from vtxo_validate.verdicts.gate import mark
-        from vtxo_validate.verdicts.statistics import ordinal
-        for f in v.families:
-            print(f"family {f.name} ({ordinal(f.percentile)} percentile): {mark(f.passed, False, f.kind)}: "
-                  f"{f.description}")
-        code = EXIT_OK if v.passed else EXIT_FAILED
-    if cov_families:  # covariance groups: the verdict decides too
-        from vtxo_validate.verdicts.gate import covariance_label
-        for c in v.covariance:
-            print(f"covariance {c.name} ({covariance_label(c)}): {'consistent' if c.passed else 'INCONSISTENT'}: "
-                  + ("" if c.passed else f"{c.why}; ") + c.description)
-        code = EXIT_OK if v.passed else EXIT_FAILED
+    from vtxo_validate.terminal import count, width, wrap
+    for line in wrap(f"{count(n, 'case')} run ({stats['compute_s']:.2f} s compute{reuse}); {v.word}: {v.text}; "
+                     f"results in {args.out}/", width()):
+        print(line)
+    if stat_families or cov_families:  # the families' statistics and the covariance groups, as gate prints them
+        from vtxo_validate.verdicts.gate import family_lines
+        for line in family_lines(v, r.manifest.get("families")):
+            print(line)
+    code = EXIT_OK if v.passed else EXIT_FAILED
     from vtxo_validate.verdicts.gate import next_steps
     next_steps(args.out)
     return code

@@ -12,9 +12,16 @@ import shutil
 import sys
 
 _CODES = {"red": "31;1", "yellow": "33", "green": "32", "bold": "1", "dim": "2"}
-_WORD_COLOUR = {"FAIL": "red", "REGRESSED": "red", "fail": "red", "over ceiling": "red", "ceiling": "yellow",
+_WORD_COLOUR = {"FAILED": "red", "PASSED": "green", "NO CLAIM": "yellow",
+                "FAIL": "red", "REGRESSED": "red", "fail": "red", "over ceiling": "red", "ceiling": "yellow",
                 "INCONSISTENT": "red", "consistent": "green",
                 "pass": "green"}
+
+
+def count(n, singular, plural=None):
+    """"1 problem", "2 problems", "1,000 cases": a count that agrees with
+    its noun (``plural`` where adding an s is wrong: "families")."""
+    return f"{n:,} {singular if n == 1 else (plural or singular + 's')}"
 
 
 def colour_enabled(stream=None):
@@ -46,6 +53,23 @@ def width(stream=None):
     if isatty and isatty():
         return shutil.get_terminal_size((80, 24)).columns
     return 80
+
+
+def wrap(text, n, first="", rest=None):
+    """``text`` broken at spaces into lines of at most ``n`` characters,
+    the first after the prefix ``first`` (colour codes in it take no
+    room), the next after ``rest`` (as many blanks by default). A word is
+    never broken, so a number never is; a word longer than a line (a path)
+    stands on its own line."""
+    import re
+    import textwrap
+    shown = len(re.sub(r"\x1b\[[0-9;]*m", "", first))
+    rest = " " * shown if rest is None else rest
+    # A unit and a comparison stay with their number: "90 %", ">= 90 %".
+    glued = re.sub(r"(?<=\S) (?=%|km\b|m\b|s\b|x\b|orbits?\b)|(?<=[<>=]) (?=\d)", "\0", text)
+    lines = textwrap.wrap(glued, max(20, n - shown), break_long_words=False, break_on_hyphens=False) or [""]
+    lines = [x.replace("\0", " ") for x in lines]
+    return [first + lines[0]] + [rest + x for x in lines[1:]]
 
 
 def clip(text, n):

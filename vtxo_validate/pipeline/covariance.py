@@ -242,7 +242,7 @@ def predictions(cases):
             if name not in out:
                 p = prediction(c, c.model, sd)
                 p.update(sd=sd, period_s=float(c.period_s), settings=dict(c.gate_covariance), family=c.family,
-                         model=c.model, prefix=group_key(c)[0])
+                         model=c.model, prefix=group_key(c)[0], kind=c.gate_kind)
                 out[name] = p
     return out
 

@@ -59,6 +59,7 @@ class CovarianceStatistics:
     nees_share: float         # share of the used epochs inside the bounds
     passed: bool
     why: str                  # the verdict in words
+    kind: str = "requirement"  # "regression": the family's gate is a ceiling, a pass claims no validity
 
     @property
     def name(self):
@@ -66,11 +67,16 @@ class CovarianceStatistics:
 
     @property
     def description(self):
+        return "; ".join(self.parts)
+
+    @property
+    def parts(self):
+        """The statistics, a phrase each (the terminal prints one a line)."""
         used = self.used
         k = int(used.sum())
         parts = [f"{self.draws:,} draws, {k} epochs"]
         if not k:
-            return "; ".join(parts)
+            return parts
         if "nees_confidence" in self.settings:
             q = self.nees[used]
             parts.append(f"average NEES inside its {100 * self.settings['nees_confidence']:g} % bounds at "
@@ -83,7 +89,7 @@ class CovarianceStatistics:
                      f"{100 * np.max(self.inside_3sigma[used]):.1f} % (99.73 % when consistent)")
         parts.append(f"mean error up to {np.max(self.mean_error_km[used] / self.spread_km[used]):.3g} of the "
                      "truth's spread")
-        return "; ".join(parts)
+        return parts
 
 
 def rtn_axes(leader):
@@ -156,7 +162,7 @@ def statistics(pred, m):
         eig_min=eig_min, eig_max=eig_max, worst_axis_rtn=axis, mean_error_km=np.linalg.norm(mean - mu, axis=1),
         spread_km=np.sqrt(np.trace(S, axis1=1, axis2=2)), model_sigma_km=np.sqrt(np.trace(P, axis1=1, axis2=2)),
         truth_cov=Srtn, model_cov=Prtn, nees_share=share, passed=bool(ok),
-        why="consistent" if ok else "; ".join(reasons))
+        why="consistent" if ok else "; ".join(reasons), kind=pred.get("kind", "requirement"))
 
 
 def run_statistics(run_dir, man):

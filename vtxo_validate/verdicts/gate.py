@@ -41,6 +41,20 @@ def mark(passed, statistical=False, kind="requirement"):
 CEILING_NOTE = "regression ceiling: it catches change and claims no validity"
 
 
+def covariance_mark(c):
+    """How a covariance group's verdict reads: ``consistent`` or
+    ``INCONSISTENT``, and ``ceiling`` for a consistent group of a family
+    under a regression ceiling (which claims no validity)."""
+    if not c.passed:
+        return "INCONSISTENT"
+    return "ceiling" if getattr(c, "kind", "requirement") == "regression" else "consistent"
+
+
+def _kind_property(tc, kind):
+    if kind == "regression":
+        ET.SubElement(ET.SubElement(tc, "properties"), "property", name="kind", value="regression")
+
+
 def _gate_label(f):
     from vtxo_validate.verdicts.statistics import ordinal
     return f"{ordinal(f.percentile)} percentile" + (f", {100 * f.confidence:g} % confidence"
@@ -80,24 +94,29 @@ def junit_xml(verdicts, run_id, families=(), rejections=None, covariance=()):
     for f in families:
         tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{f.family}",
                            name=f"{f.name} ({_gate_label(f)})", time="0")
+        _kind_property(tc, f.kind)
+        note = f"{CEILING_NOTE}\n" if f.kind == "regression" else ""
         text = f.description + _rejected(f, rejections)
         if not f.passed:
-            ET.SubElement(tc, "failure", message=f"{f.name}: {text}", type="PercentileGate")
+            ET.SubElement(tc, "failure", message=f"{f.name}: {text}",
+                          type="RegressionCeilingExceeded" if f.kind == "regression" else "PercentileGate").text = \
+                note + text
         else:
-            ET.SubElement(tc, "system-out").text = text
+            ET.SubElement(tc, "system-out").text = note + text
     for c in covariance:
+        kind = getattr(c, "kind", "requirement")
         tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{c.family}",
                            name=f"{c.name} ({covariance_label(c)})", time="0")
+        _kind_property(tc, kind)
+        note = f"{CEILING_NOTE}\n" if kind == "regression" else ""
         if not c.passed:
             ET.SubElement(tc, "failure", message=f"{c.name}: {c.why}", type="CovarianceInconsistent").text = \
-                c.description
+                note + c.description
         else:
-            ET.SubElement(tc, "system-out").text = c.description
+            ET.SubElement(tc, "system-out").text = note + c.description
     for case_id, family, passed, cs, _, stat, kind in verdicts:
         tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{family}", name=case_id, time="0")
-        if kind == "regression":
-            props = ET.SubElement(tc, "properties")
-            ET.SubElement(props, "property", name="kind", value="regression")
+        _kind_property(tc, kind)
         note = f"{CEILING_NOTE}\n" if kind == "regression" else ""
         if not passed and not stat:
             bad = [d for p, d in cs if not p]
@@ -111,29 +130,26 @@ def junit_xml(verdicts, run_id, families=(), rejections=None, covariance=()):
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
 
 
-def markdown(verdicts, run_id, families=(), rejections=None, covariance=()):
-    n_fail = _failures(verdicts, families, covariance)
-    ordinary = [v for v in verdicts if not v[5]]
-    head = []
-    if ordinary or not families:
-        held = sum(v[2] and v[6] == "regression" for v in ordinary)
-        head.append(f"{sum(v[2] for v in ordinary) - held}/{len(ordinary)} cases pass"
-                    + (f", {held} within regression ceilings" if held else ""))
-    if families:
-        head.append(f"{sum(f.passed for f in families)}/{len(families)} statistical families pass")
-    if covariance:
-        head.append(f"{sum(c.passed for c in covariance)}/{len(covariance)} covariance groups consistent")
-    lines = [f"### vtxo-validate gate: {'PASSED' if not n_fail else 'FAILED'} ({'; '.join(head)})", "",
-             f"Run `{run_id}`", ""]
+def markdown(verdicts, run_id, verdict, rejections=None):
+    """The step summary: its heading is the verdict's word (PASSED, FAILED
+    or NO CLAIM) and its counts, as every surface says them."""
+    families, covariance = verdict.families, verdict.covariance
+    lines = [f"### vtxo-validate gate: {verdict.word} ({verdict.text})", "", f"Run `{run_id}`", ""]
+    ceiling = " (regression ceiling, no claim of validity)"
     if families:
         lines += ["| family | gate | result | statistics |", "| --- | --- | --- | --- |"]
-        lines += [f"| `{f.name}` | {_gate_label(f)} | {'pass' if f.passed else '**FAIL**'} | "
-                  f"{f.description}{_rejected(f, rejections)} |" for f in families]
+        for f in families:
+            word = mark(f.passed, False, f.kind)
+            word = (f"**{word}**" if not f.passed else word) + (ceiling if f.kind == "regression" else "")
+            lines.append(f"| `{f.name}` | {_gate_label(f)} | {word} | {f.description}{_rejected(f, rejections)} |")
         lines.append("")
     if covariance:
         lines += ["| covariance group | gate | result | statistics |", "| --- | --- | --- | --- |"]
-        lines += [f"| `{c.name}` | {covariance_label(c)} | {'consistent' if c.passed else '**INCONSISTENT**'} | "
-                  f"{c.description}" + ("" if c.passed else f"; {c.why}") + " |" for c in covariance]
+        for c in covariance:
+            word = covariance_mark(c)
+            word = (f"**{word}**" if not c.passed else word) + (ceiling if c.kind == "regression" else "")
+            lines.append(f"| `{c.name}` | {covariance_label(c)} | {word} | {c.description}"
+                         + ("" if c.passed else f"; {c.why}") + " |")
         lines.append("")
     lines += ["| case | result | max error (%) | checks |", "| --- | --- | ---: | --- |"]
     for case_id, _, passed, cs, mx, stat, kind in verdicts:
@@ -170,7 +186,7 @@ def gate(run_dir, junit=None, summary_md=None, stream=None, verbose=False):
     if junit:
         atomic_write_text(junit, junit_xml(verdicts, run_id, verdict.families, rejections, verdict.covariance))
     if summary_md:
-        atomic_write_text(summary_md, markdown(verdicts, run_id, verdict.families, rejections, verdict.covariance))
+        atomic_write_text(summary_md, markdown(verdicts, run_id, verdict, rejections))
     from vtxo_validate import terminal
     on = terminal.colour_enabled(stream)
     shown = verdicts if verbose else [v for v in verdicts if not v[2] and not v[5]]
@@ -187,28 +203,34 @@ def gate(run_dir, junit=None, summary_md=None, stream=None, verbose=False):
                   + (f"; {terminal.word('ceiling', on)} {len(held)} within regression ceilings, which claim no "
                      f"validity ({terminal.clip(', '.join(held), 120)})" if held else "")
                   + " (--verbose lists every case)", file=stream)
-    for f in verdict.families:
-        label = _gate_label(f).replace(", ", " with ")
-        print(f"{mark(f.passed, False, f.kind)}  family {f.name}, gated at the {label}: "
-              f"{f.description}{_rejected(f, rejections)}", file=stream)
-    for c in sorted(verdict.covariance, key=lambda c: c.passed):
-        print(f"{terminal.word('consistent' if c.passed else 'INCONSISTENT', on, 12)}  covariance {c.name} "
-              f"({covariance_label(c)}): " + ("" if c.passed else f"{c.why}; ") + c.description, file=stream)
-    n_ord = verdict.ordinary_cases
-    n_fail, n_fam = len(verdict.failed_cases), len(verdict.failed_families)
-    parts = []
-    held = len(set(verdict.ceilings) - set(verdict.failed_cases))
-    if n_ord:
-        parts.append(f"{n_ord - n_fail - held} of {n_ord} cases pass"
-                     + (f", {held} within regression ceilings (no claim of validity)" if held else "")
-                     + (f", {n_fail} fail" if n_fail else ""))
-    if verdict.families:
-        parts.append(f"{len(verdict.families) - n_fam} of {len(verdict.families)} statistical families pass")
-    n_cov = len(verdict.failed_covariance)
-    if verdict.covariance:
-        parts.append(f"{len(verdict.covariance) - n_cov} of {len(verdict.covariance)} covariance groups consistent")
-    print("gate: " + "; ".join(parts), file=stream)
-    return n_fail + n_fam + n_cov
+    for line in family_lines(verdict, rejections, on):
+        print(line, file=stream)
+    for line in terminal.wrap(f"{verdict.word}: {verdict.text}", terminal.width(stream), first="gate: "):
+        print(line, file=stream)
+    return len(verdict.failed_cases) + len(verdict.failed_families) + len(verdict.failed_covariance)
+
+
+def family_lines(verdict, rejections=None, on=False, width=None):
+    """The block of each statistical family and covariance group, the
+    failing first: a head line (its verdict word, the group and its gate),
+    then its statistics a phrase a line, indented, each within the
+    terminal's width (:func:`vtxo_validate.terminal.wrap`)."""
+    from vtxo_validate import terminal
+    width = width or terminal.width()
+    out = []
+    blocks = [(mark(f.passed, False, f.kind), f"family {f.name}, gated at the "
+               + _gate_label(f).replace(", ", " with ")
+               + (" (a regression ceiling, no claim of validity)" if f.kind == "regression" else ""),
+               f.parts + ([_rejected(f, rejections)[2:]] if _rejected(f, rejections) else []), f.passed)
+              for f in verdict.families]
+    blocks += [(covariance_mark(c), f"covariance {c.name}, {covariance_label(c)[len('covariance: '):]}"
+                + (" (a regression ceiling, no claim of validity)" if c.kind == "regression" else ""),
+                ([] if c.passed else [c.why]) + c.parts, c.passed) for c in verdict.covariance]
+    for w, head, parts, _ in sorted(blocks, key=lambda b: b[3]):
+        out += terminal.wrap(head, width, first=terminal.word(w, on, 12) + "  ")
+        for p in parts:
+            out += terminal.wrap(p, width, first=" " * 14)
+    return out
 
 
 def run_table(rows, verdict):

@@ -198,7 +198,6 @@ def render(run_dir):
     verdict = run.gate()
     rows = run.gate_rows()
     ver = {v[0]: v for v in evaluate(verdict, rows)}
-    n_fail = len(verdict.failed_cases) + len(verdict.failed_families) + len(verdict.failed_covariance)
     has_cases = any(rel.startswith("cases/") for rel in man.get("files", {}))
     cj = {}
     if has_cases:
@@ -223,25 +222,13 @@ def render(run_dir):
     e_ = e
     parts = []
     # 1. The verdict and the provenance.
-    n_pass = sum(ver[r["case_id"]][2] and ver[r["case_id"]][6] != "regression" for r in plain)
-    n_held = sum(ver[r["case_id"]][2] and ver[r["case_id"]][6] == "regression" for r in plain)
-    if plain and not n_fail and not n_pass and n_held and not verdict.families and not verdict.covariance:
-        # Only ceilings: nothing is claimed valid, and the verdict says so.
-        text = (f"NO CLAIM: {f'all {n_held} cases' if n_held > 1 else 'the one case'} within regression "
-                "ceilings, which catch change and claim no validity; no requirement is judged here.")
-    else:
-        text = (f"{'PASSED' if not n_fail else 'FAILED'}: {n_pass} of {len(plain)} cases within their thresholds"
-                + (f"; {n_held} more within regression ceilings, which claim no validity" if n_held else "") + "."
-                if plain else ("PASSED:" if not n_fail else "FAILED:"))
-    if verdict.families:
-        text += (f" {len(verdict.families) - len(verdict.failed_families)} of {len(verdict.families)} "
-                 "statistical families pass.")
-    if verdict.covariance:
-        text += (f" {len(verdict.covariance) - len(verdict.failed_covariance)} of {len(verdict.covariance)} "
-                 "covariance groups consistent.")
-    # A run whose every pass is a regression ceiling claims no validity: not
-    # the green of a requirement met.
-    cls = "bad" if n_fail else ("c-ceil" if n_held and not n_pass and not verdict.families else "ok")
+    # The verdict's word and counts, as every surface says them: FAILED,
+    # NO CLAIM (every pass within a regression ceiling, which claims no
+    # validity: not the green of a requirement met) or PASSED.
+    word = verdict.word
+    text = f"{word}: {verdict.text}." + (" Regression ceilings catch change and claim no validity; no requirement "
+                                         "is judged here." if word == "NO CLAIM" else "")
+    cls = {"FAILED": "bad", "NO CLAIM": "c-ceil"}.get(word, "ok")
     parts.append(f"<h1>vtxo-validate report <code>{e_(man.get('run_id', '?'))}</code></h1>"
                  f"<p id='verdict' class='{cls}'>{e_(text)}</p>")
     parts.append("<dl class='prov' id='provenance'>" + "".join(f"<dt>{e_(k)}</dt><dd>{e_(v)}</dd>"
@@ -424,4 +411,4 @@ def render(run_dir):
             f"content='width=device-width, initial-scale=1'><title>vtxo-validate report {e_(man.get('run_id'))}"
             f"</title><style>{_CSS}</style>" + (bokeh_resources() if figs else "") + f"<script>{_JS}</script>"
             "</head><body>")
-    return head + "".join(parts) + script + "</body></html>\n", n_fail
+    return head + "".join(parts) + script + "</body></html>\n", verdict

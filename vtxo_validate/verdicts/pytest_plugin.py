@@ -185,6 +185,19 @@ def pytest_report_teststatus(report, config):
     return None
 
 
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """pytest's "N passed" counts a case, family or covariance group within
+    a regression ceiling as passed: say how many of them claim nothing, in
+    the words every surface uses."""
+    held = [r for r in terminalreporter.stats.get("passed", [])
+            if r.when == "call" and ("kind", "regression") in r.user_properties]
+    if held:
+        n = len(held)
+        terminalreporter.write_line(f"vtxo-validate: of the passed, {n:,} within "
+                                    f"{'a regression ceiling' if n == 1 else 'regression ceilings'} "
+                                    "(no claim of validity)", yellow=True)
+
+
 class FamilyItem(_Item):
     """A statistical family (or one model variant of it): its cases judged
     together (:mod:`vtxo_validate.verdicts.statistics`), from every file of
@@ -207,7 +220,8 @@ class FamilyItem(_Item):
         self.user_properties.append(("pass_fraction", st.fraction))
         self.user_properties.append(("kind", c0.gate_kind))   # a ceiling family reads CEILING, as gate says
         if not st.passed:
-            raise ThresholdFailure(f"{st.name}: {st.description}")
+            what = "over its regression ceiling: " if c0.gate_kind == "regression" else ""
+            raise ThresholdFailure(f"{st.name}: {what}{st.description}")
 
     def reportinfo(self):
         c0 = self.members[0][1]
@@ -237,8 +251,10 @@ class CovarianceItem(_Item):
         moments = cov.results_moments(list(self.parent.results().values()), preds)
         st = statistics(preds[self.group], moments[self.group])
         self.user_properties.append(("nees_share", st.nees_share))
+        self.user_properties.append(("kind", st.kind))   # a ceiling family's group reads CEILING, as gate says
         if not st.passed:
-            raise ThresholdFailure(f"{st.name}: covariance INCONSISTENT: {st.why}; {st.description}")
+            what = " (over its regression ceiling)" if st.kind == "regression" else ""
+            raise ThresholdFailure(f"{st.name}: covariance INCONSISTENT{what}: {st.why}; {st.description}")
 
     def reportinfo(self):
         return self.path, None, f"vtxo covariance {self.group}"

@@ -45,6 +45,48 @@ class Check:
 
 
 @dataclasses.dataclass(frozen=True)
+class Tally:
+    """How one kind of unit of a run (its cases judged one by one, its
+    statistical families, its covariance groups) fared: ``passed`` met a
+    requirement, ``held`` stayed within a regression ceiling (which claims
+    no validity), ``failed`` did neither."""
+
+    unit: str          # "case", "statistical family", "covariance group"
+    units: str         # its plural
+    total: int
+    passed: int
+    held: int
+    failed: int
+    word: str = "pass"  # what a unit that met its requirement did: "pass", "consistent"
+    detail: str = ""    # what it rests on: "(35 of 40 of their cases)" for statistical families
+
+    @property
+    def text(self):
+        """"3 of 5 cases pass, 1 within a regression ceiling (no claim of
+        validity), 1 fails": every surface's words for it."""
+        from vtxo_validate.terminal import count
+        verb = self.word if self.word != "pass" else ("passes" if self.passed == 1 and self.total == 1 else "pass")
+        out = f"{self.passed:,} of {count(self.total, self.unit, self.units)} {verb}" \
+            + (f" {self.detail}" if self.detail else "")
+        if self.held:
+            out += f", {self.held:,} within {'a regression ceiling' if self.held == 1 else 'regression ceilings'}" \
+                   " (no claim of validity)"
+        if self.failed:
+            out += f", {self.failed:,} {'fails' if self.failed == 1 else 'fail'}" if self.word == "pass" \
+                else f", {self.failed:,} inconsistent"
+        return out
+
+
+def verdict_word(passed, tallies):
+    """The verdict in one word, the same on every surface: FAILED when a
+    unit fails; NO CLAIM when none fails and none met a requirement (every
+    pass is within a regression ceiling); PASSED otherwise."""
+    if not passed:
+        return "FAILED"
+    return "PASSED" if any(t.passed for t in tallies) else "NO CLAIM"
+
+
+@dataclasses.dataclass(frozen=True)
 class Verdict:
     """The gate's verdict on a run: ``passed`` when every check of every case
     of an ordinary family holds and every statistical family (``[gate]
@@ -104,23 +146,48 @@ class Verdict:
     def failed_families(self):
         return [f.name for f in self.families if not f.passed]
 
+    @property
+    def family_ceilings(self):
+        """The statistical families and covariance groups whose thresholds
+        are regression ceilings, by name: a pass there claims no validity."""
+        return [f.name for f in self.families if f.kind == "regression"] \
+            + [c.name for c in self.covariance if getattr(c, "kind", "requirement") == "regression"]
+
+    @property
+    def tallies(self):
+        """One :class:`Tally` for each kind of unit the run has (its cases
+        judged one by one, its statistical families, its covariance groups):
+        what every surface counts, the same way."""
+        out = []
+        n, f = self.ordinary_cases, len(self.failed_cases)
+        if n or not (self.families or self.covariance):
+            held = len(set(self.ceilings) - set(self.failed_cases))
+            out.append(Tally("case", "cases", n, n - f - held, held, f))
+        for units, word, items in ((("statistical family", "statistical families"), "pass", self.families),
+                                   (("covariance group", "covariance groups"), "consistent", self.covariance)):
+            if items:
+                held = sum(x.passed and getattr(x, "kind", "requirement") == "regression" for x in items)
+                bad = sum(not x.passed for x in items)
+                detail = (f"({sum(x.passing for x in items):,} of {sum(x.cases for x in items):,} of their "
+                          "cases)") if items is self.families else ""
+                out.append(Tally(*units, len(items), len(items) - held - bad, held, bad, word, detail))
+        return tuple(out)
+
+    @property
+    def word(self):
+        """PASSED, FAILED or NO CLAIM (:func:`verdict_word`)."""
+        return verdict_word(self.passed, self.tallies)
+
+    @property
+    def text(self):
+        """The counts in words, as every surface prints them."""
+        return "; ".join(t.text for t in self.tallies)
+
     def __bool__(self):
         return self.passed
 
     def __repr__(self):
-        n, f = self.ordinary_cases, len(self.failed_cases)
-        held = len(set(self.ceilings) - set(self.failed_cases))
-        parts = [f"{n - f - held} of {n} cases pass"
-                 + (f", {held} within regression ceilings (no claim of validity)" if held else "")] if n else []
-        if self.families:
-            k = len(self.families) - len(self.failed_families)
-            parts.append(f"{k} of {len(self.families)} statistical families pass "
-                         f"({sum(x.passing for x in self.families)} of {sum(x.cases for x in self.families)} "
-                         "of their cases)")
-        if self.covariance:
-            k = len(self.covariance) - len(self.failed_covariance)
-            parts.append(f"{k} of {len(self.covariance)} covariance groups consistent")
-        return f"<Verdict {'PASSED' if self.passed else 'FAILED'}: {'; '.join(parts)}>"
+        return f"<Verdict {self.word}: {self.text}>"
 
 
 def _verdict(run_id, case_ids, checks_by_case, families, thresholds=None, max_errors=None, models=None):

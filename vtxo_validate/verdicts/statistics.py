@@ -63,6 +63,11 @@ class FamilyStatistics:
 
     @property
     def description(self):
+        return "; ".join(self.parts)
+
+    @property
+    def parts(self):
+        """The statistics, a phrase each (the terminal prints one a line)."""
         lo, hi = self.interval
         level = self.confidence if self.confidence is not None else 0.95
         need = self.percentile / 100.0
@@ -75,7 +80,8 @@ class FamilyStatistics:
             parts.append(f"{'>=' if self.fraction >= need else '<'} {self.percentile:g} %")
         pcts = ", ".join(("max" if p == 100 else f"p{p:g}") + f" {v:.4g} %" for p, v in self.max_error_percentiles)
         worst = ", ".join(f"{c} ({v:.4g} %)" for c, v in self.worst)
-        return f"{'; '.join(parts)}; max error {pcts}; worst {worst}"
+        return [", ".join(parts[:1]) + ("; " + parts[1] if len(parts) > 1 else ""), f"max error {pcts}",
+                f"worst {worst}"]
 
 
 def ordinal(p):
