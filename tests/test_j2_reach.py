@@ -165,8 +165,9 @@ def test_refusals_are_made_at_load_one_line_per_case(tmp_path, capsys):
 
 def test_a_draw_a_model_refuses_is_rejected_and_counted(tmp_path, capsys):
     """In a dispersed family one refused draw stopped the whole campaign,
-    and a rerun stopped at the same draw; now it is rejected and counted
-    like any invalid draw, with the file's other draws run."""
+    and a rerun stopped at the same draw; then it was rejected for every
+    model. Now (issue 31, item 2) it is counted against the model that
+    refuses it, and leaves that model's statistics only."""
     text = RETRO.replace('[sweep]\n"orbit.inc_deg" = [170.75, 172.0, 174.5, 175.9]\n',
                          '[dispersion]\nsamples = 40\nseed = 2\n[dispersion.keys]\n'
                          '"orbit.inc_deg" = { uniform = [172.0, 179.0] }\n')
@@ -177,11 +178,14 @@ def test_a_draw_a_model_refuses_is_rejected_and_counted(tmp_path, capsys):
     err = capsys.readouterr().err
     man = vv.open_run(tmp_path / "o").manifest
     f = man["families"]["retro"]
-    # U(172, 179): draws past 176 deg (3/7 of them, about 17 of 40) are refused by both models.
-    assert f["draws"] == 40 and 8 <= f["rejected"] <= 26, f
-    assert "retro: " in err and f"{f['rejected']} of 40 draws rejected" in err, err
-    assert "inclined more than 176 deg" in str(f["first_rejection"])
-    assert len(vv.open_run(tmp_path / "o").summary) == 2 * (40 - f["rejected"])
+    # U(172, 179): draws past 176 deg (3/7 of them, about 17 of 40) are refused by each of the two models.
+    k = {m: r["count"] for m, r in f["refused"].items()}
+    assert f["draws"] == 40 and f["rejected"] == 0 and set(k) == {"koenig-j2", "gim-alfriend"}, f
+    assert 8 <= k["koenig-j2"] == k["gim-alfriend"] <= 26
+    for m in k:
+        assert f"retro@{m}: {k[m]} of 40 draws refused by model {m}" in err, err
+        assert "inclined more than 176 deg" in str(f["refused"][m]["first"])
+    assert len(vv.open_run(tmp_path / "o").summary) == 2 * (40 - k["koenig-j2"])
 
 
 def test_a_draw_refused_by_a_model_given_with_dash_dash_model_is_rejected(tmp_path, capsys):
@@ -194,5 +198,5 @@ def test_a_draw_refused_by_a_model_given_with_dash_dash_model_is_rejected(tmp_pa
     (d / "r.toml").write_text(text.replace("max_error_percent = 0.5", "max_error_percent = 50"))
     assert main(["run", "--cases", str(d), "--out", str(tmp_path / "o"), "--summary-only", "--no-progress",
                  "--model", "koenig-j2"]) == 0
-    f = vv.open_run(tmp_path / "o").manifest["families"]["retro"]
-    assert 3 <= f["rejected"] <= 15 and "inclined more than 176 deg" in str(f["first_rejection"])
+    f = vv.open_run(tmp_path / "o").manifest["families"]["retro"]["refused"]["koenig-j2"]
+    assert 3 <= f["count"] <= 15 and "inclined more than 176 deg" in str(f["first"])

@@ -182,6 +182,11 @@ def _all_rejected(stats):
     for fam, f in (stats.get("families") or {}).items():
         if f["draws"] and f["rejected"] == f["draws"]:
             raise InputError(all_rejected(f"family {fam}", f["draws"], tuple(f["first_rejection"])))
+        for model, m in (f.get("refused") or {}).items():
+            # A model that refused every valid draw has no statistics: a gate over zero cases.
+            if m["count"] >= f["draws"] - f["rejected"]:
+                raise InputError(all_rejected(f"family {fam}, model {model}", f["draws"] - f["rejected"],
+                                              tuple(m["first"])))
 
 
 def _close_quietly(close, scheduler):

@@ -259,7 +259,7 @@ def _cmd_models(args):
 def _cmd_cases(args):
     import numpy as np
 
-    from vtxo_validate.cases.dispersion import all_rejected, rejection_line
+    from vtxo_validate.cases.dispersion import all_rejected, rejection_lines
     from vtxo_validate.cases.draws import CHECK_DRAWS, count, is_draws
     from vtxo_validate.cases.registry import load_registry
     every = load_registry(args.cases, analysis=None, lazy=True)
@@ -278,8 +278,7 @@ def _cmd_cases(args):
             built, rejected = c.build()
             if not built:
                 raise InputError(all_rejected(c.source_file, c.stop - c.start, rejected[0]))
-            if rejected:
-                lines.append(rejection_line(c.family, len(rejected), c.stop - c.start, c.source_file))
+            lines += rejection_lines(c.family, rejected, c.stop - c.start, c.source_file)
         else:
             lines.append(f"{c.family}: {c.stop - c.start:,} draws, checked where they run (more than "
                          f"{CHECK_DRAWS:,}); {c.source_file}")
@@ -332,11 +331,13 @@ def _cmd_run(args):
     if n <= 60:  # a table for a registry; a large campaign gets only the counts
         from vtxo_validate.verdicts.gate import run_table
         run_table(stats["first_rows"], v)
-    from vtxo_validate.cases.dispersion import rejection_line
+    from vtxo_validate.cases.dispersion import refusal_line, rejection_line
     files = {c.family: c.source_file for c in cases if is_draws(c)}
     for fam, f in (stats.get("families") or {}).items():
         if f["rejected"]:
             print(rejection_line(fam, f["rejected"], f["draws"], files.get(fam, "")), file=sys.stderr)
+        for model, m in (f.get("refused") or {}).items():
+            print(refusal_line(fam, model, m["count"], f["draws"], m["first"], files.get(fam, "")), file=sys.stderr)
     reuse = f", {stats['reused_batches']} of {stats['batches']} batches reused" if stats["reused_batches"] else ""
     from vtxo_validate.terminal import count, width, wrap
     for line in wrap(f"{count(n, 'case')} run ({stats['compute_s']:.2f} s compute{reuse}); {v.word}: {v.text}; "

@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from vtxo_validate.cases.resolve import doc_cases
+from vtxo_validate.cases.resolve import doc_cases_refused
 from vtxo_validate.cases.schema import SWEEPABLE
 from vtxo_validate.cases.sweep import apply_key
 
@@ -232,6 +232,24 @@ def rejection_line(family, k, n, path):
     return f"{family}: {k} of {n} draws rejected (a case outside a key's valid range), left out; {path}"
 
 
+def refusal_line(family, model, k, n, first, path):
+    """A model's refusals: they leave that model's statistics only."""
+    return (f"{family}@{model}: {k:,} of {n:,} draws refused by model {model} (left out of its statistics only; "
+            f"the other models keep them): draw {first[0]}: {first[1]}")
+
+
+def rejection_lines(family, rejected, n, path):
+    """The lines of one family's rejected draws ([(index, problem, model)]):
+    the draws left out for every model, then each model's refusals."""
+    every = [r for r in rejected if r[2] is None]
+    out = [rejection_line(family, len(every), n, path)] if every else []
+    by = {}
+    for r in rejected:
+        if r[2] is not None:
+            by.setdefault(r[2], []).append(r)
+    return out + [refusal_line(family, m, len(rs), n, rs[0], path) for m, rs in by.items()]
+
+
 def dispersion_keys():
     """{section: {key}} of the keys a [dispersion] may draw."""
     from vtxo_validate.cases import dispersion
@@ -251,11 +269,12 @@ def dispersed_cases(path, sha, doc, suffix, given, disp):
     kept, rejected = draw_cases(path, sha, doc, suffix, given, disp, range(disp.samples))
     if not kept:
         return [], [all_rejected(path, disp.samples, rejected[0])]
-    return [dataclasses.replace(x, mc=(*x.mc[:3], len(rejected))) for x in kept], []
+    every = sum(r[2] is None for r in rejected)
+    return [dataclasses.replace(x, mc=(*x.mc[:3], every)) for x in kept], []
 
 
 def all_rejected(path, samples, first):
-    i, why = first
+    i, why = first[:2]
     return (f"{path}: dispersion: every one of its {samples:,} draws gives an invalid case (draw {i}: "
             f"{why}); narrow the distributions or bound them (truncnorm)")
 
@@ -264,8 +283,11 @@ def draw_cases(path, sha, doc, suffix, given, disp, indices):
     """(cases, rejected) of the draws ``indices`` of ``disp`` on one
     (sweep-expanded) document: the valid draws' cases, in draw order, each
     with its drawn values and ``mc = (index, samples, seed, None)``, and
-    ``[(index, first problem)]`` of the draws that make any case invalid.
-    Each draw's cases depend on (seed, index) alone."""
+    ``[(index, first problem, model)]`` of the draws left out: ``model``
+    None for a draw that makes a case invalid (left out for every model),
+    a model's name for a draw that model refuses (it leaves that model's
+    statistics only; the other models keep the draw). Each draw's cases
+    depend on (seed, index) alone."""
     import copy
     import dataclasses
     indices = list(indices)
@@ -279,11 +301,12 @@ def draw_cases(path, sha, doc, suffix, given, disp, indices):
         for key, v in vals:
             sec, _, leaf = key.partition(".")
             apply_key(d, sec, leaf, list(v) if isinstance(v, tuple) else v)
-        c, p = doc_cases(path, sha, d, f"{suffix}-mc{i}" if suffix else f"mc{i}", given)
+        c, p, by_model = doc_cases_refused(path, sha, d, f"{suffix}-mc{i}" if suffix else f"mc{i}", given)
         if p:
-            rejected.append((i, p[0]))
+            rejected.append((i, p[0], None))
         else:
             kept += [dataclasses.replace(x, dispersion=vals, mc=(i, disp.samples, disp.seed, None)) for x in c]
+            rejected += [(i, lines[0], m) for m, lines in by_model.items()]
     return kept, rejected
 
 

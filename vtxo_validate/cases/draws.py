@@ -30,6 +30,11 @@ CHECK_DRAWS = 10_000
 _MC_ID = re.compile(r"(?P<prefix>.+)-mc(?P<index>[0-9]+)(?:@(?P<model>.+))?")
 
 
+def _rejection_order(r):
+    """Draw order, a draw's invalid case before its models' refusals."""
+    return (r[0], "" if r[2] is None else r[2])
+
+
 @dataclasses.dataclass(frozen=True)
 class Draws:
     """The draws ``start`` to ``stop`` (exclusive) of one dispersed file at
@@ -96,21 +101,25 @@ class Draws:
 
     def build(self):
         """(cases, rejected) of these draws: the valid draws' cases in draw
-        order, and [(index, problem)] of the draws that made a case invalid."""
+        order, and [(index, problem, model)] of the draws left out: ``model``
+        None for a draw that made a case invalid (left out for every model),
+        and a model's name for a draw that model refuses
+        (``case_problems``), which leaves that model's statistics only: the
+        other models keep the draw."""
         from vtxo_validate.cases import dispersion, variants
         path, doc, disp = _parsed(self.source_file, self.text, self.suffix)
         cases, rejected = dispersion.draw_cases(path, self.source_sha256, doc, self.suffix, self.given, disp,
                                               range(self.start, self.stop))
         if self.models is not None:
-            # A draw a selected model refuses is rejected, like any invalid draw.
             cases = variants.with_models(cases, list(self.models), check=False)
             bad = variants.refused(cases)
             if bad:
                 first = {}
                 for k in sorted(bad):
-                    first.setdefault(cases[k].mc[0], f"{path}: {bad[k][0]}: {bad[k][1]}; {bad[k][2]}")
-                rejected = sorted(rejected + list(first.items()))
-                cases = [c for c in cases if c.mc[0] not in first]
+                    first.setdefault((cases[k].mc[0], cases[k].model),
+                                     f"{path}: {bad[k][0]}: {bad[k][1]}; {bad[k][2]}")
+                rejected = sorted(rejected + [(i, p, m) for (i, m), p in first.items()], key=_rejection_order)
+                cases = [c for c in cases if (c.mc[0], c.model) not in first]
         if self.only is not None:
             cases = [c for c in cases if c.case_id in self.only or c.base_case_id in self.only]
         return cases, rejected

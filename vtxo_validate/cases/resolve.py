@@ -19,7 +19,7 @@ from vtxo_validate.cases.schema import (
     backend_lib,
 )
 from vtxo_validate.cases.settings import doc_settings
-from vtxo_validate.cases.variants import model_variant, refusals
+from vtxo_validate.cases.variants import model_variant, refused
 from vtxo_validate.constants import R_EARTH_EQ_km
 from vtxo_validate.orbital.kepler import elements_to_state, period_s, semi_major_axis
 
@@ -80,7 +80,17 @@ def orbit_size(chk, ot, where):
 
 
 def doc_cases(path, sha, doc, suffix="", given=()):
-    """Check one (sweep-expanded) document and resolve its cases."""
+    """Check one (sweep-expanded) document and resolve its cases: (cases,
+    problems), a model's refusal of a case among the problems."""
+    cases, problems, by_model = doc_cases_refused(path, sha, doc, suffix, given)
+    return cases, problems + [line for lines in by_model.values() for line in lines]
+
+
+def doc_cases_refused(path, sha, doc, suffix="", given=()):
+    """(cases, problems, {model: its refusals}) of one document: the
+    cases no model refuses, the document's problems, and each model's
+    refusal apart (a dispersed draw that one model refuses leaves that
+    model's statistics only)."""
     chk = Checker(path)
     st = doc_settings(chk, doc)
     family, desc, analysis, perturbations = st["family"], st["desc"], st["analysis"], st["perturbations"]
@@ -213,5 +223,10 @@ def doc_cases(path, sha, doc, suffix="", given=()):
         cases = [model_variant(c, name, opts, gate, spec) for c in cases
                  for name, opts, gate, spec in st["model_settings"]]
         if not chk.problems:
-            cases = refusals(chk, cases)
-    return cases, chk.problems
+            bad = refused(cases)
+            by_model = {}
+            for k in sorted(bad):
+                by_model.setdefault(cases[k].model, []).append(f"{path}: {bad[k][0]}: {bad[k][1]}; {bad[k][2]}")
+            cases = [c for k, c in enumerate(cases) if k not in bad]
+            return cases, chk.problems, by_model
+    return cases, chk.problems, {}

@@ -106,10 +106,10 @@ def _built(batch, max_steps):
                 ok.append(c)
             except InputError as exc:
                 if c.mc[0] not in bad:
-                    rejected.append((c.mc[0], str(exc)))
+                    rejected.append((c.mc[0], str(exc), None))
                 bad.add(c.mc[0])
         cases = [c for c in ok if c.mc[0] not in bad]
-        rejected.sort()
+        rejected.sort(key=lambda r: (r[0], "" if r[2] is None else r[2]))
     return cases, rejected
 
 
@@ -117,7 +117,8 @@ def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None, c
     """Run one batch; the unit of work an executor receives (picklable in and out).
 
     ``batch`` is a list of cases or a Draws slice, whose cases are built
-    here. Returns ``{"results": [...], "rejected": [(index, problem)]}``,
+    here. Returns ``{"results": [...], "rejected": [(index, problem, model)]}``
+    (``model`` None for a draw left out for every model),
     one result per case: ``row`` (summary.csv), ``checks``, ``record`` (its
     row of a streamed run's dataset, with the case's resolved thresholds)
     and, unless ``summary_only``, ``result`` (the arrays for the case files).
@@ -334,6 +335,26 @@ def _assemble(out, cases, keys, dataset):
     return {"cases": len(cases), "failed": n_fail, "files": files, "first_rows": rows}
 
 
+def count_rejections(f, draws, rejected):
+    """Add one part's draws and rejections to its family's record ``f``:
+    ``rejected`` and ``first_rejection`` count the draws left out for every
+    model (an invalid case, a runaway size), ``refused[model]`` (``count``,
+    ``first``) the draws one model refused, which leave its statistics
+    only. A part written before refusals were per model holds pairs."""
+    f["draws"] += draws
+    for r in rejected:
+        i, why, model = (*r, None)[:3]
+        if model is None:
+            f["rejected"] += 1
+            if f["first_rejection"] is None:
+                f["first_rejection"] = [i, why]
+        else:
+            m = f.setdefault("refused", {}).setdefault(model, {"count": 0, "first": None})
+            m["count"] += 1
+            if m["first"] is None:
+                m["first"] = [i, why]
+
+
 def _assemble_stream(out, cases, keys, dataset):
     """A streamed campaign's counts, per family and in all, from its parts;
     with at most CSV_MAX_ROWS cases, summary.csv and checks.csv from the
@@ -349,11 +370,8 @@ def _assemble_stream(out, cases, keys, dataset):
         n_fail += part["failed"]
         rows += part["rows"][:max(0, 61 - len(rows))]
         if part["family"] is not None:
-            f = fams.setdefault(part["family"], {"draws": 0, "rejected": 0, "first_rejection": None})
-            f["draws"] += part["draws"]
-            f["rejected"] += len(part["rejected"])
-            if part["rejected"] and f["first_rejection"] is None:
-                f["first_rejection"] = part["rejected"][0]
+            count_rejections(fams.setdefault(part["family"], {"draws": 0, "rejected": 0, "first_rejection": None,
+                                                              "refused": {}}), part["draws"], part["rejected"])
     ids, thresholds = None, None
     if n <= dataset.CSV_MAX_ROWS:
         multi = True

@@ -61,11 +61,24 @@ def _gate_label(f):
                                                      if f.confidence is not None else "")
 
 
-def _rejected(f, rejections):
-    """", 6 of 20 draws rejected" for a family that lost draws, else ""."""
+def rejected_text(f, rejections):
+    """What a family (or one model of it) lost, for its block: "6 of 20
+    draws rejected as invalid (not counted)" (for every model), "3 of 20
+    draws refused by model X (left out of its statistics): draw 4: ..."
+    (that model's only), or ""."""
     r = (rejections or {}).get(f.family) or {}
-    return f"; {r['rejected']:,} of {r['draws']:,} draws rejected as invalid (not counted)" \
-        if r.get("rejected") else ""
+    parts = [f"{r['rejected']:,} of {r['draws']:,} draws rejected as invalid (not counted)"] if r.get("rejected") \
+        else []
+    for model, m in (r.get("refused") or {}).items():
+        if f.model is None or f.model == model:
+            parts.append(f"{m['count']:,} of {r['draws']:,} draws refused by model {model} (left out of its "
+                         f"statistics only): draw {m['first'][0]}: {m['first'][1]}")
+    return "; ".join(parts)
+
+
+def _rejected(f, rejections):
+    t = rejected_text(f, rejections)
+    return f"; {t}" if t else ""
 
 
 def _failures(verdicts, families, covariance=()):
@@ -221,7 +234,7 @@ def family_lines(verdict, rejections=None, on=False, width=None):
     blocks = [(mark(f.passed, False, f.kind), f"family {f.name}, gated at the "
                + _gate_label(f).replace(", ", " with ")
                + (" (a regression ceiling, no claim of validity)" if f.kind == "regression" else ""),
-               f.parts + ([_rejected(f, rejections)[2:]] if _rejected(f, rejections) else []), f.passed)
+               f.parts + ([rejected_text(f, rejections)] if rejected_text(f, rejections) else []), f.passed)
               for f in verdict.families]
     blocks += [(covariance_mark(c), f"covariance {c.name}, {covariance_label(c)[len('covariance: '):]}"
                 + (" (a regression ceiling, no claim of validity)" if c.kind == "regression" else ""),

@@ -185,12 +185,12 @@ def provenance(man, cases_json):
 
 
 def render(run_dir):
-    """The page of a run directory: (html text, number of failing cases and
-    statistical families)."""
+    """The page of a run directory: (html text, its
+    :class:`~vtxo_validate.verdicts.run.Verdict`)."""
     from bokeh.embed import components
 
     from vtxo_validate.store import MODEL_COLUMN, read_case_json, read_timeseries
-    from vtxo_validate.verdicts.gate import CEILING_NOTE, evaluate, mark
+    from vtxo_validate.verdicts.gate import CEILING_NOTE, evaluate, mark, rejected_text
     from vtxo_validate.verdicts.run import open_run
     from vtxo_validate.verdicts.statistics import ordinal
     run = open_run(run_dir)
@@ -383,7 +383,10 @@ def render(run_dir):
             f"<h3 id='f-{_anchor(f.name)}' class='{'' if f.passed else 'failtxt'}'>{e_(f.name)}: "
             f"{e_(mark(f.passed, False, f.kind))} at the {ordinal(f.percentile)} percentile"
             + (f" with {100 * f.confidence:g} % confidence" if f.confidence is not None else "") + "</h3>"
-            f"<p>{e_(f.description)}</p><div class='bar' title='pass fraction {100 * f.fraction:.2f} %, interval "
+            f"<p>{e_(f.description)}</p>"
+            + (f"<p class='note rejected'>{e_(rejected_text(f, man.get('families')))}</p>"
+               if rejected_text(f, man.get('families')) else "")
+            + f"<div class='bar' title='pass fraction {100 * f.fraction:.2f} %, interval "
             f"{100 * lo:.2f}-{100 * hi:.2f} %, required {f.percentile:g} %'><div class='ci' style='left:"
             f"{100 * lo:.3f}%;width:{100 * (hi - lo):.3f}%'></div><div class='frac' style='left:"
             f"{100 * f.fraction:.3f}%'></div><div class='need' style='left:{100 * need:.3f}%'></div></div>"
