@@ -377,22 +377,10 @@ def test_a_resumed_run_recomputes_a_batch_whose_moments_were_lost(tmp_path, caps
     np.testing.assert_array_equal(again.truth_cov, first.truth_cov)
 
 
-def test_a_group_left_with_no_epoch_fails_and_says_why(tmp_path, capsys):
-    """from_orbit past the run leaves nothing to compare: a check that
-    compared nothing has not passed."""
-    text = _bounded(samples=20, extra_gate="nees_confidence = 0.9\nfrom_orbit = 5\n")
-    code, run, _ = _run(tmp_path, text, "--summary-only")
-    (c,) = run.gate().covariance
-    assert code == 1 and not c.passed and "no epoch to judge" in c.why
-    said = " ".join(capsys.readouterr().out.split())
-    assert "INCONSISTENT covariance cov-gto@calhoun-shah, NEES at 90 %, from orbit 5 no epoch to judge" in said
-    assert main(["report", str(run.path)]) == 0 and main(["gate", str(run.path)]) == 1
-    assert "cov-gto@calhoun-shah: INCONSISTENT" in (run.path / "report.html").read_text()
-
-
-def test_a_model_whose_map_is_not_finite_fails_its_group_cleanly(tmp_path, capsys, monkeypatch):
+def test_a_model_whose_map_is_not_finite_is_a_model_error(tmp_path, capsys, monkeypatch):
     """A model returning NaN for a perturbed state (its map then holds NaN)
-    leaves every epoch degenerate: the group fails with its reason, never an
+    failed its group as "no epoch to judge", as if the truth were at fault:
+    it is the model's error (exit 2, naming it; issue 31, item 3), never an
     internal error (numpy's SVD raises on a NaN)."""
     from vtxo_validate.models.calhoun_shah import CalhounShah
     real = CalhounShah.propagate
@@ -403,9 +391,12 @@ def test_a_model_whose_map_is_not_finite_fails_its_group_cleanly(tmp_path, capsy
             rho[1:] = np.nan
         return rho
     monkeypatch.setattr(CalhounShah, "propagate", nan_when_perturbed)
-    code, run, _ = _run(tmp_path, _bounded(samples=10), "--summary-only", "--batch-size", "1")
-    (c,) = run.gate().covariance
-    assert code == 1 and not c.passed and "no epoch to judge" in c.why
+    d = tmp_path / "c"
+    d.mkdir()
+    (d / "cov.toml").write_text(_bounded(samples=10))
+    code = main(["run", "--cases", str(d), "--out", str(tmp_path / "o"), "--summary-only", "--no-progress",
+                 "--batch-size", "1"])
+    assert code == 2 and "model 'calhoun-shah': its covariance map is not finite" in capsys.readouterr().err
 
 
 def test_the_report_draws_at_most_its_cap_of_groups_and_lists_them_all(tmp_path, monkeypatch):

@@ -333,7 +333,24 @@ def initial_spread(disp):
         problems.append("[gate.covariance] needs the initial relative state dispersed: add "
                         "\"formation.separation_km\" = { normal = [[...], [sd...]] } (and/or "
                         "\"formation.relative_velocity_km_s\") to [dispersion.keys]")
-    elif not np.any(sd > 0):
+    elif not problems and not np.any(sd > 0):
+        # (A non-normal law is its own problem: its sd is not read, so not "zero".)
         problems.append("[gate.covariance]: the initial relative state's standard deviations are all zero; "
                         "give a spread to propagate")
+    for j, (floor, unit, key) in enumerate([(SPREAD_FLOOR_KM, "km", "formation.separation_km")] * 3
+                                           + [(SPREAD_FLOOR_KM_S, "km/s", "formation.relative_velocity_km_s")] * 3):
+        if 0 < sd[j] < floor:
+            problems.append(f"[dispersion.keys] {key!r}: a standard deviation of {sd[j]:.3g} {unit} is below "
+                            f"what the truth resolves ({floor:g} {unit}: 100 times its rho floor of about 1e-12 "
+                            "km), so the spread would be the integrator's round-off, charged to the model; give "
+                            f"at least {floor:g} {unit}, or 0 to hold the component")
+            break
     return sd, problems
+
+
+#: The smallest initial spread [gate.covariance] takes: 100 times the truth's
+#: absolute rho floor (about 1-2.5e-12 km, docs/accuracy.md), so that the
+#: truth ensemble's covariance is its spread's to about 1e-4 and not the
+#: integrator's round-off; and that length over 10^4 s for a velocity.
+SPREAD_FLOOR_KM = 1e-10
+SPREAD_FLOOR_KM_S = 1e-14

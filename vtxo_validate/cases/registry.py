@@ -79,6 +79,19 @@ def _too_deep(doc):
     return None
 
 
+def _covariance_window(path, centre):
+    """A [gate.covariance] whose from_orbit lies past the run's end leaves
+    no epoch to judge: refused at load, naming both keys."""
+    out = []
+    for c in centre[:1]:
+        f = dict(c.gate_covariance or ()).get("from_orbit")
+        if f is not None and f > c.orbits:
+            out.append(f"{path}: gate.covariance.from_orbit: is {f:g}, past the run's end (run.orbits = "
+                       f"{c.orbits:g}), so no epoch is left to judge; give a from_orbit below {c.orbits:g}, or "
+                       "raise run.orbits")
+    return out
+
+
 def _file_cases(path, lazy=False):
     """Parse and check one file, expanding its sweep. Returns (cases, problems).
 
@@ -134,6 +147,10 @@ def _file_cases(path, lazy=False):
         if disp is not None and "covariance" in gate_:
             for problem in dispersion.initial_spread(disp)[1]:
                 chk.bad("gate.covariance", problem, "see the case-file reference, [gate.covariance]")
+            if disp.samples < 2:
+                chk.bad("dispersion.samples", f"is {disp.samples}: a covariance group of one draw has no spread "
+                        "to compare with the model's covariance", "draw at least 2 (200 or more for a test that "
+                        "can tell; 4 for a full-rank 3x3 spread)")
         orbits_ = doc.get("orbit")
         total = len(variants) * (len(orbits_) if isinstance(orbits_, list) else 1) * (disp.samples if disp else 0)
         if disp is not None and total > (MAX_STREAM_CASES if lazy else MAX_SWEEP_CASES):
@@ -159,6 +176,7 @@ def _file_cases(path, lazy=False):
                 sec, _, leaf = key.partition(".")
                 apply_key(mid, sec, leaf, list(v) if isinstance(v, tuple) else v)
             centre, p = doc_cases(path, sha, mid, suffix, given)
+            p += _covariance_window(path, centre)
             if not p and lazy:
                 from vtxo_validate.cases.draws import Draws
                 cases.append(Draws(

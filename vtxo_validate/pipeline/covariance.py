@@ -98,7 +98,19 @@ def linear_map(model, batch, opts, sd):
     R, N = len(rows), len(batch)
     big = _repeat(batch, R)
     big.sep0, big.relv0 = X[:, 0:3], X[:, 3:6]
-    rho = call_model(model, getattr(model, "name", "model"), big, dict(opts))
+    name = getattr(model, "name", "model")
+    rho = call_model(model, name, big, dict(opts))
+    if rho.shape[:1] != (R * N,) or rho.ndim != 3:
+        from vtxo_validate.errors import ModelError
+        raise ModelError(f"model {name!r}: propagate returned an array of shape {rho.shape} for the covariance "
+                         f"map's {R * N} initial states, not ({R * N}, T, 3)")
+    live = np.arange(rho.shape[1])[None, :] < np.asarray(big.n)[:, None]     # each row's own samples
+    if not np.all(np.isfinite(rho[live])):
+        from vtxo_validate.errors import ModelError
+        bad = int(np.count_nonzero(~np.isfinite(rho[live])))
+        raise ModelError(f"model {name!r}: its covariance map is not finite ({bad:,} NaN or inf components of rho "
+                         f"over the {R} initial states about the nominal case, each stepped by its dispersed "
+                         "standard deviation); fix the model's propagate for such states")
     rho = rho.reshape(R, N, *rho.shape[1:])
     phi = np.zeros((N, rho.shape[2], 3, 6))
     for k, j in enumerate(cols):

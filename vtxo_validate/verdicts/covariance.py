@@ -60,6 +60,7 @@ class CovarianceStatistics:
     passed: bool
     why: str                  # the verdict in words
     kind: str = "requirement"  # "regression": the family's gate is a ceiling, a pass claims no validity
+    rank_deficient: np.ndarray = None  # (K,) bool: S singular there (fewer than 4 draws, or a flat spread)
 
     @property
     def name(self):
@@ -85,11 +86,22 @@ class CovarianceStatistics:
         parts.append(f"eigenvalues of P^-1 S {np.min(self.eig_min[used]):.3g}-{np.max(self.eig_max[used]):.3g}"
                      + (f" (allowed 1/{self.settings['max_eigen_ratio']:g}-{self.settings['max_eigen_ratio']:g})"
                         if "max_eigen_ratio" in self.settings else ""))
+        if self.rank_deficient is not None and self.rank_deficient[used].any():
+            parts.append(f"the truth's spread S is rank-deficient at {int(self.rank_deficient[used].sum())} of {k} "
+                         "epochs (its smallest eigenvalues, 0, are round-off: fewer than 4 draws, or a spread "
+                         "in a plane)")
         parts.append(f"inside 3 sigma {100 * np.min(self.inside_3sigma[used]):.1f}-"
                      f"{100 * np.max(self.inside_3sigma[used]):.1f} % (99.73 % when consistent)")
         parts.append(f"mean error up to {np.max(self.mean_error_km[used] / self.spread_km[used]):.3g} of the "
                      "truth's spread")
         return parts
+
+
+#: An eigenvalue of P^-1 S at or below this share of the largest is zero:
+#: S is positive semi-definite, and the generalized eigensolver's round-off
+#: (about 1e-16 of the largest) gives a singular S's zero eigenvalues as
+#: +-1e-17; 1e-12 leaves four orders of margin.
+RANK_TOL = 1e-12
 
 
 def rtn_axes(leader):
@@ -109,6 +121,7 @@ def statistics(pred, m):
     from scipy import linalg, stats
 
     from vtxo_validate.pipeline.covariance import MAX_CONDITION, condition, scatter_matrix
+    from vtxo_validate.terminal import count
     st = dict(pred["settings"])
     n = m[:, 0]
     mu = m[:, 1:4]
@@ -129,8 +142,13 @@ def statistics(pred, m):
     eig_min, eig_max = np.full(K, np.nan), np.full(K, np.nan)
     axis = np.full((K, 3), np.nan)
     A = rtn_axes(m[:, 13:19])
+    deficient = np.zeros(K, dtype=bool)
     for k in np.flatnonzero(used):
         w, V = linalg.eigh(S[k], P[k])          # S v = w P v, ascending
+        # S is positive semi-definite: an eigenvalue below round-off of the
+        # largest (negative ones among them) is zero, S rank-deficient there.
+        deficient[k] = w[0] <= RANK_TOL * max(w[-1], 0.0)
+        w = np.where(w <= RANK_TOL * max(w[-1], 0.0), 0.0, w)
         eig_min[k], eig_max[k] = w[0], w[-1]
         # The eigenvalue farthest from 1 by ratio (a zero one, S singular along it, the farthest).
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -143,7 +161,10 @@ def statistics(pred, m):
     inb = (nees >= bounds[:, 0]) & (nees <= bounds[:, 1])
     share = float(inb[used].mean()) if k_used else 0.0
     reasons, ok = [], k_used > 0
-    if not k_used:
+    if not k_used and np.nanmax(n, initial=0) < 2:
+        reasons.append(f"a group of {count(int(np.nanmax(n, initial=0)), 'draw')} has no spread to compare (draw at "
+                       "least 2)")
+    elif not k_used:
         reasons.append("no epoch to judge (every epoch before from_orbit, or P degenerate)")
     if "nees_confidence" in st and k_used:
         if share < st["nees_confidence"]:
@@ -161,7 +182,7 @@ def statistics(pred, m):
         settings=st, t_orbits=t_orb, used=used, nees=nees, nees_bounds=bounds, inside_3sigma=inside,
         eig_min=eig_min, eig_max=eig_max, worst_axis_rtn=axis, mean_error_km=np.linalg.norm(mean - mu, axis=1),
         spread_km=np.sqrt(np.trace(S, axis1=1, axis2=2)), model_sigma_km=np.sqrt(np.trace(P, axis1=1, axis2=2)),
-        truth_cov=Srtn, model_cov=Prtn, nees_share=share, passed=bool(ok),
+        truth_cov=Srtn, model_cov=Prtn, nees_share=share, passed=bool(ok), rank_deficient=deficient,
         why="consistent" if ok else "; ".join(reasons), kind=pred.get("kind", "requirement"))
 
 
