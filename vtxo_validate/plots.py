@@ -101,18 +101,22 @@ def family_figures(family, results, out_dir, n_total=None):
     return [p_err, p_path]
 
 
-def compare_figure(family, case_ids, run_a, run_b, out_dir):
-    """Error curves of run A (solid) and run B (dashed) for a family's shared cases."""
+def compare_figure(family, case_ids, run_a, run_b, out_dir, periods=None):
+    """Error curves of run A (solid) and run B (dashed) for a family's shared
+    cases, against time in orbits (``periods``: {case_id: period (s)}, as on
+    the page)."""
     from vtxo_validate.store import load_result
     ids = list(case_ids)[:MAX_CASES_PER_FIGURE]
+    periods = periods or {}
     fig = _figure(figsize=(8, 4.5))
     ax = fig.subplots()
     for k, i in enumerate(ids):
         a, b = load_result(run_a, i), load_result(run_b, i)
+        per = periods.get(i) or 3600.0
         col = f"C{k % 10}"
-        ax.plot(a["t_s"] / 3600.0, a["error_percent"], "-", color=col, lw=1.3, label=a["case"].orbit)
-        ax.plot(b["t_s"] / 3600.0, b["error_percent"], "--", color=col, lw=1.0)
-    ax.set_xlabel("time (h)")
+        ax.plot(a["t_s"] / per, a["error_percent"], "-", color=col, lw=1.3, label=a["case"].orbit)
+        ax.plot(b["t_s"] / per, b["error_percent"], "--", color=col, lw=1.0)
+    ax.set_xlabel("time (orbits)" if periods else "time (h)")
     ax.set_ylabel("error (% of separation)")
     more = f" (first {len(ids)} of {len(case_ids)})" if len(case_ids) > len(ids) else ""
     ax.set_title(f"{family}: run A (solid) against run B (dashed){more}")

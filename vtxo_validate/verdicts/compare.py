@@ -28,12 +28,63 @@ from vtxo_validate.store import RunError, atomic_write_text, read_case_json, rea
 
 COMPARE_COLUMNS = ["case_id", "family", "max_error_percent_a", "max_error_percent_b",
                    "max_error_diff", "final_error_percent_a", "final_error_percent_b",
-                   "final_error_diff"]
+                   "final_error_diff", "window_orbits", "differs"]
 BASELINE_COLUMNS = ["t_s", "error_percent"]
 
 
 def _has_series(man, case_id):
     return f"cases/{case_id}/timeseries.parquet" in man["files"]
+
+
+#: What defines a case's question, as compare names it: two runs whose case
+#: differs in one of these answer different questions, and are said to
+#: before any number. (A changed separation or orbit is the what-if a
+#: comparison is for: its numbers, in % of the separation, stay comparable.)
+DEFINITION = (("orbits", "orbits", ""), ("sample_step_s", "sample step", " s"), ("truth", "truth", ""),
+              ("epoch", "epoch", ""), ("model_options", "model options", ""))
+
+
+def definition(run_dir, man, row):
+    """A case's definition in one run: its orbits and span from the summary,
+    and (where the run keeps case.json) its step, truth, epoch and model
+    options, and its period."""
+    cid = row["case_id"]
+    d = {"orbits": float(row["orbits"]), "duration_s": float(row["duration_s"])}
+    d["period_s"] = d["duration_s"] / d["orbits"] if d["orbits"] > 0 else float("nan")
+    if f"cases/{cid}/case.json" in man["files"]:
+        cj = read_case_json(run_dir, cid, man)
+        truth = dict(cj.get("truth") or {})
+        d.update(sample_step_s=cj["sample_step_s"], epoch=truth.pop("epoch_utc", None), truth=truth,
+                 model_options=(cj.get("model") or {}).get("options") or {}, period_s=float(cj["period_s"]))
+    return d
+
+
+def _same(x, y):
+    if isinstance(x, float) and isinstance(y, float):
+        return x == y or abs(x - y) <= 1e-12 * max(abs(x), abs(y))
+    return x == y
+
+
+def _show(v):
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def differences(da, db):
+    """["orbits 2 -> 1", ...]: the keys of DEFINITION that both runs record
+    and that differ."""
+    out = []
+    for key, label, unit in DEFINITION:
+        if key in da and key in db and not _same(da[key], db[key]):
+            out.append(f"{label} {_show(da[key])} -> {_show(db[key])}{unit}")
+    return out
+
+
+def _window(t, e, t_end):
+    """(max, final) of an error curve over [0, t_end] (a NaN counts as the worst)."""
+    k = t <= t_end * (1 + 1e-12)
+    w = e[k]
+    mx = float(np.nanmax(w)) if len(w) and not np.any(np.isnan(w)) else float("nan")
+    return mx, (float(w[-1]) if len(w) else float("nan"))
 
 
 def compare_runs(run_a, run_b, out, stream=None):
@@ -49,14 +100,29 @@ def compare_runs(run_a, run_b, out, stream=None):
     shared = [i for i in a if i in b]
     only_a = [i for i in a if i not in b]
     only_b = [i for i in b if i not in a]
-    rows = []
+    rows, series, defs = [], {}, {}
+    from vtxo_validate.verdicts.compare_page import MAX_DRAWN
     for i in shared:
+        da, db = definition(run_a, ma_, a[i]), definition(run_b, mb_, b[i])
+        defs[i] = (da, db)
         ma, mb = float(a[i]["max_error_percent"]), float(b[i]["max_error_percent"])
         fa, fb = float(a[i]["final_error_percent"]), float(b[i]["final_error_percent"])
+        diff = differences(da, db)
+        t_end = min(da["duration_s"], db["duration_s"])
+        window = t_end / da["period_s"]
+        curves = _has_series(ma_, i) and _has_series(mb_, i)
+        if diff and curves and da["duration_s"] != db["duration_s"]:
+            # The numbers over the span both runs flew, never a shorter run read as an improvement.
+            ta, tb = read_timeseries(run_a, i, ma_), read_timeseries(run_b, i, mb_)
+            series[i] = (ta["t_s"].to_numpy(), ta["error_percent"].to_numpy(), tb["t_s"].to_numpy(),
+                         tb["error_percent"].to_numpy())
+            (ma, fa), (mb, fb) = _window(*series[i][:2], t_end), _window(*series[i][2:], t_end)
+        elif da["duration_s"] != db["duration_s"]:
+            ma = mb = fa = fb = float("nan")   # over different spans, with no curves to cut: not comparable
         rows.append({"case_id": i, "family": a[i]["family"], "max_error_percent_a": ma,
                      "max_error_percent_b": mb, "max_error_diff": mb - ma,
                      "final_error_percent_a": fa, "final_error_percent_b": fb,
-                     "final_error_diff": fb - fa})
+                     "final_error_diff": fb - fa, "window_orbits": window, "differs": "; ".join(diff)})
     out = Path(out)
     write_csv(out / "compare.csv", COMPARE_COLUMNS, rows)
     figures = []
@@ -67,46 +133,70 @@ def compare_runs(run_a, run_b, out, stream=None):
     if fams:
         from vtxo_validate.plots import compare_figure
         for fam, ids in fams.items():
-            figures.append(compare_figure(fam, ids, run_a, run_b, out / "figures"))
+            figures.append(compare_figure(fam, ids, run_a, run_b, out / "figures",
+                                          {i: defs[i][0]["period_s"] for i in ids}))
+    differing = [r for r in rows if r["differs"]]
 
+    def said(r):
+        return (f"{r['case_id']}: {r['differs']}; compared over 0-{r['window_orbits']:.4g} orbits"
+                + (" (the span both runs flew)" if np.isfinite(r["max_error_diff"]) else
+                   ": the spans differ and the runs keep no curves to cut, so no number is compared"))
     md = [f"### vtxo-validate compare: A = `{run_a}`, B = `{run_b}`", "",
           f"{len(shared)} shared cases, {len(only_a)} only in A, {len(only_b)} only in B.", ""]
+    if differing:
+        md += [f"**Defined differently in A and B** ({len(differing)}): their numbers answer different "
+               "questions.", ""] + [f"- `{r['case_id']}`: " + said(r)[len(r["case_id"]) + 2:] for r in differing] \
+            + [""]
     if rows:
-        md += ["| case | max A (%) | max B (%) | B - A | final A (%) | final B (%) | B - A |",
-               "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
-        md += [f"| `{r['case_id']}` | {r['max_error_percent_a']:.4f} | {r['max_error_percent_b']:.4f} | "
+        md += ["| case | window (orbits) | max A (%) | max B (%) | B - A | final A (%) | final B (%) | B - A |",
+               "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        md += [f"| `{r['case_id']}`{' (defined differently)' if r['differs'] else ''} | {r['window_orbits']:.4g} | "
+               f"{r['max_error_percent_a']:.4f} | {r['max_error_percent_b']:.4f} | "
                f"{r['max_error_diff']:+.2e} | {r['final_error_percent_a']:.4f} | "
                f"{r['final_error_percent_b']:.4f} | {r['final_error_diff']:+.2e} |" for r in rows]
     for name, ids in (("only in A", only_a), ("only in B", only_b)):
         if ids:
             md += ["", f"**{name}** ({len(ids)}): " + ", ".join(f"`{i}`" for i in ids)]
     atomic_write_text(out / "compare.md", "\n".join(md) + "\n")
-    from vtxo_validate.verdicts.compare_page import MAX_DRAWN, write_page
-    series = {}
+    from vtxo_validate.verdicts.compare_page import write_page
     moved = sorted(rows, key=lambda r: -abs(r["max_error_diff"]) if np.isfinite(r["max_error_diff"]) else -np.inf)
     for r in moved:
-        if len(series) >= MAX_DRAWN:
-            break
-        if _has_series(ma_, r["case_id"]) and _has_series(mb_, r["case_id"]):
+        if len(series) >= MAX_DRAWN and r["case_id"] not in series:
+            continue
+        if r["case_id"] not in series and _has_series(ma_, r["case_id"]) and _has_series(mb_, r["case_id"]):
             ta, tb = read_timeseries(run_a, r["case_id"], ma_), read_timeseries(run_b, r["case_id"], mb_)
             series[r["case_id"]] = (ta["t_s"].to_numpy(), ta["error_percent"].to_numpy(), tb["t_s"].to_numpy(),
                                     tb["error_percent"].to_numpy())
-    write_page(out / "compare.html", run_a, run_b, rows, only_a, only_b, series)
+    write_page(out / "compare.html", run_a, run_b, rows, only_a, only_b, series,
+               {i: d[0]["period_s"] for i, d in defs.items()})
 
+    from vtxo_validate import terminal
+    width = terminal.width(stream)
+    if differing:
+        for line in terminal.wrap(f"compare: {terminal.count(len(differing), 'case')} defined differently in A "
+                                  "and B (their numbers answer different questions):", width):
+            print(line, file=stream)
+        for r in differing:
+            for line in terminal.wrap(said(r), width, first="  ", rest="    "):
+                print(line, file=stream)
     if rows:
-        w = max(len(r["case_id"]) for r in rows)
-        print(f"{'case_id':<{w}}  {'max_A_%':>9}  {'max_B_%':>9}  {'B-A':>10}  "
-              f"{'final_A_%':>9}  {'final_B_%':>9}  {'B-A':>10}", file=stream)
+        print(f"{'max A %':>9} {'max B %':>9} {'B - A':>10} {'orbits':>7}  case", file=stream)
+        room = max(12, width - 41)
         for r in rows:
-            print(f"{r['case_id']:<{w}}  {r['max_error_percent_a']:9.4f}  {r['max_error_percent_b']:9.4f}  "
-                  f"{r['max_error_diff']:+10.2e}  {r['final_error_percent_a']:9.4f}  "
-                  f"{r['final_error_percent_b']:9.4f}  {r['final_error_diff']:+10.2e}", file=stream)
+            cid = ("* " if r["differs"] else "") + r["case_id"]
+            print(f"{r['max_error_percent_a']:9.4f} {r['max_error_percent_b']:9.4f} {r['max_error_diff']:+10.2e} "
+                  f"{r['window_orbits']:7.4g}  {terminal.clip(cid, room)}", file=stream)
+        if differing:
+            for line in terminal.wrap("(* defined differently, above; max error over the orbits shown, final "
+                                      "errors in compare.csv)", width):
+                print(line, file=stream)
     for name, ids in (("only in A", only_a), ("only in B", only_b)):
         if ids:
-            print(f"{name} ({len(ids)}): {', '.join(ids)}", file=stream)
+            for line in terminal.wrap(f"{name} ({len(ids)}): {', '.join(ids)}", width):
+                print(line, file=stream)
     print(f"compare: {len(shared)} shared cases, {len(only_a)} only in A, {len(only_b)} only in B; "
-          f"tables and {len(figures)} figure(s) in {out}/, and the page {(out / 'compare.html').resolve().as_uri()}",
-          file=stream)
+          f"tables and {terminal.count(len(figures), 'figure')} in {out}/, and the page "
+          f"{(out / 'compare.html').resolve().as_uri()}", file=stream)
     return {"shared": shared, "only_a": only_a, "only_b": only_b, "rows": rows, "figures": figures}
 
 
@@ -161,7 +251,8 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None, out=None):
     # with --update-baseline: never inside a run but in its baseline folder.
     from vtxo_validate.store import guard_output
     guard_output(base, "--baseline-dir", owns=("baseline",))
-    tols = {i: read_case_json(run_dir, i, man)["thresholds"].get("baseline_tolerance_percent") for i in ids}
+    cjs = {i: read_case_json(run_dir, i, man) for i in ids}
+    tols = {i: cjs[i]["thresholds"].get("baseline_tolerance_percent") for i in ids}
     if update:
         from vtxo_validate.store import check_output_dir
         check_output_dir(base, "--baseline-dir", guard=False)  # guarded above
@@ -226,6 +317,7 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None, out=None):
                            "`vtxo-validate compare --baseline RUN --update-baseline`")
         if out is not None:
             from vtxo_validate.verdicts.compare_page import write_baseline_page
-            page = write_baseline_page(out / "baseline.html", run_dir, base, rows, missing, series)
+            page = write_baseline_page(out / "baseline.html", run_dir, base, rows, missing, series,
+                                       {i: float(cjs[i]["period_s"]) for i in ids})
             print(f"baseline: the page {page.resolve().as_uri()}", file=stream)
     return regressions, missing
