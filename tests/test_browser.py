@@ -33,7 +33,9 @@ def browser():
 def _open(browser, path, width=1440):
     page = browser.new_page(viewport={"width": width, "height": 900})
     seen = {"errors": [], "requests": []}
-    page.on("console", lambda m: seen["errors"].append(m.text) if m.type == "error" else None)
+    # Any console message at all (issue 31: "no console warning on any page"; BokehJS's start-up
+    # chatter included), not only errors.
+    page.on("console", lambda m: seen["errors"].append(f"{m.type}: {m.text}"))
     page.on("pageerror", lambda exc: seen["errors"].append(str(exc)))
     page.on("request", lambda r: seen["requests"].append(r.url))
     page.goto(path.resolve().as_uri())
@@ -115,7 +117,7 @@ def test_the_multi_model_report_in_chromium(browser, multi_run):
     assert _drawn(page, f"fig|{fam}|lin") == both
     # Each distinct threshold of the family is drawn, named in the legend.
     assert sorted(page.evaluate(f"""vvDoc().get_model_by_name('fig|{fam}|lin').renderers
-        .filter(r => r.name && r.name.startsWith('threshold|')).map(r => parseFloat(r.name.split('|')[2]))""")) \
+        .filter(r => r.name && r.name.startsWith('threshold|')).map(r => parseFloat(r.name.split('|')[3]))""")) \
         == sorted(set(s["threshold_percent"]))
     page.screenshot(path=str(multi_run / "shot-1440.png"))
     assert not seen["errors"], seen["errors"]
@@ -220,4 +222,51 @@ def test_the_maps_page_in_chromium(browser, tmp_path):
     assert {"map|calhoun-shah|0", "map|hcw|0", "best|0"} <= set(names), names
     assert not seen["errors"], seen["errors"]
     assert not [u for u in seen["requests"] if not u.startswith(("file:", "data:", "blob:"))], seen["requests"]
+    page.close()
+
+
+J2_PAIR = PAIR.replace("[gate]\n", '[model]\nnames = ["calhoun-shah", "koenig-j2"]\n[truth]\nperturbations = ["j2"]\n'
+                       '[gate.model.koenig-j2]\nkind = "requirement"\nmax_error_percent = 2.0\n[gate]\n'
+                       'kind = "regression"\n', 1).replace("max_error_percent = 5.0", "max_error_percent = 90.0") \
+    .replace("max_error_percent = 0.01", "max_error_percent = 95.0")
+
+
+@pytest.mark.parametrize("width", [1440, 390])
+def test_the_charts_show_the_data_and_name_every_curve_and_threshold(browser, tmp_path, width):
+    """Issue 31, item 5: the hover gives each sample's own values (case,
+    model, error, margin to its threshold), never the pointer's position or
+    a renderer's name; the requirement and the regression ceiling are drawn
+    and labelled apart; each orbit is named in the legend; the log scale
+    starts at the data; no console message at all."""
+    d = write_cases(tmp_path / "cases", pair=J2_PAIR)
+    main(["run", "--cases", str(d), "--out", str(tmp_path / "o"), "--no-progress"])
+    assert main(["report", str(tmp_path / "o")]) == 0
+    page, seen = _open(browser, tmp_path / "o" / "report.html", width)
+    for scale in ("lin", "log"):
+        fig = f"fig|pair|{scale}"
+        tips = page.evaluate(f"""vvDoc().get_model_by_name('{fig}').toolbar.tools
+            .filter(t => t.type === 'HoverTool').map(t => t.tooltips.map(x => x[1]).join(' '))""")
+        assert len(tips) == 1 and not any(k in tips[0] for k in ("$x", "$y", "$name")), tips
+        assert all(k in tips[0] for k in ("@case", "@model", "@total", "@margin", "@limit")), tips
+        # The hover's fields are the samples' own: the margin is the threshold less the error.
+        rows = page.evaluate(f"""vvDoc().get_model_by_name('{fig}').renderers
+            .filter(r => r.name && r.name.startsWith('curve|')).map(r => {{const d = r.data_source.data;
+              return [r.name, d.case[1], d.model[1], d.total[1], d.margin[1], d.limit[1]]}})""")
+        assert len(rows) == 4
+        for name, case, model, total, margin, limit in rows:
+            assert name.split("|")[3] == model and case.startswith("pair: ")
+            want = 2.0 if model == "koenig-j2" else (90.0 if "meo" in name else 95.0)
+            assert abs(margin - (want - total)) < 1e-4 * want
+            assert limit == (f"{want:g} % requirement" if model == "koenig-j2" else f"{want:g} % regression ceiling")
+        labels = page.evaluate(f"""[...Bokeh.index.all_views()].filter(v => v.model.type === 'Legend'
+            && v.parent && v.parent.model.name === '{fig}').flatMap(v => v.model.items.map(i => i.label.value))""")
+        assert {"calhoun-shah", "koenig-j2", "meo", "gto-tight", "requirement 2 %",
+                "regression ceiling 90 % (no claim)", "regression ceiling 95 % (no claim)"} <= set(labels), labels
+        dashes = page.evaluate(f"""Object.fromEntries(vvDoc().get_model_by_name('{fig}').renderers
+            .filter(r => r.name && r.name.startsWith('threshold|'))
+            .map(r => [r.name.split('|')[2], JSON.stringify(r.glyph.line_dash)]))""")
+        assert set(dashes) == {"requirement", "regression"} and dashes["requirement"] != dashes["regression"]
+    start = page.evaluate("vvDoc().get_model_by_name('fig|pair|log').y_range.start")
+    assert 1e-9 < start < 0.01, start       # t = 0's round-off (1e-14 % or 0) stretched it over twelve decades
+    assert not seen["errors"], seen["errors"]
     page.close()

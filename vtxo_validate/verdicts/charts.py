@@ -12,6 +12,9 @@ CURVE_POINTS = 400
 ECDF_POINTS = 1000
 PALETTE = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2", "#7f7f7f",
            "#bcbd22"]
+#: The orbits of a one-model family: the palette without its red, which
+#: would read as a failure beside the page's verdict colours.
+CASE_PALETTE = [c for c in PALETTE if c != "#d62728"]
 
 
 def thin(t, y, n=CURVE_POINTS):
@@ -30,19 +33,48 @@ def bokeh_resources():
     its widgets and tables bundles are left out: the page's controls are a
     few lines of its own script)."""
     from bokeh.resources import Resources
-    return Resources(mode="inline", components=["bokeh"]).render_js()
+    # At "warn", BokehJS keeps its start-up chatter ("document idle") off
+    # the console; a warning or an error still shows. Its own
+    # Bokeh.set_log_level logs that it did, so the logger's level is set
+    # directly.
+    js = Resources(mode="inline", components=["bokeh"], log_level="warn").render_js()
+    call = 'Bokeh.set_log_level("warn");'
+    return js.replace(call, 'Bokeh.logger.set_level("warn");')   # (the browser tests see a console line)
+
+
+#: How a threshold line is drawn, by its kind: a requirement (the model is
+#: claimed valid within it) solid and dark, a regression ceiling (it only
+#: catches change) dotted, in the ceiling's colour of the page.
+THRESHOLD_STYLE = {"requirement": ("#222222", "solid", "requirement {v:g} %"),
+                   "regression": ("#b8860b", "dotted", "regression ceiling {v:g} % (no claim)")}
+
+
+def log_floor(curves):
+    """The log scale's lower end: half the smallest error of any curve after
+    its first sample (at t = 0 the model starts on the truth, and its error
+    there is round-off, 1e-14 % or 0, which would stretch the axis over
+    twelve empty decades)."""
+    lows = [float(np.nanmin(c[4][1:][c[4][1:] > 0])) for c in curves if np.any(c[4][1:] > 0)]
+    return 0.5 * min(lows) if lows else 1e-6
 
 
 def curves(fam, curves, thresholds):
     """(lin, log) Bokeh figures of one family's curves: [(case_id, label,
-    model, t_orbits, total %, radial %, along %, cross %)], with a dashed
-    line at each distinct max-error threshold among ``thresholds``.
+    model, t_orbits, total %, radial %, along %, cross %, threshold %,
+    its kind)],
+    with a line at each distinct max-error threshold among ``thresholds``
+    ([(value %, kind)]), a requirement and a regression ceiling drawn and
+    labelled apart (THRESHOLD_STYLE).
 
-    A click on a model in the legend hides its curves by muting them (a
-    muted curve is drawn at zero alpha), so the legend and the page's case
-    picker (which sets ``visible``) never undo each other; the page carries
-    the muting over when the scale is switched."""
-    from bokeh.models import ColumnDataSource, HoverTool, Legend, LegendItem
+    Each curve is named in the legend (its orbit or sweep point, and its
+    model where the family has several); its hover gives the sample's own
+    values (never the pointer's position): the case, the model, the time,
+    the error and its components, and the margin to the case's threshold.
+    A click on the legend hides a curve by muting it (drawn at zero alpha),
+    so the legend and the page's case picker (which sets ``visible``)
+    never undo each other; the page carries the muting over when the scale
+    is switched. The log scale starts at the data (:func:`log_floor`)."""
+    from bokeh.models import ColumnDataSource, CustomJS, HoverTool, Legend, LegendItem, Range1d
     from bokeh.plotting import figure
     models_ = list(dict.fromkeys(c[2] for c in curves))
     colour = {m: PALETTE[k % len(PALETTE)] for k, m in enumerate(models_)}
@@ -51,31 +83,71 @@ def curves(fam, curves, thresholds):
     sources = []
     for c in curves:
         t, tot, r, a, n = c[3:8]
+        thr = float(c[8]) if len(c) > 8 else float("nan")
+        limit = f"{thr:g} % " + ("regression ceiling" if len(c) > 9 and c[9] == "regression" else "requirement")
+        k = len(t)
         sources.append(ColumnDataSource({"t": t.astype(np.float32), "total": tot.astype(np.float32),
                                          "radial": r.astype(np.float32), "along": a.astype(np.float32),
-                                         "cross": n.astype(np.float32)}))
+                                         "cross": n.astype(np.float32), "case": [c[1]] * k, "model": [c[2]] * k,
+                                         "margin": (thr - tot).astype(np.float32), "limit": [limit] * k}))
     t_end = max(float(c[3][-1]) for c in curves)
+    top = max([float(np.nanmax(c[4])) for c in curves if np.any(np.isfinite(c[4]))] + [v for v, _ in thresholds]
+              + [1e-6])
+    cases_ = list(dict.fromkeys(c[0].split("@")[0] for c in curves))
     for scale in ("lin", "log"):
-        p = figure(height=340, sizing_mode="stretch_width", y_axis_type="linear" if scale == "lin" else "log",
+        # The log figure starts hidden: BokehJS cannot measure a hidden
+        # figure's data ranges (it warns on the console), so its ranges are set.
+        extra = {"y_range": Range1d(log_floor(curves), 2.0 * top), "x_range": Range1d(0.0, t_end)} \
+            if scale == "log" else {}
+        n_legend = (len(models_) if len(models_) > 1 else 0) + len(cases_) + len(set(thresholds))
+        rows = n_legend if n_legend <= 8 else -(-n_legend // 2)
+        p = figure(height=300 + 19 * rows, sizing_mode="stretch_width",
+                   y_axis_type="linear" if scale == "lin" else "log",
                    x_axis_label="time (orbits of the leader)", y_axis_label="error (% of separation)",
                    tools="pan,wheel_zoom,box_zoom,reset,save", active_scroll=None, name=f"fig|{fam}|{scale}",
-                   visible=scale == "lin")
-        items = {}
-        cases_ = list(dict.fromkeys(c[0].split("@")[0] for c in curves))
+                   visible=scale == "lin", **extra)
+        by_model, by_case, drawn = {}, {}, []
         for c, src in zip(curves, sources):
-            dash = dashes[cases_.index(c[0].split("@")[0]) % len(dashes)]
-            rr = p.line("t", "total", source=src, color=colour[c[2]], line_width=1.6, line_dash=dash,
+            j = cases_.index(c[0].split("@")[0])
+            # One model: each orbit its colour; several: each model its colour, each orbit its dash.
+            col, dash = (CASE_PALETTE[j % len(CASE_PALETTE)], "solid") if len(models_) == 1 else \
+                (colour[c[2]], dashes[j % len(dashes)])
+            rr = p.line("t", "total", source=src, color=col, line_width=1.6, line_dash=dash,
                         muted_alpha=0.0, name=f"curve|{fam}|{c[0]}|{c[2]}|{c[1]}")
-            items.setdefault(c[2], []).append(rr)
-        thr = [(v, p.line([0.0, t_end], [v, v], color="#222222", line_dash=dashes[k % len(dashes)], line_width=1.4,
-                          muted_alpha=0.0, name=f"threshold|{fam}|{v!r}"))
-               for k, v in enumerate(sorted(set(float(x) for x in thresholds)))]
-        legend = Legend(items=[LegendItem(label=m, renderers=items[m]) for m in models_]
-                        + [LegendItem(label=f"threshold {v:g} %", renderers=[r]) for v, r in thr],
-                        click_policy="mute", location="top_left")
-        p.add_layout(legend, "right")
-        p.add_tools(HoverTool(tooltips=[("case, model", "$name"), ("t", "@t{0.000} orbits"),
-                                        ("error", "$y{0.0000} %")], renderers=[r for v in items.values() for r in v]))
+            drawn.append(rr)
+            by_model.setdefault(c[2], []).append(rr)
+            by_case.setdefault(c[0].split("@")[0], (c[1].split(": ", 1)[-1], []))[1].append(rr)
+        # The models by colour (where there are several), each orbit or sweep
+        # point of the family by its dash: a click hides a model's or an orbit's curves.
+        # With several models an orbit's entry shows its dash in grey, never
+        # one model's colour (a legend draws every renderer of its entry): its
+        # renderer is an empty grey line, whose muting mutes the orbit's curves.
+        def key(base, v, p=p):
+            if len(models_) == 1:
+                return v
+            proxy = p.line([0.0], [np.nan], color="#666666", line_width=1.6, muted_alpha=0.0,
+                           line_dash=dashes[cases_.index(base) % len(dashes)], name=f"orbit|{fam}|{base}")
+            proxy.js_on_change("muted", CustomJS(args={"rs": v}, code="for (const r of rs) r.muted = cb_obj.muted"))
+            return [proxy]
+        items = ([LegendItem(label=m, renderers=by_model[m]) for m in models_] if len(models_) > 1 else []) \
+            + [LegendItem(label=text, renderers=key(base, v)) for base, (text, v) in by_case.items()]
+        thr_items = []
+        for v, kind in sorted(set((float(v), kind) for v, kind in thresholds)):
+            col, dash, text = THRESHOLD_STYLE.get(kind, THRESHOLD_STYLE["requirement"])
+            tr = p.line([0.0, t_end], [v, v], color=col, line_dash=dash, line_width=1.6 if kind == "regression"
+                        else 1.4, muted_alpha=0.0, name=f"threshold|{fam}|{kind}|{v!r}")
+            thr_items.append(LegendItem(label=text.format(v=v), renderers=[tr]))
+        all_items = items + thr_items
+        legend = Legend(items=all_items, click_policy="mute", location="top_left",
+                        ncols=1 if len(all_items) <= 8 else 2, label_text_font_size="8pt" if len(all_items) > 8
+                        else "10pt", spacing=0, padding=4, glyph_width=26)
+        p.add_layout(legend, "below")
+        p.add_tools(HoverTool(tooltips=[("case", "@case"), ("model", "@model"), ("t", "@t{0.000} orbits"),
+                                        ("error", "@total{0.0000} % of the separation"),
+                                        ("radial, along, cross", "@radial{0.0000}, @along{0.0000}, "
+                                         "@cross{0.0000} %"),
+                                        ("margin", "@margin{+0.0000} points to its @limit")],
+                              renderers=drawn))
         figs.append(p)
     return figs
 

@@ -327,10 +327,11 @@ def render(run_dir):
                     comp = [np.abs(ts[c].to_numpy()) / sep * 100.0 if c in ts else np.full_like(tot, np.nan)
                             for c in ("error_radial_km", "error_along_km", "error_cross_km")]
                 k = thin(t, tot)
-                curves.append((r["case_id"], label(r), model_of(r), t[k], tot[k], *(x[k] for x in comp)))
+                curves.append((r["case_id"], label(r), model_of(r), t[k], tot[k], *(x[k] for x in comp),
+                               float(r["threshold_percent"]), ver[r["case_id"]][6]))
             if curves:
                 drawn = {c[0] for c in curves}
-                thr = [float(r["threshold_percent"]) for r in rs if r["case_id"] in drawn]
+                thr = [(float(r["threshold_percent"]), ver[r["case_id"]][6]) for r in rs if r["case_id"] in drawn]
                 models_bokeh[fam] = (curve_figures(_anchor(fam), curves, thr), curves)
     # 5. The statistical families.
     stat_figs, scatters, members = {}, {}, {}
@@ -370,7 +371,7 @@ def render(run_dir):
                      f"<label>error <select onchange=\"vvComp('{a}',this)\"><option value='total'>total</option>"
                      "<option value='radial'>radial</option><option value='along'>along-track</option>"
                      "<option value='cross'>cross-track</option></select></label><span class='note'>"
-                     "click a model in the legend to hide it</span></div>"
+                     "click a model or an orbit in the legend to hide its curves</span></div>"
                      f"{divs[f'lin|{fam}']}{divs[f'log|{fam}']}")
     if verdict.families:
         parts.append("<h2>Statistical families</h2>")
