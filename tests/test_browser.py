@@ -211,11 +211,12 @@ def test_the_comparison_page_in_chromium(browser, tmp_path):
 
 
 def test_the_maps_page_in_chromium(browser, tmp_path):
-    """map.html opens with no console error and no request off the file,
+    """map.html opens with no console message and no request off the file
+    (two eccentricities 1e-7 apart once threw "duplicate factor"),
     holding a heat map per model and inclination and the best-model map."""
     from vtxo_validate.maps.validity_map import validity_map
     out = tmp_path / "m"
-    validity_map(["calhoun-shah", "hcw"], out, ecc=(0.0, 0.5), inc=(0.0,), separation_km=(0.01, 0.1, 1.0),
+    validity_map(["calhoun-shah", "hcw"], out, ecc=(0.0, 0.5, 0.5000001), inc=(0.0,), separation_km=(0.01, 0.1, 1.0),
                  orbits=1.0, thresholds=(1.0,), jobs=1)
     page, seen = _open(browser, out / "map.html")
     names = page.evaluate("vvNames()")

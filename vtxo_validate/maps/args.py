@@ -66,9 +66,13 @@ def run(args):
           "(largest separation within the threshold):")
     w = max(len(r["model"]) for r in brk)
     seps = parse_separations(args.separation, args.separation_num)
+    from vtxo_validate.maps.scale import distinct_labels
+    eccs = sorted({r["ecc"] for r in brk})
+    e_text = dict(zip(eccs, distinct_labels(eccs)))        # 0.3 and 0.3000001 told apart
+    we = max(len(x) for x in e_text.values())
     for r in brk:
         note = r["note"] if "grid's end" not in r["note"] and "already at" not in r["note"] else ""
-        print(f"  e {r['ecc']:<6g} i {r['inc_deg']:<6g} {r['model']:<{w}}  {r['threshold_percent']:>5g} %  "
+        print(f"  e {e_text[r['ecc']]:<{we}} i {r['inc_deg']:<6g} {r['model']:<{w}}  {r['threshold_percent']:>5g} %  "
               f"{breakdown_text(r, seps)}" + (f"  {note}" if note else ""))
     page = (Path(args.out).resolve() / "map.html").as_uri()
     print(f"map: wrote {args.out}/map.csv, {args.out}/breakdown.csv, {args.out}/figures/ and the page {page}; the "

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from vtxo_validate.errors import InputError
+from vtxo_validate.maps.scale import MODEL_COLOURS, distinct_labels, scale_range, threshold_palette
 
 COLUMNS = ["case_id", "ecc", "inc_deg", "separation_km", "model", "max_error_percent", "final_error_percent"]
 BREAKDOWN_COLUMNS = ["ecc", "inc_deg", "model", "threshold_percent", "separation_km", "bracket_low_km",
@@ -137,6 +138,11 @@ def _check(models, ecc, inc, seps, orbits, thresholds):
         raise InputError(f"--orbits {orbits!r}: give a number of orbits in (0, 100]")
     if not thresholds or not all(fin(t) and t > 0 for t in thresholds):
         raise InputError(f"--threshold-percent {thresholds!r}: give positive thresholds")
+    for flag, vals in (("--ecc", ecc), ("--inc", inc), ("--separation", seps)):
+        twice = sorted({v for v in vals if list(vals).count(v) > 1})
+        if twice:
+            raise InputError(f"{flag}: {', '.join(repr(v) for v in twice)} given twice; a grid lists each value "
+                             "once")
     n = len(ecc) * len(inc) * len(seps) * len(models)
     if n > MAX_POINTS:
         raise InputError(f"the map holds {n:,} grid points x models, more than {MAX_POINTS:,}; give fewer "
@@ -320,14 +326,14 @@ def _breakdowns(rows, bases, specs, names, seps, thresholds, orbits, errors=None
 
 
 def _figures(rows, names, ecc, inc, seps, thresholds, fdir):
-    from matplotlib.colors import LogNorm
-
     from vtxo_validate.plots import _save, plt
     E = {(r["ecc"], r["inc_deg"], r["model"], r["separation_km"]): r["max_error_percent"] for r in rows}
     ecc_s = sorted(ecc)
     grid = {m: np.array([[[E[(e, i, m, s)] for s in seps] for e in ecc_s] for i in inc]) for m in names}
     finite = np.concatenate([g[np.isfinite(g) & (g > 0)] for g in grid.values()] or [np.array([1.0])])
-    norm = LogNorm(vmin=max(float(finite.min()), 1e-6), vmax=max(float(finite.max()), 1e-5))
+    from matplotlib.colors import ListedColormap, LogNorm
+    low, high = scale_range(finite, thresholds)
+    norm, heat = LogNorm(vmin=low, vmax=high), ListedColormap(threshold_palette(low, high, thresholds))
     xs = np.array(seps)
     ys = np.arange(len(ecc_s))
     # Cell edges: geometric midpoints along the (log) separation axis,
@@ -341,17 +347,19 @@ def _figures(rows, names, ecc, inc, seps, thresholds, fdir):
         fig, axes = plt.subplots(1, len(inc), figsize=(4.6 * len(inc) + 1.2, 3.8), squeeze=False, layout="constrained")
         for ax, i, g in zip(axes[0], inc, grid[m]):
             pc = ax.pcolormesh(xe, ye, np.where(np.isfinite(g) & (g > 0), g, np.nan), norm=norm, shading="flat",
-                               cmap="viridis")
+                               cmap=heat)
             if len(seps) > 1 and len(ecc_s) > 1:
                 cs = ax.contour(xs, ys, np.where(np.isfinite(g), g, 1e9), levels=thresholds, colors="w",
                                 linewidths=0.8)
                 ax.clabel(cs, fmt="%g %%", fontsize=6)
             ax.set_xscale("log")
-            ax.set_yticks(ys, [f"{e:g}" for e in ecc_s])
+            ax.set_yticks(ys, distinct_labels(ecc_s))
             ax.set_xlabel("separation (km)")
             ax.set_ylabel("eccentricity" if ax is axes[0][0] else "")
             ax.set_title(f"{m}, inclination {i:g} deg", fontsize=8)
-        fig.colorbar(pc, ax=axes[0].tolist(), label="max error over the run (% of separation)")
+        cb = fig.colorbar(pc, ax=axes[0].tolist(), label="max error over the run (% of separation)")
+        cb.set_ticks(sorted(thresholds))
+        cb.set_ticklabels([f"{t:g} %" for t in sorted(thresholds)])
         _save(fig, fdir / f"{m}-map.png")
     if len(names) > 1:
         fig, axes = plt.subplots(1, len(inc), figsize=(4.6 * len(inc), 3.8), squeeze=False)
@@ -360,7 +368,8 @@ def _figures(rows, names, ecc, inc, seps, thresholds, fdir):
         srt = np.sort(stack, axis=0)
         with np.errstate(divide="ignore", invalid="ignore"):
             factor = srt[1] / srt[0]
-        cmap = plt.get_cmap("tab10", len(names))
+        from matplotlib.colors import ListedColormap
+        cmap = ListedColormap([MODEL_COLOURS[j % len(MODEL_COLOURS)] for j in range(len(names))])
         for ax, k, i in zip(axes[0], range(len(inc)), inc):
             ax.pcolormesh(xe, ye, best[k], cmap=cmap, vmin=-0.5, vmax=len(names) - 0.5, shading="flat")
             for a in range(len(ecc_s)):
@@ -368,7 +377,7 @@ def _figures(rows, names, ecc, inc, seps, thresholds, fdir):
                     f = factor[k, a, b]
                     ax.text(s, a, f"x{f:.2g}" if np.isfinite(f) else "-", ha="center", va="center", fontsize=5)
             ax.set_xscale("log")
-            ax.set_yticks(ys, [f"{e:g}" for e in ecc_s])
+            ax.set_yticks(ys, distinct_labels(ecc_s))
             ax.set_xlabel("separation (km)")
             ax.set_ylabel("eccentricity")
             ax.set_title(f"best model, inclination {i:g} deg (x: the second best's error over the best's)",
