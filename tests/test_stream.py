@@ -156,7 +156,13 @@ def test_a_single_dispersed_case_is_selected_by_id(tmp_path):
     picked = vv.load_cases(d, ids=["mc-gto-heo-mc7"], lazy=True)
     cases, rejected = picked[0].build()
     assert [c.case_id for c in cases] == ["mc-gto-heo-mc7"] and not rejected
-    assert cases[0].to_json() == [c for c in vv.load_cases(d) if c.case_id == "mc-gto-heo-mc7"][0].to_json()
+    # Picked by id, streamed or loaded at once, the draw is the same case, judged alone (issue 31, item 7).
+    assert cases[0].to_json() == vv.load_cases(d, ids=["mc-gto-heo-mc7"])[0].to_json()
+    assert cases[0].gate_percentile is None and cases[0].gate_confidence is None
+    whole = [c for c in vv.load_cases(d) if c.case_id == "mc-gto-heo-mc7"][0]
+    assert whole.gate_percentile is not None
+    import dataclasses
+    assert dataclasses.replace(whole, gate_percentile=None, gate_confidence=None).to_json() == cases[0].to_json()
 
 
 def test_every_draw_rejected_where_they_run_is_exit_2(tmp_path, capsys):

@@ -60,8 +60,12 @@ def _parser():
     pr = sub.add_parser("run", help="run cases and write results")
     pr.add_argument("case_ids", nargs="*", metavar="CASE_ID", help="cases to run (default: all)")
     pr.add_argument("--cases", metavar="DIR", help="case directory (default: the built-in registry)")
-    pr.add_argument("--out", metavar="DIR", default="results/latest",
-                    help="output directory (default: results/latest, beside the committed results/baseline)")
+    pr.add_argument("--out", metavar="DIR", default=None,
+                    help="output directory (default: results/latest, beside the committed results/baseline; "
+                         "with --last-failed RUN, RUN-last-failed)")
+    pr.add_argument("--last-failed", metavar="RUN",
+                    help="rerun exactly RUN's failing cases (each model's, each failing draw alone, judged by its "
+                         "own thresholds) from RUN's case files, into a new directory (pytest's --lf)")
     pr.add_argument("--no-figures", action="store_true", help="skip the figures")
     pr.add_argument("--model", action="append", metavar="NAME", dest="models",
                     help="model under test for every case, in place of the case files' [model] names; repeatable "
@@ -306,7 +310,17 @@ def _cmd_run(args):
     from vtxo_validate.pipeline.campaign import progress_default
     from vtxo_validate.pipeline.limits import cpu_count
 
-    cases = vv.load_cases(args.cases, ids=args.case_ids, lazy=True)
+    if args.last_failed:
+        from vtxo_validate.verdicts.rerun import last_failed
+        cases, args.out, note = last_failed(args.last_failed, args.out, args.case_ids, args.cases, args.models)
+        from vtxo_validate.terminal import width, wrap
+        for line in (x for part in note.split("\n") for x in wrap(part, width())):
+            print(line)
+        if not cases:
+            return EXIT_OK
+        args.models, args.cases = None, None
+    args.out = args.out or "results/latest"
+    cases = cases if args.last_failed else vv.load_cases(args.cases, ids=args.case_ids, lazy=True)
     if not cases:
         raise InputError(f"--cases {args.cases or 'built-in'}: no validation cases (only analysis "
                          "families?); add a case file with [[orbit]] tables, or use `vtxo-validate analyze`")
@@ -317,6 +331,11 @@ def _cmd_run(args):
     from vtxo_validate.cases.dispersion import rejections
     for line in rejections(cases):
         print(line, file=sys.stderr)
+    from vtxo_validate.cases.draws import picked_note
+    from vtxo_validate.terminal import width, wrap
+    for note in picked_note(cases):  # draws picked by id: what they are, and how they are judged
+        for line in wrap(note, width()):
+            print(line)
     progress = progress_default() if args.progress is None else args.progress
     r = vv.run(cases, out=args.out, jobs=args.jobs, scheduler=args.scheduler, batch_size=args.batch_size,
                summary_only=args.summary_only, figures=not args.no_figures, progress=progress,

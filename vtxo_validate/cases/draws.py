@@ -30,6 +30,14 @@ CHECK_DRAWS = 10_000
 _MC_ID = re.compile(r"(?P<prefix>.+)-mc(?P<index>[0-9]+)(?:@(?P<model>.+))?")
 
 
+def _alone(case):
+    """A draw picked by id, judged by its own thresholds: no family
+    percentile, confidence or covariance group (a group of one draw)."""
+    if case.gate_percentile is None and not case.gate_covariance:
+        return case
+    return dataclasses.replace(case, gate_percentile=None, gate_confidence=None, gate_covariance=())
+
+
 def _rejection_order(r):
     """Draw order, a draw's invalid case before its models' refusals."""
     return (r[0], "" if r[2] is None else r[2])
@@ -55,6 +63,17 @@ class Draws:
     centre: tuple         # Case objects
     only: frozenset | None = None
     models: tuple | None = None
+    exact: bool = False   # ``only`` names variants (case@model) exactly: a base id no longer selects every model
+    family_gate: str = ""  # a draw picked by id: its family's gate, "gated at its 90th percentile", ...
+
+    @property
+    def alone(self):
+        """These are draws picked by id from a statistical (or covariance)
+        family: each is judged by its own thresholds, one case among its
+        family's, never on a family statistic of the few picked (one draw
+        of a 90th-percentile family with 90 % confidence failed on its
+        lower bound however small its error)."""
+        return self.only is not None
 
     def __repr__(self):
         only = f", {len(self.only)} ids" if self.only is not None else ""
@@ -121,12 +140,15 @@ class Draws:
                 rejected = sorted(rejected + [(i, p, m) for (i, m), p in first.items()], key=_rejection_order)
                 cases = [c for c in cases if (c.mc[0], c.model) not in first]
         if self.only is not None:
-            cases = [c for c in cases if c.case_id in self.only or c.base_case_id in self.only]
+            cases = [c for c in cases if c.case_id in self.only or (not self.exact and c.base_case_id in self.only)]
+            cases = [_alone(c) for c in cases]
         return cases, rejected
 
-    def selected(self, ids):
+    def selected(self, ids, exact=False):
         """These draws narrowed to the case ids ``ids`` it holds (None when
-        it holds none of them)."""
+        it holds none of them); ``exact``: an id names one variant
+        (``case@model``, the paper's model's without a suffix), where a base
+        id otherwise selects every model's."""
         by_index = {}
         prefixes = {f"{self.family}-{o}" for o in self.orbits}
         models = {c.model for c in self.centre}
@@ -137,7 +159,15 @@ class Draws:
                 by_index.setdefault(int(m["index"]), set()).add(i)
         if not by_index:
             return None
-        return [dataclasses.replace(self, start=k, stop=k + 1, only=frozenset(by_index[k])) for k in sorted(by_index)]
+        centre = tuple(_alone(c) for c in self.centre)
+        c0 = self.centre[0]
+        gate = self.family_gate or "; ".join(
+            ([f"gated at its {c0.gate_percentile:g}th percentile"
+              + (f" with {100 * c0.gate_confidence:g} % confidence" if c0.gate_confidence else "")]
+             if c0.gate_percentile is not None else []) + (["a [gate.covariance] family"] if c0.gate_covariance
+                                                           else []))
+        return [dataclasses.replace(self, start=k, stop=k + 1, only=frozenset(by_index[k]), centre=centre,
+                                    family_gate=gate, exact=exact) for k in sorted(by_index)]
 
     def max_samples(self):
         """((bound on the samples of any draw's case, what drives it), ...):
@@ -186,6 +216,20 @@ class Draws:
         from vtxo_validate.cases.variants import with_models
         centre = with_models(list(self.centre), list(names))
         return dataclasses.replace(self, models=tuple(names), centre=tuple(centre))
+
+
+def picked_note(cases):
+    """One line per dispersed family some of whose draws were picked by id:
+    how many, the family's gate, and that each is judged alone."""
+    by = {}
+    for c in cases:
+        if is_draws(c) and c.alone:
+            n, gate = by.get(c.family, (0, c.family_gate))
+            by[c.family] = (n + len(c.only), gate)
+    from vtxo_validate.terminal import count
+    return [f"{count(n, 'draw')} of the dispersed family {fam}" + (f" ({gate})" if gate else "")
+            + f" picked by id: {'each is' if n > 1 else 'it is'} judged alone by its own thresholds, not on the "
+            "family's statistics" for fam, (n, gate) in by.items()]
 
 
 def is_draws(x):

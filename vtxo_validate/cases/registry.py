@@ -311,10 +311,12 @@ def id_collisions(cases):
     return out
 
 
-def select(cases, ids):
+def select(cases, ids, exact=False):
     """The cases with the given ids, in registry order; unknown ids are an
-    error. A dispersed case id selects that draw of its :class:`Draws`."""
-    from vtxo_validate.cases.draws import Draws
+    error. A dispersed case id selects that draw of its :class:`Draws`. A
+    base id selects every model variant of its case, unless ``exact`` (an
+    id then names one variant: ``case@model``, the paper's model's plain)."""
+    from vtxo_validate.cases.draws import Draws, _alone
     if not ids:
         return list(cases)
     plain = [c for c in cases if not isinstance(c, Draws)]
@@ -322,7 +324,7 @@ def select(cases, ids):
     picked = {}
     for k, d in enumerate(cases):
         if isinstance(d, Draws):
-            got = d.selected(ids)
+            got = d.selected(ids, exact)
             if got:
                 picked[k] = got
                 known |= set().union(*(g.only for g in got))
@@ -338,6 +340,6 @@ def select(cases, ids):
     for k, c in enumerate(cases):
         if isinstance(c, Draws):
             out += picked.get(k, [])
-        elif c.case_id in want or c.base_case_id in want:
-            out.append(c)
+        elif c.case_id in want or (not exact and c.base_case_id in want):
+            out.append(_alone(c) if getattr(c, "mc", None) else c)   # a draw picked by id is judged alone
     return out

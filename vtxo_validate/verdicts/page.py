@@ -24,6 +24,8 @@ hold, which model, where does it fail" on its first screen.
 No request leaves the file: the library's code and the data are inlined.
 """
 
+import shlex
+
 import numpy as np
 
 from vtxo_validate.verdicts.charts import (
@@ -103,7 +105,7 @@ function vvFind(inp,key){var d=vvIdx[key];if(!d){d=vvIdx[key]=JSON.parse(
  var q=inp.value.trim().toLowerCase(),h=[],n=0;
  if(q!==''){d.ids.forEach(function(id,i){if(id.toLowerCase().indexOf(q)<0)return;n++;
   if(h.length<vvMaxFound)h.push('<tr><td class="l"><code>'+vvEsc(id)+'</code></td><td>'+vvEsc(d.err[i])
-   +'</td><td class="l"><code>vtxo-validate run '+vvEsc(id+d.rerun)+'</code></td></tr>')})}
+   +'</td><td class="l"><code>'+vvEsc(d.cmd[i])+'</code></td></tr>')})}
  document.getElementById('found-'+key).innerHTML=h.join('');
  document.getElementById('nfound-'+key).textContent=q===''?'':n+' of '+d.ids.length+' match'
   +(n>h.length?' (the first '+h.length+' shown)':'')}
@@ -403,7 +405,7 @@ def render(run_dir):
         rank = np.argsort(-np.where(np.isfinite(errs), errs, np.inf), kind="stable")
         bad = rank[~ok[rank]]
         worst = rank[:10]
-        rerun = f" --cases {cases_dir}" if cases_dir and cases_dir != "built-in" else ""
+        rerun = f" --cases {shlex.quote(cases_dir)}" if cases_dir and cases_dir != "built-in" else ""
         listed, index_left = case_lists(f, ids, errs, bad, worst, rerun, index_left, MAX_LISTED)
         parts += listed
     parts += covariance_section(verdict.covariance, divs, {k: len(v[2]) for k, v in cov_figs.items()})

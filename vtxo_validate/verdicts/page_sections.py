@@ -34,6 +34,19 @@ def _fmt(x, digits=4):
 MAX_COVARIANCE_DRAWN = 24
 
 
+def rerun_command(case_id, cases_opt=""):
+    """The command that reruns one case alone, as it means: only its model
+    (``--model``, from its id), into its own ``--out`` (never over the last
+    run), a draw of a statistical family judged by its own thresholds (the
+    run says it is one draw of its family)."""
+    import shlex
+
+    from vtxo_validate.models import DEFAULT
+    model = case_id.split("@", 1)[1] if "@" in case_id else DEFAULT
+    return (f"vtxo-validate run {shlex.quote(case_id)}{cases_opt} --model {shlex.quote(model)} "
+            f"--out {shlex.quote('results/rerun-' + case_id)}")
+
+
 def case_lists(f, ids, errs, bad, worst, rerun, index_left, max_listed):
     """(HTML parts, ids left to index) of a statistical family's failing
     and worst cases: ``bad`` and ``worst`` index ``ids`` and ``errs``, the
@@ -49,7 +62,8 @@ def case_lists(f, ids, errs, bad, worst, rerun, index_left, max_listed):
             key, ix = _anchor(f.name), idx[:max(max_listed, index_left)]
             index_left -= len(ix)
             data = json.dumps({"ids": [str(ids[int(i)]) for i in ix], "err": [_fmt(errs[int(i)]) for i in ix],
-                               "rerun": rerun}, separators=(",", ":")).replace("</", "<\\/")
+                               "cmd": [rerun_command(str(ids[int(i)]), rerun) for i in ix]},
+                              separators=(",", ":")).replace("</", "<\\/")
             parts.append(f"<div class='controls'><label>find a failing case by id <input type='search' "
                          f"id='find-{key}' oninput=\"vvFind(this,'{key}')\" placeholder='e.g. mc123'></label>"
                          f"<span id='nfound-{key}'></span></div><p class='note'>"
@@ -60,10 +74,11 @@ def case_lists(f, ids, errs, bad, worst, rerun, index_left, max_listed):
                          + "</p><div class='wrap'><table><tbody id='found-" + key + "'></tbody></table></div>"
                          f"<script type='application/json' id='idx-{key}'>{data}</script>")
         parts.append("<div class='wrap'><table><thead><tr><th class='l'>case</th><th>max err %</th>"
-                     "<th class='l'>rerun it alone</th></tr></thead><tbody>"
+                     f"<th class='l'>rerun it alone (one draw of {e(f.name)}, judged by its own thresholds)</th>"
+                     "</tr></thead><tbody>"
                      + "".join(f"<tr><td class='l'><code>{e(ids[int(i)])}</code></td><td>"
-                               f"{_fmt(errs[int(i)])}</td><td class='l'><code>vtxo-validate run "
-                               f"{e(ids[int(i)])}{e(rerun)}</code></td></tr>"
+                               f"{_fmt(errs[int(i)])}</td><td class='l'><code>"
+                               f"{e(rerun_command(str(ids[int(i)]), rerun))}</code></td></tr>"
                                for i in idx[:max_listed]) + "</tbody></table></div>")
     return parts, index_left
 
