@@ -277,7 +277,7 @@ def test_the_statistics_equal_an_independent_computation_from_the_time_series(tm
     """A run that keeps every draw's time series: mean, sample covariance
     and NEES at each epoch recomputed here from the files with numpy, on the
     inclined GTO (every component of the separation nonzero)."""
-    code, run, out = _run(tmp_path, _bounded(samples=40, inc=28.5, aop=30.0), "--batch-size", "9")
+    code, run, out = _run(tmp_path, _bounded(samples=40, inc=28.5, aop=30.0), "--batch-size", "9", "--every-draw")
     (c,) = run.gate().covariance
     pred = cov.from_json(run.manifest["covariance"]["predictions"])[c.group]
     k = pred["epochs"]

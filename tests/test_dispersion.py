@@ -105,7 +105,7 @@ def test_cases_are_drawn_named_and_recorded(tmp_path):
     assert c.orbits == drawn["run.orbits"]
     assert c.mc == (4, 12, 7, 0)
     out = tmp_path / "out"
-    assert main(["run", "--cases", str(d), "--out", str(out)]) in (0, 1)
+    assert main(["run", "--cases", str(d), "--out", str(out), "--every-draw"]) in (0, 1)
     rec = json.loads((out / "cases" / "mc-gto-gto-mc4" / "case.json").read_text())["dispersion"]
     assert rec["index"] == 4 and rec["samples"] == 12 and rec["seed"] == 7
     fam = json.loads((out / "manifest.json").read_text())["families"]["mc-gto"]

@@ -4,7 +4,6 @@ draw of its family, runs only the model named, into its own --out; and
 `run --last-failed RUN` reruns exactly RUN's failing cases into a new
 directory."""
 
-import json
 import re
 import shlex
 
@@ -66,8 +65,7 @@ def test_last_failed_reruns_exactly_the_failing_cases_into_a_new_directory(tmp_p
     for run, want in ((tmp_path / "p", ["pair-gto-tight"]), (out, None)):
         if want is None:   # the failing draws of the failing family, each model's
             s = vv.open_run(run).summary
-            thr = {i: json.loads((run / "cases" / i / "case.json").read_text())["thresholds"]["max_error_percent"]
-                   for i in s.case_id}
+            thr = {i: vv.open_run(run).manifest["thresholds"][i]["max_error_percent"] for i in s.case_id}
             want = [i for i, e in zip(s.case_id, s.max_error_percent) if not e <= thr[i]]
             assert want and all("@" not in i for i in want)     # hcw holds its 1000 %: only the paper's model fails
         before = (run / "manifest.json").read_text()

@@ -43,7 +43,7 @@ from vtxo_validate.verdicts.run import Check, DatasetRun, Run, Verdict, open_run
 
 def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_only=False,
         figures=True, progress=False, max_steps=MAX_STEPS_PER_CASE, selected=(), cases_dir=None, models=None,
-        command=None):
+        command=None, every_draw=False):
     """Run cases through truth, the linear model and the comparator.
 
     Parameters
@@ -58,6 +58,9 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
     scheduler : a Dask scheduler address; the batches run on that cluster.
     batch_size : cases per batch (default 100), the unit of work and resume.
     summary_only : write summary.csv and checks.csv only.
+    every_draw : keep every dispersed draw's time series; by default a
+        dispersed family keeps its summary, and the series of its failing
+        draws and of its DRAW_SERIES_WORST (10) worst per model only.
     figures : draw the per-family figures (with ``out``, not summary-only).
     max_steps : refuse a case whose estimated truth steps exceed this.
     command : the command line that asked for the run, recorded in the
@@ -137,7 +140,8 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
             stats = run_campaign(cases, out, executor=executor, workers=workers, batch_size=batch_size,
                                  summary_only=summary_only, progress=progress,
                                  keep=drawer.keep if drawer else (),
-                                 on_result=drawer.offer if drawer else None, max_steps=max_steps)
+                                 on_result=drawer.offer if drawer else None, max_steps=max_steps,
+                                 every_draw=every_draw)
             figs = []
             files = dict(stats["files"])
             if drawer:
@@ -161,6 +165,7 @@ def run(cases, out=None, *, jobs=None, scheduler=None, batch_size=None, summary_
                     "cases_dir": str(Path(cases_dir).resolve()) if cases_dir else "built-in",
                     "selected": list(selected), "figures": figs,
                     "summary_only": bool(summary_only), "batch_size": batch_size,
+                    "draw_series": "every draw" if every_draw else stats.get("series"),
                     "jobs_requested": jobs,
                     "executor": f"dask:{scheduler}" if scheduler else
                     ("in-process" if executor is None else f"process-pool:{workers}"),

@@ -83,6 +83,9 @@ def _parser():
                     help="cases per batch (default 100); batches are the unit of work and of resume")
     pr.add_argument("--summary-only", action="store_true",
                     help="keep only summary.csv and checks.csv: no per-case files, no figures")
+    pr.add_argument("--every-draw", action="store_true",
+                    help="keep every dispersed draw's time series (default: a dispersed family keeps those of its "
+                         "failing draws and of its 10 worst per model)")
     g = pr.add_mutually_exclusive_group()
     g.add_argument("--progress", dest="progress", action="store_true", default=None,
                    help="show a progress bar (default: on a terminal, off in CI)")
@@ -337,10 +340,16 @@ def _cmd_run(args):
         for line in wrap(note, width()):
             print(line)
     progress = progress_default() if args.progress is None else args.progress
+    from vtxo_validate.pipeline.limits import DISK_NOTE_BYTES, disk_estimate
+    size, what = disk_estimate(cases, args.summary_only, args.every_draw)
+    if size > DISK_NOTE_BYTES:
+        for line in wrap(f"vtxo-validate run: this run will write about {size / 1e6:,.0f} MB to {args.out}/ ({what}); "
+                         "--summary-only writes none of the time series", width(sys.stderr)):
+            print(line, file=sys.stderr)
     r = vv.run(cases, out=args.out, jobs=args.jobs, scheduler=args.scheduler, batch_size=args.batch_size,
                summary_only=args.summary_only, figures=not args.no_figures, progress=progress,
                max_steps=args.max_steps, selected=args.case_ids, cases_dir=args.cases, models=args.models,
-               command=args.command_line)
+               command=args.command_line, every_draw=args.every_draw)
     stats = r.stats
     n = stats["cases"]
     stat_families = any(c.gate_percentile is not None for c in cases)
@@ -362,6 +371,12 @@ def _cmd_run(args):
     for line in wrap(f"{count(n, 'case')} run ({stats['compute_s']:.2f} s compute{reuse}); {v.word}: {v.text}; "
                      f"results in {args.out}/", width()):
         print(line)
+    kept = (r.manifest.get("settings") or {}).get("draw_series")
+    if isinstance(kept, dict) and kept:   # a dispersed family's series: its failing and worst draws only
+        for line in wrap("time series kept: " + "; ".join(
+                f"{g}: {k['kept']:,} ({k['failing']:,} failing, and the {k['worst']} worst)" for g, k in kept.items())
+                + " (--every-draw keeps every draw's)", width()):
+            print(line)
     if stat_families or cov_families:  # the families' statistics and the covariance groups, as gate prints them
         from vtxo_validate.verdicts.gate import family_lines
         for line in family_lines(v, r.manifest.get("families")):

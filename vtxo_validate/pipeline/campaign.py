@@ -35,6 +35,7 @@ from pathlib import Path
 from vtxo_validate.cases.draws import is_draws
 from vtxo_validate.pipeline.comparator import check_rows, summary_row
 from vtxo_validate.pipeline.engine import BATCH_SIZE
+from vtxo_validate.pipeline.limits import DRAW_SERIES_WORST
 from vtxo_validate.provenance import code_fingerprint
 from vtxo_validate.store import (
     PARTS_DIR,
@@ -57,13 +58,17 @@ def _case_inputs(c):
     return d
 
 
-def batch_key(batch, summary_only, code):
+
+
+def batch_key(batch, summary_only, code, every_draw=False):
     h = hashlib.sha256()
     if is_draws(batch):  # the draws' identity: their cases are built from it, where they run
         h.update(json.dumps({**batch.identity(), "start": batch.start, "stop": batch.stop}, sort_keys=True).encode())
     else:
         h.update(json.dumps([_case_inputs(c) for c in batch], sort_keys=True).encode())
     h.update(f"|summary_only={bool(summary_only)}|code={code}".encode())
+    if is_draws(batch) and every_draw:
+        h.update(b"|every_draw")
     return h.hexdigest()[:16]
 
 
@@ -113,7 +118,23 @@ def _built(batch, max_steps):
     return cases, rejected
 
 
-def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None, covariance=None):
+def _series_kept(results):
+    """The indices of a dispersed batch's results whose time series are kept:
+    every failing draw, and the DRAW_SERIES_WORST worst of each model (a
+    NaN the worst). The family's own K worst are among the batches' K worst,
+    and the campaign keeps those only (:func:`prune_series`)."""
+    by_model = {}
+    for k, r in enumerate(results):
+        by_model.setdefault(r["case"].model, []).append(k)
+    kept = {k for k, r in enumerate(results) if not r["passed"]}
+    for ks in by_model.values():
+        err = [results[k]["summary"]["max_error_percent"] for k in ks]
+        order = sorted(range(len(ks)), key=lambda j: -(err[j] if err[j] == err[j] else float("inf")))
+        kept |= {ks[j] for j in order[:DRAW_SERIES_WORST]}
+    return kept
+
+
+def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None, covariance=None, every_draw=False):
     """Run one batch; the unit of work an executor receives (picklable in and out).
 
     ``batch`` is a list of cases or a Draws slice, whose cases are built
@@ -128,7 +149,10 @@ def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None, c
     ``files`` instead of the arrays (kept only for the case ids in ``keep``).
     ``covariance``: {group: prediction} of the batch's covariance groups
     ([gate.covariance]); their truth draws' moments are returned under
-    ``moments`` (:mod:`vtxo_validate.pipeline.covariance`).
+    ``moments`` (:mod:`vtxo_validate.pipeline.covariance`). A dispersed
+    batch keeps the case files of its failing and worst draws only
+    (:func:`_series_kept`), unless ``every_draw``; each kept draw is listed
+    under ``series`` as (case id, model, max error, passed).
     """
     from vtxo_validate.pipeline.dataset import summary_record
     from vtxo_validate.pipeline.engine import run_batch
@@ -139,15 +163,20 @@ def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None, c
     if covariance:
         from vtxo_validate.pipeline.covariance import results_moments
         moments = results_moments(results, covariance)
-    for r in results:
-        res = {"row": summary_row(r), "checks": check_rows(r), "result": None if summary_only else r}
+    thin = is_draws(batch) and not every_draw and not summary_only
+    kept = _series_kept(results) if thin else set(range(len(results)))
+    series = [[r["case"].case_id, r["case"].model, float(r["summary"]["max_error_percent"]), bool(r["passed"])]
+              for k, r in enumerate(results) if k in kept] if is_draws(batch) and not summary_only else []
+    for k, r in enumerate(results):
+        has = not summary_only and k in kept
+        res = {"row": summary_row(r), "checks": check_rows(r), "result": r if has else None}
         res["record"] = summary_record(r["case"], res["row"], res["checks"])
-        if write_to is not None and not summary_only:
+        if write_to is not None and has:
             res["files"] = write_case(write_to, r)
             if r["case"].case_id not in keep:
                 res["result"] = None
         out.append(res)
-    return {"results": out, "rejected": rejected, "moments": moments}
+    return {"results": out, "rejected": rejected, "moments": moments, "series": series}
 
 
 def progress_bar(total, enabled, stream=None):
@@ -188,7 +217,7 @@ def read_part(path):
 
 
 def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, summary_only=False,
-                 progress=False, keep=(), on_result=None, max_steps=None):
+                 progress=False, keep=(), on_result=None, max_steps=None, every_draw=False):
     """Run (or resume) a campaign into ``out``. Returns a dict of counts.
 
     ``executor``: a concurrent.futures.Executor, or None to run in this
@@ -210,7 +239,7 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     stream = streams(cases)
     code = code_fingerprint()
     batches = plan(cases, batch_size)
-    keys = [batch_key(b, summary_only, code) for b in batches]
+    keys = [batch_key(b, summary_only, code, every_draw) for b in batches]
     todo = [i for i, k in enumerate(keys) if not _finished(out, i, k)]
     reused = len(batches) - len(todo)
     bar = progress_bar(count(cases), progress)
@@ -246,7 +275,8 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
                         cases=len(results), failed=sum(not r["row"]["passed"] for r in results),
                         draws=(batches[i].stop - batches[i].start) if is_draws(batches[i]) else 0,
                         family=batches[i].family if is_draws(batches[i]) else None,
-                        rejected=[list(x) for x in done["rejected"]], rows=[r["row"] for r in results[:61]])
+                        rejected=[list(x) for x in done["rejected"]], rows=[r["row"] for r in results[:61]],
+                        series=done.get("series", []))
             if done.get("moments"):
                 part.update(covariance=dataset.write_moments(out, name, done["moments"]))
                 files.update(part["covariance"])
@@ -259,7 +289,8 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     t0 = time.perf_counter()
     if executor is None:
         for i in todo:
-            finish(i, compute_batch(batches[i], summary_only, max_steps=max_steps, covariance=batch_preds(batches[i])))
+            finish(i, compute_batch(batches[i], summary_only, max_steps=max_steps, covariance=batch_preds(batches[i]),
+                                    every_draw=every_draw))
     else:
         # A local pool shares this file system: its workers write their own
         # case files. A cluster's workers may not: they send the arrays back.
@@ -274,7 +305,7 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
                 i = queue.pop()
                 ids = set() if is_draws(batches[i]) else {c.case_id for c in batches[i]}
                 pending[executor.submit(compute_batch, batches[i], summary_only, write_here,
-                                        sorted(keep & ids), max_steps, batch_preds(batches[i]))] = i
+                                        sorted(keep & ids), max_steps, batch_preds(batches[i]), every_draw)] = i
             done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
             for f in done:
                 finish(pending.pop(f), f.result())
@@ -282,6 +313,8 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     bar.close()
     assemble = _assemble_stream if stream else _assemble
     stats = assemble(out, cases, keys, dataset)
+    if stream and not summary_only and not every_draw:
+        stats["series"] = prune_series(out, keys, stats["files"])
     if stream and preds:
         stats["covariance"] = {"predictions": cov.to_json(preds), "moments": stats.pop("moments")}
     stats.update(batches=len(batches), computed_batches=len(todo), reused_batches=reused, compute_s=compute_s,
@@ -353,6 +386,31 @@ def count_rejections(f, draws, rejected):
             m["count"] += 1
             if m["first"] is None:
                 m["first"] = [i, why]
+
+
+def prune_series(out, keys, files):
+    """Keep, of each dispersed family and model, the case files of its
+    failing draws and of its DRAW_SERIES_WORST worst (the batches kept their
+    own worst): the others' entries leave ``files`` (the run's
+    ``remove_stale`` then removes their folders). Returns {family@model:
+    {"failing", "worst", "kept"}}: its failing draws, K, and the draws
+    whose series are kept."""
+    groups = {}
+    for part in _parts(out, keys):
+        fam = part.get("family")
+        for cid, model, err, ok in part.get("series", []):
+            groups.setdefault((fam, model), []).append((cid, err, ok))
+    out_ = {}
+    for (fam, model), rows in groups.items():
+        worst = sorted(rows, key=lambda x: -(x[1] if x[1] == x[1] else float("inf")))[:DRAW_SERIES_WORST]
+        keep = {c for c, _, ok in rows if not ok} | {c for c, _, _ in worst}
+        for c, _, _ in rows:
+            if c not in keep:
+                for name in ("timeseries.parquet", "case.json"):
+                    files.pop(f"cases/{c}/{name}", None)
+        out_[f"{fam}@{model}"] = {"failing": sum(not ok for _, _, ok in rows), "worst": DRAW_SERIES_WORST,
+                                  "kept": len(keep)}
+    return out_
 
 
 def _assemble_stream(out, cases, keys, dataset):

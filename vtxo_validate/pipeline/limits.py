@@ -112,3 +112,51 @@ def cpu_count():
         return len(os.sched_getaffinity(0))
     except AttributeError:
         return os.cpu_count() or 1
+
+
+#: A dispersed family keeps, besides its summary, the time series of its
+#: failing draws and of its DRAW_SERIES_WORST worst draws per model (the ones
+#: the report lists and a user reruns), unless asked for every draw
+#: (``every_draw``, ``run --every-draw``): 3,000 draws x 2 models wrote 903 MB
+#: that no page reads.
+DRAW_SERIES_WORST = 10
+
+#: What a run's files take on disk, for the note a large run prints before
+#: it starts: a time series' sample is 19 float64 columns, 152 bytes raw
+#: (Parquet measured 112 a sample on the registry's 2,541-sample cases and
+#: 156 on 509-sample draws, whose footer weighs more), and a case.json and
+#: the file's footer about 4 kB: an upper estimate, within 35 % on both.
+SERIES_BYTES_PER_SAMPLE = 152
+CASE_FILE_BYTES = 4_000
+#: A run that will write more than this says so before it starts.
+DISK_NOTE_BYTES = 100e6
+
+
+def disk_estimate(cases, summary_only=False, every_draw=False):
+    """(bytes, what) a run of ``cases`` will write in case files, before it
+    runs: each kept case's samples (its duration over its step) at
+    SERIES_BYTES_PER_SAMPLE. A dispersed family's draws count at their
+    median case's samples: all of them with ``every_draw``, else its
+    DRAW_SERIES_WORST worst per model (its failing draws come on top, and
+    are not known before the run)."""
+    if summary_only:
+        return 0.0, "summaries only"
+    from vtxo_validate.cases.draws import is_draws
+
+    def one(c):
+        return (c.duration_s / c.sample_step_s + 2) * SERIES_BYTES_PER_SAMPLE + CASE_FILE_BYTES
+    total, n, draws = 0.0, 0, 0
+    for c in cases:
+        if is_draws(c):
+            per = sum(one(x) for x in c.centre) / max(1, len(c.centre))
+            k = len(c) if every_draw else min(len(c), DRAW_SERIES_WORST * len({x.model for x in c.centre}))
+            total += k * per
+            n += k
+            draws += len(c)
+        else:
+            total += one(c)
+            n += 1
+    what = f"the time series of {n:,} cases at up to {SERIES_BYTES_PER_SAMPLE} bytes a sample"
+    if draws and not every_draw:
+        what += f", a dispersed family's failing and {DRAW_SERIES_WORST} worst draws only (plus any failing)"
+    return total, what
