@@ -371,6 +371,9 @@ def _cmd_run(args):
     for line in wrap(f"{count(n, 'case')} run ({stats['compute_s']:.2f} s compute{reuse}); {v.word}: {v.text}; "
                      f"results in {args.out}/", width()):
         print(line)
+    from vtxo_validate.verdicts import hints
+    for line in hints.lines(r.manifest, width()):
+        print(line)
     kept = (r.manifest.get("settings") or {}).get("draw_series")
     if isinstance(kept, dict) and kept:   # a dispersed family's series: its failing and worst draws only
         for line in wrap("time series kept: " + "; ".join(

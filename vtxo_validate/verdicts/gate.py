@@ -218,6 +218,9 @@ def gate(run_dir, junit=None, summary_md=None, stream=None, verbose=False):
                   + " (--verbose lists every case)", file=stream)
     for line in family_lines(verdict, rejections, on):
         print(line, file=stream)
+    from vtxo_validate.verdicts import hints
+    for line in hints.lines(run.manifest, terminal.width(stream)):
+        print(line, file=stream)
     for line in terminal.wrap(f"{verdict.word}: {verdict.text}", terminal.width(stream), first="gate: "):
         print(line, file=stream)
     return len(verdict.failed_cases) + len(verdict.failed_families) + len(verdict.failed_covariance)

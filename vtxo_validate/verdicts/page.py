@@ -233,6 +233,11 @@ def render(run_dir):
     cls = {"FAILED": "bad", "NO CLAIM": "c-ceil"}.get(word, "ok")
     parts.append(f"<h1>vtxo-validate report <code>{e_(man.get('run_id', '?'))}</code></h1>"
                  f"<p id='verdict' class='{cls}'>{e_(text)}</p>")
+    from vtxo_validate.verdicts import hints
+    fam_hints = hints.family_hints(man)
+    if fam_hints:
+        parts.append("<div id='hints' class='note'><b>Hints: results that rest on an assumption</b><ul>" + "".join(
+            f"<li>{e_(', '.join(fams))}: {e_(h)}</li>" for h, fams in hints.run_hints(man)) + "</ul></div>")
     parts.append("<dl class='prov' id='provenance'>" + "".join(f"<dt>{e_(k)}</dt><dd>{e_(v)}</dd>"
                                                               for k, v in provenance(man, cj)) + "</dl>")
     # 2. The scoreboard.
@@ -265,9 +270,11 @@ def render(run_dir):
             v, thr, kind = float(x["max_error_percent"]), float(x["threshold_percent"]), ver[x["case_id"]][6]
             cls = _ratio_class(v, thr, kind) + (" best" if m == best else "")
             word = mark(ver[x["case_id"]][2], False, kind)
+            h = fam_hints.get((x["family"], m), "")
             sb.append(f"<td class='{cls}' data-case='{e_(x['case_id'])}' data-v='{v!r}' "
-                      f"title='{e_(word)}; {e_(CEILING_NOTE) if kind == 'regression' else ''}'>"
-                      f"{_fmt(v)} / {thr:g}</td>")
+                      f"title='{e_(word)}; {e_(CEILING_NOTE) if kind == 'regression' else ''}"
+                      f"{('; hint: ' + e_(h)) if h else ''}'>"
+                      f"{_fmt(v)} / {thr:g}{' <a class=hint href=#hints>hint</a>' if h else ''}</td>")
         sb.append("</tr>")
     for f in verdict.families:
         sb.append(f"<tr><td class='l'><a href='#f-{_anchor(f.name)}'>{e_(f.name)} (statistical, "
