@@ -266,9 +266,9 @@ def test_baseline_regression_cycle(runs, tmp_path, capsys):
 
 @pytest.mark.parametrize("damage,message", [
     ("summary-only", "re-run without --summary-only"),
-    ("no-tolerance", "have no tolerance"),
+    ("no-tolerance", "without a tolerance"),
     ("corrupt-baseline", "not a baseline curve"),
-    ("no-baselines", "no baseline curve for any of the run's 8 case(s); a regression check over zero curves"),
+    ("no-baselines", "no baseline curve for any of the run's 8 cases; a regression check over zero curves"),
 ])
 def test_baseline_bad_input_exits_2(runs, tmp_path, capsys, damage, message):
     _, _, base = runs

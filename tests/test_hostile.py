@@ -448,7 +448,7 @@ def test_15_five_problems_of_one_file_in_one_run(tmp_path, capsys, no_engine):
                    "model.calhoun-shah-ode45.rel_tol: ", "model.calhoun-shah-ode45.max_step_s: ",
                    "model.second-order-truncated.rel_tol: ", "gate.model.calhoun-shah-ode45.max_error_percent: ",
                    "orbit[0] (gto).inc_deg: ")
-    assert "5 problem(s) in the case files" in err
+    assert "5 problems in the case files" in err
 
 
 # 13. Drag below the atmosphere's floor; SIGTERM inside a backend call -----------
@@ -630,7 +630,7 @@ def test_fuzz_registry_mutations_that_were_exit_3(tmp_path, capsys, edit, key):
     capsys.readouterr()
     assert main(["cases", "--cases", str(cases)]) == 2
     _refused_any = capsys.readouterr().err
-    assert "Traceback" not in _refused_any and "problem(s) in the case files" in _refused_any
+    assert "Traceback" not in _refused_any and " in the case files" in _refused_any
 
 
 def test_fuzz_a_separation_at_float_max_is_refused(tmp_path, capsys):

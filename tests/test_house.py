@@ -162,7 +162,7 @@ def test_jobs_capped_at_the_cpus_and_zero_refused(tmp_path, capsys):
                         "--no-figures")
     from vtxo_validate.pipeline.limits import cpu_count
     assert code == 1  # pair-gto-tight fails its gate by design
-    assert f"--jobs 10000 capped at the {cpu_count()} CPU(s)" in err
+    assert f"--jobs 10000 capped at the {cpu_count()} CPUs" in err
     man = json.loads((tmp_path / "o" / "manifest.json").read_text())
     assert man["settings"]["executor"] in ("in-process", f"process-pool:{min(cpu_count(), 1)}")
     for bad in ("0", "-3", "two"):
@@ -334,7 +334,7 @@ def test_summary_only_run_clears_an_older_full_run(tmp_path, capsys):
     left = sorted(p.name for p in out.iterdir())
     assert left == [".campaign", ".lock", "checks.csv", "manifest.json", "summary.csv"], left
     code, _, err = _cli(capsys, "compare", "--baseline", out, "--baseline-dir", bl)
-    assert code == 2 and "no time series for 2 case(s)" in err  # was: passed on the stale curves
+    assert code == 2 and "no time series for 2 cases" in err  # was: passed on the stale curves
 
 
 def test_a_case_without_a_baseline_is_reported_and_fails(tmp_path, capsys):

@@ -31,8 +31,8 @@ def test_a_regression_ceiling_never_reads_as_a_plain_pass(tmp_path, capsys):
     d, out, code = _ceiling_run(tmp_path)
     said = capsys.readouterr().out
     assert code == 1                                     # the tight orbit is over its ceiling
-    assert re.search(r"^ceiling\s+\S+\s+\S+\s+pair-meo$", said, re.M), said
-    assert re.search(r"^REGRESSED\s+\S+\s+\S+\s+pair-gto-tight$", said, re.M), said
+    assert re.search(r"^ceiling\s+\S+\s+\S+\s+calhoun-shah\s+pair-meo$", said, re.M), said
+    assert re.search(r"^REGRESSED\s+\S+\s+\S+\s+calhoun-shah\s+pair-gto-tight$", said, re.M), said
     assert "FAILED: 0 of 2 cases pass, 1 within a regression ceiling (no claim of validity), 1 fails" in \
         " ".join(said.split())
     junit, md = tmp_path / "j.xml", tmp_path / "g.md"

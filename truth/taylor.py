@@ -40,6 +40,7 @@ def _import_heyoka():
     import sys
     if "heyoka" in sys.modules or "sympy" in sys.modules:
         import heyoka
+        _disk_cache(heyoka)
         return heyoka
     sys.modules["sympy"] = None  # makes `import sympy` fail inside heyoka's import
     try:
@@ -47,7 +48,18 @@ def _import_heyoka():
     finally:
         if sys.modules.get("sympy", 0) is None:
             del sys.modules["sympy"]
+    _disk_cache(heyoka)
     return heyoka
+
+
+def _disk_cache(hy):
+    """``VTXO_HEYOKA_DISKCACHE=0`` (set by a caller that found heyoka's
+    on-disk cache unusable, and inherited by its worker processes) turns the
+    cache off, so heyoka never logs a warning for it on stdout at each
+    compile; a usable cache is left as it is."""
+    import os
+    if os.environ.get("VTXO_HEYOKA_DISKCACHE") == "0":
+        hy.llvm_state.set_diskcache_enabled(False)
 
 
 def available():

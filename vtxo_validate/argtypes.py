@@ -15,6 +15,15 @@ def positive_number(s):
     return v
 
 
+def address(s):
+    """A non-empty scheduler address (``--scheduler ''`` ran on the local
+    machine as if none were given)."""
+    if not s.strip():
+        raise argparse.ArgumentTypeError("is empty; give a Dask scheduler address, e.g. tcp://host:8786, or drop "
+                                         "--scheduler to run on this machine")
+    return s
+
+
 def positive_int(s):
     """A whole number >= 1 (a count or a limit)."""
     try:

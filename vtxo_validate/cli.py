@@ -15,7 +15,7 @@ import sys
 import traceback
 from pathlib import Path
 
-from vtxo_validate.argtypes import positive_int, positive_number
+from vtxo_validate.argtypes import address, positive_int, positive_number
 from vtxo_validate.errors import InputError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
@@ -76,7 +76,7 @@ def _parser():
     pr.add_argument("--max-steps", type=positive_number, default=2_000_000, metavar="N",
                     help="refuse a case whose estimated truth integrator steps exceed N (default 2e6, "
                          "about a minute of one core)")
-    pr.add_argument("--scheduler", metavar="ADDRESS",
+    pr.add_argument("--scheduler", metavar="ADDRESS", type=address,
                     help="run the batches on a Dask distributed cluster, e.g. tcp://host:8786 "
                          "(needs the [dask] extra)")
     pr.add_argument("--batch-size", type=positive_int, default=None, metavar="N",
@@ -132,7 +132,58 @@ def _parser():
     add_map(sub)
     from vtxo_validate.deltav.args import add_parser as add_analyze
     add_analyze(sub, _Parser)
+    for name, sp in sub.choices.items():   # each command's --help: what it does, its exit codes, an example
+        what, codes, example = _HELP[name]
+        sp.description = what
+        sp.epilog = f"exit codes:\n{codes}\n\nexample:\n  {example}"
+        sp.formatter_class = argparse.RawDescriptionHelpFormatter
+        for kid in (a for a in sp._actions if isinstance(a, argparse._SubParsersAction)):
+            for k, ksp in kid.choices.items():
+                ksp.epilog = f"exit codes:\n{codes}\n\nexample:\n  vtxo-validate {name} {k} --out analysis"
+                ksp.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.subcommands = sub.choices
     return p
+
+
+_CODES = "  0  {ok}\n  1  {fail}\n  2  a usage or input error (the reason on stderr)\n  3  an internal error"
+#: Each command's --help text: (description, exit codes, example).
+_HELP = {
+    "cases": ("List the case registry (the built-in one, or --cases DIR): one row per case, a dispersed family at "
+              "its medians; every problem of every file is listed, with the file, the key and the fix.",
+              _CODES.format(ok="the registry is valid", fail="(not used)"), "vtxo-validate cases --cases my_cases"),
+    "models": ("List the models under test this installation can find: the built-in zoo and any package's "
+               "vtxo_validate.models entry points, with their options and sources.",
+               _CODES.format(ok="listed", fail="(not used)"), "vtxo-validate models"),
+    "run": ("Run cases through the nonlinear truth and each model under test, compare them, and write the run "
+            "directory (summary, checks, time series, figures, a manifest with every file's digest).",
+            _CODES.format(ok="every threshold holds (PASSED, or NO CLAIM when every pass is a regression ceiling)",
+                          fail="a threshold, a statistical family or a covariance group fails (FAILED)"),
+            "vtxo-validate run drift-100m-gto --model calhoun-shah --model koenig-j2 --out results/two"),
+    "gate": ("Recompute every verdict of a finished run from its files (each checked against the manifest's "
+             "digest), print it, and write JUnit XML and a step summary for CI.",
+             _CODES.format(ok="every threshold holds", fail="a threshold fails"),
+             "vtxo-validate gate results/latest --junit junit.xml --summary-md summary.md"),
+    "compare": ("Compare two runs case by case (cases defined differently named first), or a run's error curves "
+                "against the committed baselines (--baseline).",
+                _CODES.format(ok="compared; with --baseline, every curve within its tolerance",
+                              fail="with --baseline, a curve regressed or has no baseline"),
+                "vtxo-validate compare results/main results/changed --out compare"),
+    "report": ("Write a finished run's self-contained HTML page (report.html) and print its file:// address.",
+               _CODES.format(ok="written, whatever the verdict", fail="(not used)"),
+               "vtxo-validate report results/latest"),
+    "budget": ("Split each case's model error into linearization, reference orbit and differential forces, with "
+               "perturbed truths.", _CODES.format(ok="written", fail="(not used)"),
+               "vtxo-validate budget results/latest --out budget"),
+    "breakdown": ("The largest separation at which each model stays within a threshold, per case and direction, "
+                  "bisected.", _CODES.format(ok="written", fail="(not used)"),
+                  "vtxo-validate breakdown drift-100m-gto --threshold-percent 2 --model koenig-j2"),
+    "map": ("Where each model holds: the max error over eccentricity x inclination x separation, the breakdown "
+            "separations, and the map's page.", _CODES.format(ok="written", fail="(not used)"),
+            "vtxo-validate map --model calhoun-shah --model koenig-j2 --truth j2 --out map"),
+    "analyze": ("The paper's formation-keeping Delta-V analyses: acceleration, pointing, window, focal length, "
+                "lifetime and the real environment.", _CODES.format(ok="written", fail="(not used)"),
+                "vtxo-validate analyze window --out analysis"),
+}
 
 
 def _cmd_budget(args):
@@ -218,7 +269,10 @@ def _cmd_analyze(args):
 def _cmd_report(args):
     from vtxo_validate.verdicts.report import write_report
     path, verdict = write_report(args.run_dir, args.out)
-    print(f"report: {Path(path).resolve().as_uri()}\n        {verdict.word}: {verdict.text}")
+    from vtxo_validate.terminal import width, wrap
+    print(f"report: {Path(path).resolve().as_uri()}")
+    for line in wrap(f"{verdict.word}: {verdict.text}", width(), first="        "):
+        print(line)
     return EXIT_OK
 
 
@@ -328,8 +382,9 @@ def _cmd_run(args):
         raise InputError(f"--cases {args.cases or 'built-in'}: no validation cases (only analysis "
                          "families?); add a case file with [[orbit]] tables, or use `vtxo-validate analyze`")
     ncpu = cpu_count()
+    from vtxo_validate.terminal import count
     if args.jobs is not None and args.jobs > ncpu and not args.scheduler:
-        print(f"vtxo-validate run: --jobs {args.jobs} capped at the {ncpu} CPU(s) of this machine",
+        print(f"vtxo-validate run: --jobs {args.jobs} capped at the {count(ncpu, 'CPU')} of this machine",
               file=sys.stderr)
     from vtxo_validate.cases.dispersion import rejections
     for line in rejections(cases):
@@ -418,7 +473,17 @@ def _on_sigterm(signum, frame):
 
 def main(argv=None):
     import signal
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    given = sys.argv[1:] if argv is None else [str(a) for a in argv]
+    if given and given[0].startswith("-") and given[0] not in ("-h", "--help", "--version"):
+        parser.error(f"unrecognized arguments: {given[0]}")   # "did you mean '--version'?"
+    args, extra = parser.parse_known_args(given)
+    if extra:   # answered with that command's usage, and its nearest flag
+        sub = parser.subcommands[args.command]
+        if getattr(args, "analysis", None) and isinstance(args.analysis, str):
+            kids = [a for a in sub._actions if isinstance(a, argparse._SubParsersAction)]
+            sub = kids[0].choices.get(args.analysis, sub) if kids else sub
+        sub.error(f"unrecognized arguments: {' '.join(extra)}")
     import shlex
     args.command_line = "vtxo-validate " + shlex.join(sys.argv[1:] if argv is None else [str(a) for a in argv])
     from vtxo_validate.errors import InputError, RegistryError, UserError
@@ -426,6 +491,13 @@ def main(argv=None):
                 "report": _cmd_report, "analyze": _cmd_analyze, "breakdown": _cmd_breakdown,
                 "budget": _cmd_budget, "map": _cmd_map}
     old = None
+    if args.command in ("run", "map", "breakdown", "budget", "analyze"):   # the commands that compile
+        from vtxo_validate.orbital.jit import check_disk_cache
+        said = check_disk_cache()
+        if said:
+            from vtxo_validate.terminal import width, wrap
+            for line in wrap(said, width(sys.stderr)):
+                print(line, file=sys.stderr)
     try:
         old = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:  # not the main thread (e.g. called from a worker thread): keep the default
@@ -433,7 +505,8 @@ def main(argv=None):
     try:
         return commands[args.command](args)
     except RegistryError as exc:
-        print(f"vtxo-validate: {len(exc.problems)} problem(s) in the case files:", file=sys.stderr)
+        from vtxo_validate.terminal import count
+        print(f"vtxo-validate: {count(len(exc.problems), 'problem')} in the case files:", file=sys.stderr)
         for p in exc.problems:
             print(f"  {p}", file=sys.stderr)
         return EXIT_USAGE

@@ -4,7 +4,7 @@
 
 from pathlib import Path
 
-from vtxo_validate.argtypes import positive_int, positive_number
+from vtxo_validate.argtypes import address, positive_int, positive_number
 from vtxo_validate.errors import InputError
 
 
@@ -30,7 +30,7 @@ def add_parser(sub):
                     help="sample step of each run, s (default 60)")
     pv.add_argument("--out", metavar="DIR", default="map", help="output directory (default: map)")
     pv.add_argument("--jobs", type=positive_int, default=None, metavar="N", help="local worker processes")
-    pv.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler address")
+    pv.add_argument("--scheduler", metavar="ADDRESS", type=address, help="a Dask scheduler address")
     pv.add_argument("--batch-size", type=positive_int, default=None, metavar="N", help="cases per batch")
     pv.add_argument("--max-steps", type=positive_number, default=1e8, metavar="N",
                     help="refuse a map whose estimated truth integrator steps, grid and bisections together, exceed "

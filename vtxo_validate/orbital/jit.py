@@ -52,7 +52,44 @@ def heyoka():
     finally:
         if hide and sys.modules.get("sympy", 0) is None:
             del sys.modules["sympy"]
+    if os.environ.get("VTXO_HEYOKA_DISKCACHE") == "0":   # see check_disk_cache
+        hy.llvm_state.set_diskcache_enabled(False)
     return hy
+
+
+def disk_cache_path():
+    """Where heyoka keeps its compiled code: $XDG_CACHE_HOME/heyoka, else
+    ~/.cache/heyoka (heyoka's own rule, as its get_diskcache_path reads)."""
+    from pathlib import Path
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "heyoka"
+
+
+def check_disk_cache():
+    """None where heyoka's on-disk cache is usable (or heyoka is not asked
+    to use it); else the one line to say, once: heyoka would log a warning
+    on stdout at every compile, in every process. The cache is then turned
+    off for this process and its workers (``VTXO_HEYOKA_DISKCACHE=0``): the
+    kernels compile in each process (about 1 s) instead. Checked without
+    importing heyoka."""
+    if os.environ.get("VTXO_HEYOKA_DISKCACHE") == "0":
+        return None
+    path = disk_cache_path()
+    probe = path
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if path.exists() and not path.is_dir():
+        why = "is a file, not a folder"
+    elif not os.access(probe, os.W_OK):
+        why = f"cannot be written ({probe} is read-only)"
+    else:
+        return None
+    os.environ["VTXO_HEYOKA_DISKCACHE"] = "0"
+    if "heyoka" in sys.modules:
+        sys.modules["heyoka"].llvm_state.set_diskcache_enabled(False)
+    return (f"vtxo-validate: heyoka's on-disk cache {path} {why}; its compiled code is not kept (each process "
+            "compiles it again, about 1 s). Fix: remove or repair that path, or point XDG_CACHE_HOME at a "
+            "writable folder")
 
 
 def available():

@@ -143,7 +143,8 @@ def load_run(run_dir):
         checks.setdefault(r["case_id"], []).append(r)
     extra = sorted(set(checks) - set(ids))
     if extra:
-        raise RunError(f"{p}: checks for case(s) not in the run ({', '.join(extra[:3])}); "
+        which = "a case" if len(extra) == 1 else "cases"
+        raise RunError(f"{p}: checks for {which} not in the run ({', '.join(extra[:3])}); "
                        f"re-run `vtxo-validate run --out {d}`")
     ps = d / "summary.csv"
     for k, r in enumerate(summary, start=2):

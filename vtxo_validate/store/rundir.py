@@ -11,6 +11,7 @@ from pathlib import Path
 from vtxo_validate.errors import RunError
 from vtxo_validate.store.files import _umask, now_utc
 from vtxo_validate.store.manifest import DATASET_DIRS, LOCK, MANIFEST, PARTS_DIR, read_manifest
+from vtxo_validate.terminal import count
 
 #: Names a run directory may hold besides its own files: ``baseline`` (the
 #: committed baselines) and ``analysis`` (the default output of ``analyze``)
@@ -36,7 +37,7 @@ def prepare_out(out, flag="--out"):
     if is_run:
         theirs = foreign_files(out)
         if theirs:
-            raise RunError(f"{flag} {out}: holds {len(theirs)} file(s) the harness did not write "
+            raise RunError(f"{flag} {out}: holds {count(len(theirs), 'file')} the harness did not write "
                            f"({', '.join(str(p) for p in theirs[:3])}{', ...' if len(theirs) > 3 else ''}), "
                            "which the run would replace or delete; move them out of the run directory, or "
                            "give another --out")

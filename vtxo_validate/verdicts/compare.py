@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from vtxo_validate.store import RunError, atomic_write_text, read_case_json, read_timeseries, write_csv
+from vtxo_validate.terminal import count
 
 COMPARE_COLUMNS = ["case_id", "family", "max_error_percent_a", "max_error_percent_b",
                    "max_error_diff", "final_error_percent_a", "final_error_percent_b",
@@ -173,7 +174,7 @@ def compare_runs(run_a, run_b, out, stream=None):
     from vtxo_validate import terminal
     width = terminal.width(stream)
     if differing:
-        for line in terminal.wrap(f"compare: {terminal.count(len(differing), 'case')} defined differently in A "
+        for line in terminal.wrap(f"compare: {count(len(differing), 'case')} defined differently in A "
                                   "and B (their numbers answer different questions):", width):
             print(line, file=stream)
         for r in differing:
@@ -195,7 +196,7 @@ def compare_runs(run_a, run_b, out, stream=None):
             for line in terminal.wrap(f"{name} ({len(ids)}): {', '.join(ids)}", width):
                 print(line, file=stream)
     print(f"compare: {len(shared)} shared cases, {len(only_a)} only in A, {len(only_b)} only in B; "
-          f"tables and {terminal.count(len(figures), 'figure')} in {out}/, and the page "
+          f"tables and {count(len(figures), 'figure')} in {out}/, and the page "
           f"{(out / 'compare.html').resolve().as_uri()}", file=stream)
     return {"shared": shared, "only_a": only_a, "only_b": only_b, "rows": rows, "figures": figures}
 
@@ -221,7 +222,7 @@ def read_baseline(path):
         if len(bad):  # a reference that is not a number compares as within any tolerance: refuse it
             k = int(bad[0])
             raise ValueError(f"line {k + 2} holds a non-finite value ({rows[k + 1][0]}, {rows[k + 1][1]}), "
-                             f"{len(bad)} line(s) in all; a baseline is a finite curve")
+                             f"{count(len(bad), 'line')} in all; a baseline is a finite curve")
     except (ValueError, UnicodeDecodeError, csv.Error) as exc:
         raise RunError(f"{path}: not a baseline curve ({exc}); rewrite it with "
                        "`vtxo-validate compare --baseline RUN --update-baseline`") from None
@@ -244,7 +245,7 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None, out=None):
     ids = [r["case_id"] for r in summary]
     no_series = [i for i in ids if not _has_series(man, i)]
     if no_series:
-        raise RunError(f"{run_dir}: no time series for {len(no_series)} case(s) (e.g. {no_series[0]}); "
+        raise RunError(f"{run_dir}: no time series for {count(len(no_series), 'case')} (e.g. {no_series[0]}); "
                        "baselines compare error curves: re-run without --summary-only")
     base = Path(baseline_dir)
     # It writes <case_id>.obtained.csv there on a regression, and the curves
@@ -259,7 +260,7 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None, out=None):
     if not update:
         no_tol = [i for i in ids if tols[i] is None]
         if no_tol:
-            raise RunError(f"{len(no_tol)} case(s) have no tolerance (e.g. {no_tol[0]}): add "
+            raise RunError(f"{count(len(no_tol), 'case')} without a tolerance (e.g. {no_tol[0]}): add "
                            "`baseline_tolerance_percent = <percentage points>` to [gate] in the case file")
     if not base.is_dir():
         raise RunError(f"--baseline-dir {base}: no such directory; give the folder of <case_id>.csv curves, "
@@ -312,7 +313,7 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None, out=None):
         print(f"baseline: {len(ids) - len(regressions) - len(missing)} within tolerance, "
               f"{len(regressions)} regressed, {len(missing)} without baseline ({base}/)", file=stream)
         if len(missing) == len(ids):
-            raise RunError(f"--baseline-dir {base}: no baseline curve for any of the run's {len(ids)} case(s); "
+            raise RunError(f"--baseline-dir {base}: no baseline curve for any of the run's {count(len(ids), 'case')}; "
                            "a regression check over zero curves cannot pass; write them with "
                            "`vtxo-validate compare --baseline RUN --update-baseline`")
         if out is not None:

@@ -204,18 +204,25 @@ def gate(run_dir, junit=None, summary_md=None, stream=None, verbose=False):
     on = terminal.colour_enabled(stream)
     shown = verdicts if verbose else [v for v in verdicts if not v[2] and not v[5]]
     shown = sorted(shown, key=lambda v: (v[2], v[5]))          # the failures first, in run order
-    w = max([len(v[0]) for v in shown] + [1])
+    width = terminal.width(stream)
     for case_id, _, passed, cs, _, stat, kind in shown:
-        print(f"{terminal.word(mark(passed, stat, kind), on, 12)}  {case_id:<{w}}  " + "; ".join(d for _, d in cs),
-              file=stream)
+        for line in terminal.wrap(f"{case_id}: " + "; ".join(d for _, d in cs), width,
+                                  first=terminal.word(mark(passed, stat, kind), on, 12) + "  "):
+            print(line, file=stream)
     if not verbose:
         ok = [v for v in verdicts if v[2] and not v[5]]
         held = [v[0] for v in ok if v[6] == "regression"]
         if ok:
-            print(f"{terminal.word('pass', on, 12)}  {len(ok) - len(held)} cases within their thresholds"
-                  + (f"; {terminal.word('ceiling', on)} {len(held)} within regression ceilings, which claim no "
-                     f"validity ({terminal.clip(', '.join(held), 120)})" if held else "")
-                  + " (--verbose lists every case)", file=stream)
+            from vtxo_validate.terminal import count
+            n = len(ok) - len(held)
+            lines = terminal.wrap(f"{count(n, 'case')} within {'its' if n == 1 else 'their'} thresholds"
+                                  + (f"; {count(len(held), 'case')} within regression ceilings, which claim no "
+                                     "validity" if held else "")
+                                  + " (--verbose lists every case)", width,
+                                  first=terminal.word('ceiling' if held and len(held) == len(ok) else 'pass', on, 12)
+                                  + "  ")
+            for line in lines:
+                print(line, file=stream)
     for line in family_lines(verdict, rejections, on):
         print(line, file=stream)
     from vtxo_validate.verdicts import hints
@@ -251,23 +258,27 @@ def family_lines(verdict, rejections=None, on=False, width=None):
 
 def run_table(rows, verdict):
     """run's table: the verdict first, then the max error against its
-    threshold and the case; 80 columns in a pipe, and the final separation
-    and error beside them on a terminal wide enough."""
+    threshold, the model and the case (its id without the model's suffix);
+    80 columns in a pipe, and the final separation and error beside them on
+    a terminal wide enough."""
     from vtxo_validate import terminal
+    from vtxo_validate.models import DEFAULT
     kinds = {c.case_id: (c.kind, c.statistical) for c in verdict.checks} if verdict is not None else {}
     cols = terminal.width()
     on = terminal.colour_enabled()
     wide = cols >= 112
+    models = [x["case_id"].split("@", 1)[1] if "@" in x["case_id"] else DEFAULT for x in rows]
+    mw = max([len(m) for m in models] + [5])
     head = f"{'result':<9} {'max err %':>9} {'gate %':>7}  " + (f"{'final sep km':>12} {'final err %':>11}  "
-                                                                 if wide else "")
+                                                                 if wide else "") + f"{'model':<{mw}}  "
     room = max(12, cols - len(head) - 1)
-    ids = [terminal.clip(x["case_id"], room) for x in rows]
+    ids = [terminal.clip(x["case_id"].split("@", 1)[0], room) for x in rows]
     print(head + "case")
-    for x, cid in zip(rows, ids):
+    for x, cid, m in zip(rows, ids, models):
         kind, stat = kinds.get(x["case_id"], ("requirement", False))
         w = terminal.word(mark(bool(x["passed"]), stat, kind), on, 9)
         extra = (f"{float(x['final_separation_km']):12.3f} {float(x['final_error_percent']):11.4f}  " if wide else "")
-        print(f"{w} {float(x['max_error_percent']):9.4f} {float(x['threshold_percent']):7g}  {extra}{cid}")
+        print(f"{w} {float(x['max_error_percent']):9.4f} {float(x['threshold_percent']):7g}  {extra}{m:<{mw}}  {cid}")
 
 
 def next_steps(out):
