@@ -384,7 +384,8 @@ def test_the_dataset_is_verified_file_by_file_and_names_the_file(tmp_path, monke
     assert check_rel in msg and "max_error check does not match" in msg
     first = pq.read_table(out / rels[0]).column("case_id")[0].as_py()
     msg = tampered(rels[1], lambda t: t.set_column(0, "case_id", pa.array([first] + t.column(0).to_pylist()[1:])))
-    assert "out of order" in msg or "appears twice" in msg
+    # A case id replaced by another batch's: both files name a case the other lacks, so both are named.
+    assert rels[1] in msg and "disagree on the cases" in msg
     msg = tampered(rels[1], lambda t: t.slice(1))
     assert rels[1] in msg
     assert dataset.load(out, man)["ok"].sum() == 35          # every file put back: read as before

@@ -24,6 +24,22 @@ def count(n, singular, plural=None):
     return f"{n:,} {singular if n == 1 else (plural or singular + 's')}"
 
 
+def num(v):
+    """A parameter as given: the shortest text that reads back as the same
+    float (1.0000001, never "1"; 2.0 as "2")."""
+    v = float(v)
+    return str(int(v)) if v.is_integer() and abs(v) < 1e15 else repr(v)
+
+
+def pct(v):
+    """A fraction as a percentage, every digit it was given kept:
+    0.9999999999 -> "99.99999999" (never "100"), 0.95 -> "95"."""
+    from decimal import Decimal
+    d = (Decimal(repr(float(v))) * 100).normalize()
+    text = format(d, "f")
+    return text.rstrip("0").rstrip(".") if "." in text else text
+
+
 def colour_enabled(stream=None):
     """Whether to colour ``stream`` (default stdout): a terminal, without
     NO_COLOR (any value) and not TERM=dumb; FORCE_COLOR forces it."""

@@ -216,7 +216,7 @@ def gate_covariance(chk, gate):
         chk.bad("gate.covariance.nees_confidence", f"must be below 1, got {c:g}", "give e.g. 0.95")
     elif c is not None:
         out["nees_confidence"] = float(c)
-    r = chk.number(cov, "max_eigen_ratio", "gate.covariance", required=False, positive=True)
+    r = chk.number(cov, "max_eigen_ratio", "gate.covariance", required=False, positive=True, example=2.0)
     if r is not None and not r > 1.0:
         chk.bad("gate.covariance.max_eigen_ratio", f"must exceed 1, got {r:g}", "give e.g. 2.0")
     elif r is not None:

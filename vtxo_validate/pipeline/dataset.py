@@ -211,6 +211,53 @@ _KEPT = ("max_error_percent", "threshold_percent", "percentile", "confidence")
 _CHECKS_READ = ("case_id", "check", "t_s", "value_percent", "threshold_percent")
 
 
+def _types(table, numbers, strings, rel, bad):
+    """A file's columns of the types the reader takes: ``numbers`` integer
+    or floating, ``strings`` text. A file altered and resealed with another
+    type is named with its column (it ended in a numpy TypeError, exit 3)."""
+    import pyarrow as pa
+    for name in numbers + strings:
+        if name not in table.column_names:
+            continue
+        t = table.schema.field(name).type
+        want = (pa.types.is_integer(t) or pa.types.is_floating(t) or pa.types.is_null(t)) if name in numbers \
+            else (pa.types.is_string(t) or pa.types.is_large_string(t) or pa.types.is_dictionary(t))
+        if not want:
+            bad(f"column {name!r} holds {t}, not {'numbers' if name in numbers else 'text'}", rel)
+
+
+def _draw_order(ids):
+    """Whether a file's case ids come in run order: their draw indices
+    (``-mc<i>``) never decrease. None where the ids carry none."""
+    import re
+    idx = [int(m.group(1)) for m in (re.search(r"-mc([0-9]+)(?:@|$)", i) for i in ids) if m]
+    if len(idx) != len(ids) or not idx:
+        return None
+    return all(a <= b for a, b in zip(idx, idx[1:]))
+
+
+def _misordered(summary_ids, check_ids, rel, crel):
+    """(what, which file) when a batch's check rows do not follow its
+    summary's cases: the file whose rows left run order is blamed (its draw
+    indices decrease), the summary's own permuted rows included."""
+    only_s, only_c = set(summary_ids) - set(check_ids), set(check_ids) - set(summary_ids)
+    s_ok, c_ok = _draw_order(summary_ids), _draw_order(list(dict.fromkeys(check_ids)))
+    # The file left in run order (or holding no case the other lacks) is the one the run wrote.
+    summary = ("the summary's rows are altered (out of run order, or a case its checks do not hold), so no check "
+               "row is its case's", rel)
+    checks = "a check row is not its case's (the checks are out of order)", crel
+    if s_ok is False and c_ok is not False:
+        return summary
+    if c_ok is False and s_ok is not False:
+        return checks
+    if only_s and not only_c:
+        return summary
+    if only_c and not only_s:
+        return checks
+    return ("the summary's rows and the check rows disagree on the cases (one of the two files was altered)",
+            f"{rel} and {crel}")
+
+
 def _same(a, b):
     """Elementwise equality, a NaN equal to a NaN."""
     return (a == b) | (np.isnan(a) & np.isnan(b))
@@ -266,6 +313,8 @@ def load(run_dir, man):
     n = 0
     try:
         for (rel, crel), (ts, tc) in _tables(d, pairs, (_SUMMARY_READ, _CHECKS_READ)):
+            _types(ts, _NUMBERS, ("case_id",), rel, bad)
+            _types(tc, ("t_s", "value_percent", "threshold_percent"), ("case_id", "check"), crel, bad)
             s = {k: ts.column(k).combine_chunks() for k in _SUMMARY_READ}
             c = {k: tc.column(k).combine_chunks() for k in _CHECKS_READ}
             f = {k: s[k].to_numpy(zero_copy_only=False) for k in _NUMBERS}
@@ -276,7 +325,7 @@ def load(run_dir, man):
             if np.any(k < 1) or int(k.sum()) != tc.num_rows:
                 bad(f"{tc.num_rows} check rows for the {int(k.sum())} checks of the cases of {rel}", crel)
             if not pc.all(pc.equal(s["case_id"].take(pa.array(np.repeat(np.arange(m), k))), c["case_id"])).as_py():
-                bad("a check row is not its case's (the checks are out of order)", crel)
+                bad(*_misordered(s["case_id"].to_pylist(), c["case_id"].to_pylist(), rel, crel))
             first = np.concatenate([[0], np.cumsum(k)[:-1]]).astype(np.int64)
             if m and not (np.all(name[first] == "max_error") and np.all(_same(cv[first], f["max_error_percent"]))
                           and np.all(ct[first] == f["threshold_percent"])):

@@ -66,6 +66,7 @@ from vtxo_validate.store.rundir import (
     remove_stale,
     run_lock,
     run_root,
+    undo_new_dir,
 )
 
 __all__ = ["CHECK_COLUMNS", "DATASET_DIRS", "LOCK", "MANIFEST", "MODEL_COLUMN", "PARTS_DIR", "SEAL",
@@ -74,6 +75,6 @@ __all__ = ["CHECK_COLUMNS", "DATASET_DIRS", "LOCK", "MANIFEST", "MODEL_COLUMN", 
            "atomic_write_text", "case_thresholds", "check_columns", "check_output_dir", "check_output_file",
            "clear_temporaries", "csv_writer", "foreign_files", "guard_case_files", "guard_output", "load_result",
            "load_run", "manifest", "multi_model", "now_utc", "prepare_out", "read_case_json", "read_csv_rows",
-           "read_manifest", "read_timeseries", "read_verified", "remove_stale", "run_lock", "run_root",
+           "read_manifest", "read_timeseries", "read_verified", "remove_stale", "run_lock", "run_root", "undo_new_dir",
            "sha256_hex", "summary_columns", "timeseries_table", "verify_files", "write_case", "write_csv",
            "write_json", "write_manifest"]

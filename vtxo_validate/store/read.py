@@ -130,6 +130,10 @@ def load_run(run_dir):
     got = [r["case_id"] for r in summary]
     if got != ids:
         missing = sorted(set(ids) - set(got))
+        if not missing and len(got) == len(ids):   # the same cases, permuted: the summary's own rows moved
+            k = next(i for i, (a, b) in enumerate(zip(got, ids)) if a != b)
+            raise RunError(f"{d / 'summary.csv'}: its rows are out of the run's order (line {k + 2} holds {got[k]}, "
+                           f"the run's case {k + 1} is {ids[k]}); re-run `vtxo-validate run --out {d}`")
         raise RunError(f"{d / 'summary.csv'}: does not match manifest.json "
                        f"({len(got)} rows for {len(ids)} cases"
                        + (f"; missing {', '.join(missing[:5])}" if missing else "")

@@ -289,3 +289,25 @@ def check_output_file(path, flag, owns=(), run_dir=None):
     parent = p.parent if str(p.parent) else Path(".")
     check_output_dir(parent, f"{flag} {p}: its folder", guard=False)
     return p
+
+
+class undo_new_dir:
+    """A context for a command that creates its output folder up front
+    (:func:`check_output_dir`) and may then be refused: a folder it created
+    and left empty is removed on the way out of an error, so a refused
+    command leaves nothing behind."""
+
+    def __init__(self, path):
+        self.path = None if path is None else Path(path)
+        self.new = self.path is not None and not self.path.exists()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if kind is not None and self.new and self.path.is_dir() and not any(self.path.iterdir()):
+            try:
+                self.path.rmdir()
+            except OSError:
+                pass
+        return False

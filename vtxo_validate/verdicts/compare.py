@@ -89,6 +89,14 @@ def _window(t, e, t_end):
 
 
 def compare_runs(run_a, run_b, out, stream=None):
+    """Compare two runs into ``out`` (see the module); a refused comparison
+    leaves no folder it created."""
+    from vtxo_validate.store import undo_new_dir
+    with undo_new_dir(out):
+        return _compare_runs(run_a, run_b, out, stream)
+
+
+def _compare_runs(run_a, run_b, out, stream=None):
     import sys
     stream = stream or sys.stdout
     from vtxo_validate.store import check_output_dir
@@ -232,7 +240,14 @@ def read_baseline(path):
 def baseline_check(run_dir, baseline_dir, update=False, stream=None, out=None):
     """Returns (regressions, missing): lists of case ids. RunError on bad input.
     With ``out`` (a directory), the check's page ``<out>/baseline.html``
-    too: the regressions first, each curve against its reference."""
+    too: the regressions first, each curve against its reference. A refused
+    check leaves no folder it created."""
+    from vtxo_validate.store import undo_new_dir
+    with undo_new_dir(out if not update else None):
+        return _baseline_check(run_dir, baseline_dir, update, stream, out)
+
+
+def _baseline_check(run_dir, baseline_dir, update=False, stream=None, out=None):
     import sys
     stream = stream or sys.stdout
     if out is not None and not update:
@@ -246,7 +261,8 @@ def baseline_check(run_dir, baseline_dir, update=False, stream=None, out=None):
     no_series = [i for i in ids if not _has_series(man, i)]
     if no_series:
         raise RunError(f"{run_dir}: no time series for {count(len(no_series), 'case')} (e.g. {no_series[0]}); "
-                       "baselines compare error curves: re-run without --summary-only")
+                       "baselines compare error curves: re-run without --summary-only (a dispersed family keeps its "
+                       "failing and worst draws' curves only: add --every-draw)")
     base = Path(baseline_dir)
     # It writes <case_id>.obtained.csv there on a regression, and the curves
     # with --update-baseline: never inside a run but in its baseline folder.

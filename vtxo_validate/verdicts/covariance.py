@@ -35,6 +35,8 @@ import dataclasses
 
 import numpy as np
 
+from vtxo_validate.terminal import num, pct
+
 
 @dataclasses.dataclass(frozen=True)
 class CovarianceStatistics:
@@ -80,11 +82,11 @@ class CovarianceStatistics:
             return parts
         if "nees_confidence" in self.settings:
             q = self.nees[used]
-            parts.append(f"average NEES inside its {100 * self.settings['nees_confidence']:g} % bounds at "
+            parts.append(f"average NEES inside its {pct(self.settings['nees_confidence'])} % bounds at "
                          f"{100 * self.nees_share:.1f} % of the epochs (NEES {np.nanmin(q):.3g}-{np.nanmax(q):.3g}, "
                          f"mean {np.nanmean(q):.3g}; 3 when consistent)")
         parts.append(f"eigenvalues of P^-1 S {np.min(self.eig_min[used]):.3g}-{np.max(self.eig_max[used]):.3g}"
-                     + (f" (allowed 1/{self.settings['max_eigen_ratio']:g}-{self.settings['max_eigen_ratio']:g})"
+                     + (f" (allowed 1/{num(self.settings['max_eigen_ratio'])}-{num(self.settings['max_eigen_ratio'])})"
                         if "max_eigen_ratio" in self.settings else ""))
         if self.rank_deficient is not None and self.rank_deficient[used].any():
             parts.append(f"the truth's spread S is rank-deficient at {int(self.rank_deficient[used].sum())} of {k} "
@@ -170,7 +172,7 @@ def statistics(pred, m):
         if share < st["nees_confidence"]:
             ok = False
             reasons.append(f"NEES inside its bounds at {100 * share:.1f} % of the epochs < "
-                           f"{100 * st['nees_confidence']:g} %")
+                           f"{pct(st['nees_confidence'])} %")
     if "max_eigen_ratio" in st and k_used:
         r = st["max_eigen_ratio"]
         lo, hi = float(np.min(eig_min[used])), float(np.max(eig_max[used]))

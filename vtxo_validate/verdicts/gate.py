@@ -11,6 +11,7 @@ reporters read) and a markdown table for a CI step summary.
 from xml.etree import ElementTree as ET
 
 from vtxo_validate.store import RunError, atomic_write_text  # noqa: F401 (RunError re-exported)
+from vtxo_validate.terminal import num, pct
 
 
 def evaluate(verdict, summary):
@@ -57,7 +58,7 @@ def _kind_property(tc, kind):
 
 def _gate_label(f):
     from vtxo_validate.verdicts.statistics import ordinal
-    return f"{ordinal(f.percentile)} percentile" + (f", {100 * f.confidence:g} % confidence"
+    return f"{ordinal(f.percentile)} percentile" + (f", {pct(f.confidence)} % confidence"
                                                      if f.confidence is not None else "")
 
 
@@ -89,9 +90,9 @@ def _failures(verdicts, families, covariance=()):
 def covariance_label(c):
     """What a covariance group is gated on, in words."""
     st = c.settings
-    parts = ([f"NEES at {100 * st['nees_confidence']:g} %"] if "nees_confidence" in st else []) \
-        + ([f"eigenvalues within {st['max_eigen_ratio']:g}x"] if "max_eigen_ratio" in st else []) \
-        + ([f"from orbit {st['from_orbit']:g}"] if st.get("from_orbit") else [])
+    parts = ([f"NEES at {pct(st['nees_confidence'])} %"] if "nees_confidence" in st else []) \
+        + ([f"eigenvalues within {num(st['max_eigen_ratio'])}x"] if "max_eigen_ratio" in st else []) \
+        + ([f"from orbit {num(st['from_orbit'])}"] if st.get("from_orbit") else [])
     return "covariance: " + ", ".join(parts)
 
 

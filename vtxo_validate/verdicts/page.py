@@ -28,6 +28,7 @@ import shlex
 
 import numpy as np
 
+from vtxo_validate.terminal import num, pct
 from vtxo_validate.verdicts.charts import (
     SCATTER_POINTS,
     bokeh_resources,
@@ -392,12 +393,12 @@ def render(run_dir):
         parts.append(
             f"<h3 id='f-{_anchor(f.name)}' class='{'' if f.passed else 'failtxt'}'>{e_(f.name)}: "
             f"{e_(mark(f.passed, False, f.kind))} at the {ordinal(f.percentile)} percentile"
-            + (f" with {100 * f.confidence:g} % confidence" if f.confidence is not None else "") + "</h3>"
+            + (f" with {pct(f.confidence)} % confidence" if f.confidence is not None else "") + "</h3>"
             f"<p>{e_(f.description)}</p>"
             + (f"<p class='note rejected'>{e_(rejected_text(f, man.get('families')))}</p>"
                if rejected_text(f, man.get('families')) else "")
             + f"<div class='bar' title='pass fraction {100 * f.fraction:.2f} %, interval "
-            f"{100 * lo:.2f}-{100 * hi:.2f} %, required {f.percentile:g} %'><div class='ci' style='left:"
+            f"{100 * lo:.2f}-{100 * hi:.2f} %, required {num(f.percentile)} %'><div class='ci' style='left:"
             f"{100 * lo:.3f}%;width:{100 * (hi - lo):.3f}%'></div><div class='frac' style='left:"
             f"{100 * f.fraction:.3f}%'></div><div class='need' style='left:{100 * need:.3f}%'></div></div>"
             "<p class='note'>The bar: the pass fraction (black), its interval (blue) and the required share "

@@ -36,6 +36,8 @@ import math
 
 import numpy as np
 
+from vtxo_validate.terminal import num, pct
+
 PERCENTILES = (50.0, 90.0, 99.0)
 WORST = 3
 
@@ -71,13 +73,13 @@ class FamilyStatistics:
         lo, hi = self.interval
         level = self.confidence if self.confidence is not None else 0.95
         need = self.percentile / 100.0
-        parts = [f"{self.passing} of {self.cases} cases pass ({100 * self.fraction:.2f} %, {100 * level:g} % interval "
+        parts = [f"{self.passing} of {self.cases} cases pass ({100 * self.fraction:.2f} %, {pct(level)} % interval "
                  f"{100 * lo:.2f}-{100 * hi:.2f} %)"]
         if self.lower_bound is not None:
             parts.append(f"lower bound {100 * self.lower_bound:.2f} % {'>=' if self.lower_bound >= need else '<'} "
-                         f"{self.percentile:g} %")
+                         f"{num(self.percentile)} %")
         else:
-            parts.append(f"{'>=' if self.fraction >= need else '<'} {self.percentile:g} %")
+            parts.append(f"{'>=' if self.fraction >= need else '<'} {num(self.percentile)} %")
         pcts = ", ".join(("max" if p == 100 else f"p{p:g}") + f" {v:.4g} %" for p, v in self.max_error_percentiles)
         worst = ", ".join(f"{c} ({v:.4g} %)" for c, v in self.worst)
         return [", ".join(parts[:1]) + ("; " + parts[1] if len(parts) > 1 else ""), f"max error {pcts}",
@@ -86,7 +88,8 @@ class FamilyStatistics:
 
 def ordinal(p):
     """``99th``, ``1st``, ``2nd``, ``3rd``, ``11th``, ``99.5th`` of a percentile."""
-    text = f"{p:g}"
+    from vtxo_validate.terminal import num
+    text = num(p)
     if not float(p).is_integer():
         return text + "th"
     n = int(p)
@@ -117,14 +120,14 @@ def groups(families, models, percentiles, confidences):
     def unset(x):
         return x is None or (isinstance(x, float) and math.isnan(x))
     out, per_family = {}, {}
-    for i, (fam, model, pct, conf) in enumerate(zip(families, models, percentiles, confidences)):
-        if unset(pct):
+    for i, (fam, model, p_, conf) in enumerate(zip(families, models, percentiles, confidences)):
+        if unset(p_):
             continue
         conf = None if unset(conf) else float(conf)
-        g = out.setdefault((fam, model), (float(pct), conf, []))
-        if (g[0], g[1]) != (float(pct), conf):
+        g = out.setdefault((fam, model), (float(p_), conf, []))
+        if (g[0], g[1]) != (float(p_), conf):
             raise RunError(f"family {fam}: its cases carry two statistical gates (percentile {g[0]:g}, confidence "
-                           f"{g[1]} and percentile {float(pct):g}, confidence {conf}); give every file of the "
+                           f"{g[1]} and percentile {float(p_):g}, confidence {conf}); give every file of the "
                            "family the same [gate] percentile and confidence and re-run")
         g[2].append(i)
         per_family.setdefault(fam, set()).add(model)
