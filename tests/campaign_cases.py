@@ -69,3 +69,21 @@ def write_cases(d, **files):
     for name, text in files.items():
         (d / f"{name}.toml").write_text(text)
     return d
+
+
+def untimed(path):
+    """summary.csv's text without its compute_s column (a measured time, the
+    one column two runs of the same cases never share)."""
+    import csv
+    import io
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    k = rows[0].index("compute_s") if "compute_s" in rows[0] else None
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows([r[:k] + r[k + 1:] if k is not None else r for r in rows])
+    return buf.getvalue()
+
+
+def without_time(df):
+    """A summary DataFrame without its compute_s column."""
+    return df.drop(columns=["compute_s"], errors="ignore")

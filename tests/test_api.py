@@ -10,7 +10,7 @@ import pytest
 import vtxo_validate as vv
 from vtxo_validate.cli import main
 
-from .campaign_cases import PAIR, write_cases
+from .campaign_cases import PAIR, without_time, write_cases
 
 API_PAGE = Path(__file__).resolve().parent.parent / "docs" / "manual" / "api.md"
 
@@ -38,7 +38,7 @@ def test_in_memory_run_equals_the_written_one(tmp_path):
     mem = vv.run(cases, jobs=1)
     disk = vv.run(cases, out=tmp_path / "o", jobs=1, figures=False)
     assert mem.path is None and disk.path == tmp_path / "o"
-    assert mem.summary.equals(disk.summary)
+    assert without_time(mem.summary).equals(without_time(disk.summary))
     assert mem.checks.equals(disk.checks)
     for i in mem.case_ids:
         assert np.array_equal(mem.timeseries(i).to_numpy(), disk.timeseries(i).to_numpy())

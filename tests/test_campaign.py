@@ -14,7 +14,7 @@ import pytest
 from vtxo_validate.cases.registry import RegistryError, load_registry
 from vtxo_validate.cli import main
 
-from .campaign_cases import PAIR, SWEEP, write_cases
+from .campaign_cases import PAIR, SWEEP, untimed, write_cases
 
 
 def _run(cases, out, *extra):
@@ -22,7 +22,7 @@ def _run(cases, out, *extra):
 
 
 def _same_results(a, b, ids):
-    assert (a / "summary.csv").read_bytes() == (b / "summary.csv").read_bytes()
+    assert untimed(a / "summary.csv") == untimed(b / "summary.csv")
     assert (a / "checks.csv").read_bytes() == (b / "checks.csv").read_bytes()
     for i in ids:
         ta = pd.read_parquet(a / "cases" / i / "timeseries.parquet")
@@ -89,7 +89,7 @@ def test_summary_only_keeps_summary_and_checks(sweep_dir, reference, tmp_path):
     out = tmp_path / "s"
     assert _run(sweep_dir, out, "--jobs", "1", "--batch-size", "2", "--summary-only") == 0
     assert not (out / "cases").exists() and not (out / "figures").exists()
-    assert (out / "summary.csv").read_bytes() == (reference / "summary.csv").read_bytes()
+    assert untimed(out / "summary.csv") == untimed(reference / "summary.csv")
     assert (out / "checks.csv").read_bytes() == (reference / "checks.csv").read_bytes()
 
 

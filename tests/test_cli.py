@@ -62,7 +62,8 @@ def test_results_layout(user_run):
         assert k in man
     assert len(man["case_files"][0]["sha256"]) == 64
     summ = pd.read_csv(out / "summary.csv")
-    assert list(summ.columns) == SUMMARY_COLUMNS + RTN_SUMMARY_COLUMNS   # design.md's columns first, in order
+    # design.md's columns first, in order; the RTN errors and the case's compute time after them
+    assert list(summ.columns) == SUMMARY_COLUMNS + RTN_SUMMARY_COLUMNS + ["compute_s"]
     assert list(summ.case_id) == ["user-heo", "user-meo"]
     for cid in summ.case_id:
         case = json.loads((out / "cases" / cid / "case.json").read_text())

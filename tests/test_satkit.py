@@ -13,7 +13,7 @@ from truth import satkit_backend
 from vtxo_validate.cli import main
 from vtxo_validate.pipeline.engine import run_batch
 
-from .campaign_cases import write_cases
+from .campaign_cases import untimed, write_cases
 
 pytestmark = pytest.mark.skipif(not satkit_backend.available(), reason="satkit not installed")
 
@@ -198,7 +198,7 @@ def test_satkit_cases_are_bit_identical_across_executors(tmp_path):
                                                           + np.array([0.3, 0.2, -0.1, 0, 0, 0])))]
     one = vv.run(a + b, out=tmp_path / "one", jobs=1, figures=False)
     two = vv.run(a + b, out=tmp_path / "two", jobs=2, batch_size=1, figures=False)
-    assert (tmp_path / "one" / "summary.csv").read_bytes() == (tmp_path / "two" / "summary.csv").read_bytes()
+    assert untimed(tmp_path / "one" / "summary.csv") == untimed(tmp_path / "two" / "summary.csv")
     for i in one.case_ids:
         assert one.timeseries(i).equals(two.timeseries(i))
 

@@ -2,6 +2,7 @@
 summary dataset, the column reader past CSV_MAX_ROWS, invariance across
 executors, batch sizes and resume, and a real Dask cluster over TCP."""
 
+import dataclasses
 import json
 import os
 import pickle
@@ -18,6 +19,8 @@ import pytest
 import vtxo_validate as vv
 from vtxo_validate.cli import main
 from vtxo_validate.pipeline import dataset
+
+from .campaign_cases import untimed
 
 CASE = """family = "mc-gto"
 description = "the paper's GTO with insertion errors and a separation dispersion"
@@ -65,7 +68,7 @@ def _cases(tmp_path, n=20, thr=0.9, name="c"):
 
 def _frame(run):
     df = run.summary.sort_values("case_id").reset_index(drop=True)
-    return df[[c for c in df.columns if c != "model"]]
+    return df[[c for c in df.columns if c not in ("model", "compute_s")]]   # a measured time is no result
 
 
 def test_draws_build_the_eager_registrys_cases_bit_for_bit(tmp_path):
@@ -119,7 +122,8 @@ def test_past_csv_max_rows_the_run_is_a_dataset_read_by_columns(tmp_path, monkey
     assert not (out / "summary.csv").exists() and not (out / "checks.csv").exists()
     assert _frame(big).equals(_frame(small))
     fs, fb = small.gate().families[0], big.gate().families[0]
-    assert fs == fb and not fb.passed  # 0.45 % fails 5 of 40 of these draws: the family is judged on them
+    # 0.45 % fails 5 of 40 of these draws: the family is judged on them (its measured time aside)
+    assert dataclasses.replace(fs, compute_s=0) == dataclasses.replace(fb, compute_s=0) and not fb.passed
     assert len(big.checks) == 40 and big.case_ids == small.case_ids
     assert main(["gate", str(out)]) == 1
     printed = capsys.readouterr().out
@@ -206,7 +210,7 @@ def test_a_streamed_run_resumes_after_sigkill(tmp_path):
     assert r.returncode in (0, 1), r.stderr
     man = json.loads((out / "manifest.json").read_text())
     assert man["settings"]["reused_batches"] >= before >= 1
-    assert (out / "summary.csv").read_bytes() == (whole / "summary.csv").read_bytes()
+    assert untimed(out / "summary.csv") == untimed(whole / "summary.csv")
 
 
 def _free_port():

@@ -118,6 +118,15 @@ def _built(batch, max_steps):
     return cases, rejected
 
 
+def share_time(results, seconds):
+    """Each result's ``compute_s``: the batch's engine time shared among its
+    cases by their samples (a batch is one array program)."""
+    n = [len(r["t_s"]) for r in results]
+    total = sum(n) or 1
+    for r, k in zip(results, n):
+        r["compute_s"] = seconds * k / total
+
+
 def _series_kept(results):
     """The indices of a dispersed batch's results whose time series are kept:
     every failing draw, and the DRAW_SERIES_WORST worst of each model (a
@@ -158,7 +167,9 @@ def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None, c
     from vtxo_validate.pipeline.engine import run_batch
     cases, rejected = _built(batch, max_steps)
     out = []
+    t0 = time.perf_counter()
     results = run_batch(cases) if cases else []
+    share_time(results, time.perf_counter() - t0)
     moments = {}
     if covariance:
         from vtxo_validate.pipeline.covariance import results_moments

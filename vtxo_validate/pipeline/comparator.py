@@ -182,6 +182,7 @@ def summary_row(result):
         "threshold_percent": c.max_error_percent,
         "passed": result["passed"],
         **{k: s[k] for k in RTN_SUMMARY_COLUMNS},
+        "compute_s": float(result.get("compute_s", float("nan"))),
     }
 
 

@@ -40,7 +40,8 @@ SUMMARY_DIR, CHECKS_DIR, COVARIANCE_DIR = DATASET_DIRS
 #: The dataset's summary columns: summary.csv's (model always), then the
 #: thresholds the worker resolved for the case (what the gate re-checks).
 DATASET_SUMMARY = SUMMARY_COLUMNS[:3] + [MODEL_COLUMN] + SUMMARY_COLUMNS[3:] + [
-    "final_threshold_percent", "percentile", "confidence", "n_checks", "mc_index", "kind"] + RTN_SUMMARY_COLUMNS
+    "final_threshold_percent", "percentile", "confidence", "n_checks", "mc_index", "kind"] + RTN_SUMMARY_COLUMNS \
+    + ["compute_s"]
 DATASET_CHECKS = CHECK_COLUMNS[:2] + [MODEL_COLUMN] + CHECK_COLUMNS[2:]
 _STRINGS = {"case_id", "family", "orbit", MODEL_COLUMN, "check", "kind"}
 _BOOLS = {"passed"}
@@ -170,7 +171,7 @@ class _LabelCodes:
 
 #: Columns added after the dataset's first version, and the value an earlier
 #: dataset's rows stand for.
-DEFAULTS = {"kind": "requirement"}
+DEFAULTS = {"kind": "requirement", "compute_s": float("nan")}
 
 
 def _tables(out, pairs, names):
@@ -192,7 +193,8 @@ def _tables(out, pairs, names):
             t = f.read(columns=[n for n in want if n in have], use_threads=False)
         for n in want:
             if n not in have and n in DEFAULTS:  # a column a dataset of an earlier version does not hold
-                t = t.append_column(n, pa.array([DEFAULTS[n]] * t.num_rows, type=pa.string()))
+                kind = pa.float64() if isinstance(DEFAULTS[n], float) else pa.string()
+                t = t.append_column(n, pa.array([DEFAULTS[n]] * t.num_rows, type=kind))
         return t
 
     def read(pair):
@@ -203,11 +205,11 @@ def _tables(out, pairs, names):
 
 
 _SUMMARY_READ = ("case_id", "family", MODEL_COLUMN, "max_error_percent", "final_error_percent", "threshold_percent",
-                 "final_threshold_percent", "percentile", "confidence", "n_checks", "kind")
+                 "final_threshold_percent", "percentile", "confidence", "n_checks", "kind", "compute_s")
 #: The summary's number columns read from each file, and those kept past it.
 _NUMBERS = ("max_error_percent", "final_error_percent", "threshold_percent", "final_threshold_percent", "percentile",
-            "confidence", "n_checks")
-_KEPT = ("max_error_percent", "threshold_percent", "percentile", "confidence")
+            "confidence", "n_checks", "compute_s")
+_KEPT = ("max_error_percent", "threshold_percent", "percentile", "confidence", "compute_s")
 _CHECKS_READ = ("case_id", "check", "t_s", "value_percent", "threshold_percent")
 
 

@@ -20,6 +20,7 @@ from vtxo_validate.store.files import (
     MODEL_COLUMN,
     RTN_SUMMARY_COLUMNS,
     SUMMARY_COLUMNS,
+    TIME_COLUMN,
     TIMESERIES_COLUMNS,
     atomic_open,
     atomic_write_bytes,
@@ -70,7 +71,7 @@ from vtxo_validate.store.rundir import (
 )
 
 __all__ = ["CHECK_COLUMNS", "DATASET_DIRS", "LOCK", "MANIFEST", "MODEL_COLUMN", "PARTS_DIR", "SEAL",
-           "RTN_SUMMARY_COLUMNS", "SUMMARY_COLUMNS", "TIMESERIES_COLUMNS", "RunError", "atomic_open",
+           "RTN_SUMMARY_COLUMNS", "SUMMARY_COLUMNS", "TIME_COLUMN", "TIMESERIES_COLUMNS", "RunError", "atomic_open",
            "atomic_write_bytes",
            "atomic_write_text", "case_thresholds", "check_columns", "check_output_dir", "check_output_file",
            "clear_temporaries", "csv_writer", "foreign_files", "guard_case_files", "guard_output", "load_result",

@@ -29,6 +29,10 @@ MODEL_COLUMN = "model"
 #: run and its signed final value. Written after design.md's columns; a run of
 #: an earlier version, which lacks them, still reads.
 RTN_SUMMARY_COLUMNS = [f"{w}_error_{a}_km" for w in ("max", "final") for a in ("radial", "along", "cross")]
+#: The case's compute time (s): its batch's wall time in the engine, shared
+#: among the batch's cases by their samples (a batch is one array program;
+#: a case's own time is not separable). Last, after the RTN columns.
+TIME_COLUMN = "compute_s"
 TIMESERIES_COLUMNS = ["t_s", "leader_x_km", "leader_y_km", "leader_z_km",
                       "rho_truth_x_km", "rho_truth_y_km", "rho_truth_z_km",
                       "rho_linear_x_km", "rho_linear_y_km", "rho_linear_z_km",
@@ -95,11 +99,12 @@ def multi_model(cases_or_rows):
                for c in cases_or_rows)
 
 
-def summary_columns(multi, rtn=True):
+def summary_columns(multi, rtn=True, time=True):
     """summary.csv's columns: design.md's, the model column in a multi-model
-    run, and (``rtn``) the RTN error columns after them."""
+    run, (``rtn``) the RTN error columns after them, and (``time``) the
+    case's compute time last (a run of an earlier version holds neither)."""
     cols = SUMMARY_COLUMNS[:3] + [MODEL_COLUMN] + SUMMARY_COLUMNS[3:] if multi else list(SUMMARY_COLUMNS)
-    return cols + (RTN_SUMMARY_COLUMNS if rtn else [])
+    return cols + (RTN_SUMMARY_COLUMNS if rtn else []) + ([TIME_COLUMN] if rtn and time else [])
 
 
 def check_columns(multi):

@@ -96,7 +96,22 @@ def covariance_label(c):
     return "covariance: " + ", ".join(parts)
 
 
-def junit_xml(verdicts, run_id, families=(), rejections=None, covariance=()):
+def _seconds(x):
+    """JUnit's ``time``: seconds, or "0" where the run did not record it."""
+    return f"{x:.6f}" if x == x else "0"
+
+
+def _group_time(c, times):
+    """A covariance group's compute time: its draws' (``<prefix>-mc<i>``, of
+    its model), summed where the run lists every one of them; else NaN."""
+    from vtxo_validate.models import DEFAULT
+    prefix, model = c.group.rsplit("@", 1)
+    got = [t for i, t in (times or {}).items() if i.startswith(prefix + "-mc")
+           and (i.rsplit("@", 1)[1] if "@" in i else DEFAULT) == model]
+    return sum(got) if got and len(got) >= c.draws else float("nan")
+
+
+def junit_xml(verdicts, run_id, families=(), rejections=None, covariance=(), times=None):
     """One testcase per case id, one per statistical family and model
     variant (whose cases then report without failing: the family's
     testcase is the verdict), and one per covariance group."""
@@ -107,7 +122,7 @@ def junit_xml(verdicts, run_id, families=(), rejections=None, covariance=()):
                           tests=str(n), failures=str(n_fail), errors="0", skipped="0")
     for f in families:
         tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{f.family}",
-                           name=f"{f.name} ({_gate_label(f)})", time="0")
+                           name=f"{f.name} ({_gate_label(f)})", time=_seconds(f.compute_s))
         _kind_property(tc, f.kind)
         note = f"{CEILING_NOTE}\n" if f.kind == "regression" else ""
         text = f.description + _rejected(f, rejections)
@@ -120,7 +135,7 @@ def junit_xml(verdicts, run_id, families=(), rejections=None, covariance=()):
     for c in covariance:
         kind = getattr(c, "kind", "requirement")
         tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{c.family}",
-                           name=f"{c.name} ({covariance_label(c)})", time="0")
+                           name=f"{c.name} ({covariance_label(c)})", time=_seconds(_group_time(c, times)))
         _kind_property(tc, kind)
         note = f"{CEILING_NOTE}\n" if kind == "regression" else ""
         if not c.passed:
@@ -129,7 +144,8 @@ def junit_xml(verdicts, run_id, families=(), rejections=None, covariance=()):
         else:
             ET.SubElement(tc, "system-out").text = note + c.description
     for case_id, family, passed, cs, _, stat, kind in verdicts:
-        tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{family}", name=case_id, time="0")
+        tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{family}", name=case_id,
+                           time=_seconds((times or {}).get(case_id, float("nan"))))
         _kind_property(tc, kind)
         note = f"{CEILING_NOTE}\n" if kind == "regression" else ""
         if not passed and not stat:
@@ -198,7 +214,9 @@ def gate(run_dir, junit=None, summary_md=None, stream=None, verbose=False):
     run_id = run.run_id
     rejections = run.manifest.get("families")
     if junit:
-        atomic_write_text(junit, junit_xml(verdicts, run_id, verdict.families, rejections, verdict.covariance))
+        rows = run.gate_rows()
+        times = {r["case_id"]: float(r["compute_s"]) for r in rows if r.get("compute_s") not in (None, "")}
+        atomic_write_text(junit, junit_xml(verdicts, run_id, verdict.families, rejections, verdict.covariance, times))
     if summary_md:
         atomic_write_text(summary_md, markdown(verdicts, run_id, verdict, rejections))
     from vtxo_validate import terminal

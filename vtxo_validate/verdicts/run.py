@@ -190,12 +190,12 @@ class Verdict:
         return f"<Verdict {self.word}: {self.text}>"
 
 
-def _verdict(run_id, case_ids, checks_by_case, families, thresholds=None, max_errors=None, models=None):
+def _verdict(run_id, case_ids, checks_by_case, families, thresholds=None, max_errors=None, models=None, times=None):
     """The Verdict of an eager run: ``families`` and ``models`` map each
     case id to its family and model (None for the paper's model alone),
     ``thresholds`` to its resolved thresholds (the manifest's)."""
     from vtxo_validate.pipeline.comparator import passes
-    thresholds, max_errors, models = thresholds or {}, max_errors or {}, models or {}
+    thresholds, max_errors, models, times = thresholds or {}, max_errors or {}, models or {}, times or {}
     pct = [(thresholds.get(cid) or {}).get("percentile") for cid in case_ids]
     conf = [(thresholds.get(cid) or {}).get("confidence") for cid in case_ids]
     kinds = [(thresholds.get(cid) or {}).get("kind", "requirement") for cid in case_ids]
@@ -212,7 +212,7 @@ def _verdict(run_id, case_ids, checks_by_case, families, thresholds=None, max_er
     g = groups([families[c] for c in case_ids], [models.get(c) for c in case_ids], pct, conf)
     stats = tuple(family_statistics(fam, p, cf, [case_ids[i] for i in rows], [ok[i] for i in rows],
                                     [max_errors.get(case_ids[i], float("nan")) for i in rows], model,
-                                    kinds[rows[0]])
+                                    kinds[rows[0]], sum(times.get(case_ids[i], float("nan")) for i in rows))
                   for (fam, model), (p, cf, rows) in g.items())
     return Verdict(run_id, tuple(out), tuple(case_ids), stats)
 
@@ -257,10 +257,17 @@ class Run:
         if self._summary is None:
             import pandas as pd
 
-            from vtxo_validate.store import RTN_SUMMARY_COLUMNS, SUMMARY_COLUMNS, multi_model, summary_columns
+            from vtxo_validate.store import (
+                RTN_SUMMARY_COLUMNS,
+                SUMMARY_COLUMNS,
+                TIME_COLUMN,
+                multi_model,
+                summary_columns,
+            )
             rtn = bool(self._rows) and all(c in self._rows[0] for c in RTN_SUMMARY_COLUMNS)  # an earlier run: none
-            df = pd.DataFrame(self._rows, columns=summary_columns(multi_model(self._rows), rtn))
-            for c in SUMMARY_COLUMNS[3:-1] + (RTN_SUMMARY_COLUMNS if rtn else []):
+            timed = rtn and TIME_COLUMN in self._rows[0]
+            df = pd.DataFrame(self._rows, columns=summary_columns(multi_model(self._rows), rtn, timed))
+            for c in SUMMARY_COLUMNS[3:-1] + (RTN_SUMMARY_COLUMNS if rtn else []) + ([TIME_COLUMN] if timed else []):
                 df[c] = df[c].astype(float)
             df["passed"] = df["passed"].map(lambda x: x is True or x == "True")
             self._summary = df
@@ -324,10 +331,19 @@ class Run:
             fams = {r["case_id"]: r["family"] for r in self._rows}
             errs = {r["case_id"]: float(r["max_error_percent"]) for r in self._rows}
             models = {r["case_id"]: r.get(MODEL_COLUMN) for r in self._rows}
+            times = {r["case_id"]: _time(r) for r in self._rows}
             v = _verdict(self.run_id, self.case_ids, self._checks, fams, self.manifest.get("thresholds"), errs,
-                         models)
+                         models, times)
             self._verdict = _with_covariance(v, self)
         return self._verdict
+
+
+def _time(row):
+    """A summary row's compute time (s), NaN where the run did not record it."""
+    try:
+        return float(row.get("compute_s", "nan"))
+    except (TypeError, ValueError):
+        return float("nan")
 
 
 def _with_covariance(verdict, run):
@@ -384,9 +400,10 @@ class DatasetRun(Run):
     @property
     def summary(self):
         if self._summary is None:
-            from vtxo_validate.store import RTN_SUMMARY_COLUMNS, summary_columns
+            from vtxo_validate.store import RTN_SUMMARY_COLUMNS, TIME_COLUMN, summary_columns
             df = self._read("summary")
-            self._summary = df[summary_columns(True, all(c in df.columns for c in RTN_SUMMARY_COLUMNS))]
+            self._summary = df[summary_columns(True, all(c in df.columns for c in RTN_SUMMARY_COLUMNS),
+                                               TIME_COLUMN in df.columns)]
         return self._summary
 
     @property
@@ -483,7 +500,8 @@ def _column_verdict(run_id, cols):
         else:
             ids, first_row = Rows(s["case_id"], sel), sel[0]
         fams.append(family_statistics(fam, pct, conf, ids, ok[sel], s["max_error_percent"][sel], model,
-                                      str(s["kind"][first_row:first_row + 1][0])))
+                                      str(s["kind"][first_row:first_row + 1][0]),
+                                      float(np.sum(s["compute_s"][sel]))))
     # The checks of the cases judged one by one (a statistical family's are in checks()).
     pl = cols["plain"]
     owner = pl["owner"]

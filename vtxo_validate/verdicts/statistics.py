@@ -57,6 +57,7 @@ class FamilyStatistics:
     passed: bool
     model: str | None = None  # the model variant judged, when the family has several
     kind: str = "requirement"  # "regression": its threshold is a ceiling, no claim of validity
+    compute_s: float = math.nan  # its cases' compute time (s), summed (NaN: a run that did not record it)
 
     @property
     def name(self):
@@ -135,7 +136,7 @@ def groups(families, models, percentiles, confidences):
 
 
 def family_statistics(family, percentile, confidence, case_ids, passed, max_errors, model=None,
-                      kind="requirement"):
+                      kind="requirement", compute_s=math.nan):
     """The :class:`FamilyStatistics` of one family (or one model variant of
     it): its cases' ids, whether each passes, and each one's max error (%)."""
     n = len(case_ids)
@@ -160,4 +161,5 @@ def family_statistics(family, percentile, confidence, case_ids, passed, max_erro
     need = percentile / 100.0
     ok = k / n >= need and (confidence is None or lower >= need)
     return FamilyStatistics(family, percentile, confidence, n, k, k / n, interval,
-                            lower if confidence is not None else None, pcts, worst, bool(ok), model, kind)
+                            lower if confidence is not None else None, pcts, worst, bool(ok), model, kind,
+                            compute_s=float(compute_s))
