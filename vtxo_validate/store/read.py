@@ -186,7 +186,8 @@ def read_case_json(run_dir, case_id, man=None):
 
 def load_result(run_dir, case_id, man=None):
     """A case's stored time series, in the shape of an engine result dict
-    (what the figures take); ``case`` carries case_id, family and orbit.
+    (what the figures take); ``case`` carries its id, family, orbit, model,
+    base id, period and max-error threshold with its kind.
     Read with pyarrow alone (pandas costs 0.25 s of start-up)."""
     from types import SimpleNamespace
 
@@ -196,8 +197,16 @@ def load_result(run_dir, case_id, man=None):
     tab = pq.read_table(io.BytesIO(read_verified(run_dir, f"cases/{case_id}/timeseries.parquet", man)))
     col = lambda name: tab.column(name).to_numpy()  # noqa: E731
     xyz = lambda p: np.stack([col(f"{p}_{a}_km") for a in "xyz"], axis=1)  # noqa: E731
-    return {"case": SimpleNamespace(case_id=cj["case_id"], family=cj["family"], orbit=cj["orbit"]),
-            "t_s": col("t_s"), "leader_km": xyz("leader"),
+    model = (cj.get("model") or {}).get("name", "calhoun-shah")
+    thr = cj.get("thresholds") or {}
+    case = SimpleNamespace(case_id=cj["case_id"], family=cj["family"], orbit=cj["orbit"], model=model,
+                           base_case_id=cj["case_id"].split("@", 1)[0], period_s=float(cj["period_s"]),
+                           max_error_percent=float(thr.get("max_error_percent", float("nan"))),
+                           gate_kind=thr.get("kind", "requirement"))
+    vel = [f"leader_v{a}_km_s" for a in "xyz"]
+    return {"case": case, "t_s": col("t_s"), "leader_km": xyz("leader"),
+            "leader_v_km_s": np.stack([col(v) for v in vel], axis=1) if all(v in tab.column_names for v in vel)
+            else None,
             "rho_truth_km": xyz("rho_truth"), "rho_linear_km": xyz("rho_linear"),
             "separation_km": col("separation_km"), "error_km": col("error_km"),
             "error_percent": col("error_percent")}
