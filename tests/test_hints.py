@@ -51,3 +51,14 @@ def test_the_real_environments_field_decides():
     assert "j2 = false" in hint({"family": "f", "truth": sat0, "model": {"name": "gim-alfriend",
                                                                             "options": {"j2": True}}})
     assert hint({"family": "f", "truth": sat0, "model": {"name": "my_pkg:Model", "options": {}}}) == ""
+
+
+def test_a_case_under_10_cm_is_told_the_truths_absolute_floor(tmp_path, capsys):
+    d = write_cases(tmp_path / "c", pair=PAIR.replace("separation_km = [0.3, -0.2, 0.4]",
+                                                      "separation_km = [3e-5, -2e-5, 4e-5]"))
+    main(["run", "--cases", str(d), "--out", str(tmp_path / "o"), "--no-progress", "--no-figures"])
+    said = " ".join(capsys.readouterr().out.split())
+    assert "hint: 2 cases (pair-meo, pair-gto-tight) start under 10 cm apart: the truth's absolute floor" in said
+    main(["run", "--cases", str(write_cases(tmp_path / "far", pair=PAIR)), "--out", str(tmp_path / "o2"),
+          "--no-progress", "--no-figures"])
+    assert "absolute floor" not in capsys.readouterr().out

@@ -429,6 +429,10 @@ def _cmd_run(args):
     from vtxo_validate.verdicts import hints
     for line in hints.lines(r.manifest, width()):
         print(line)
+    small = [x["case_id"] for x in stats["first_rows"] if float(x["separation0_km"]) < hints.FLOOR_SEPARATION_KM]
+    if small:
+        for line in wrap(hints.floor_note(small), width(), first="hint: ", rest="      "):
+            print(line)
     kept = (r.manifest.get("settings") or {}).get("draw_series")
     if isinstance(kept, dict) and kept:   # a dispersed family's series: its failing and worst draws only
         for line in wrap("time series kept: " + "; ".join(

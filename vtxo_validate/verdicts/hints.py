@@ -62,3 +62,16 @@ def lines(manifest, width):
     for h, fams in run_hints(manifest):
         out += wrap(f"{', '.join(fams)}: {h}", width, first="hint: ", rest="      ")
     return out
+
+
+#: Below this initial separation the truth's absolute floor (about 1-2.5 nm
+#: of rho on some formations, docs/accuracy.md) is part of the error read.
+FLOOR_SEPARATION_KM = 1e-4
+
+
+def floor_note(ids):
+    """The note beside cases that start closer than FLOOR_SEPARATION_KM."""
+    from vtxo_validate.terminal import count
+    return (f"{count(len(ids), 'case')} ({', '.join(ids[:3])}{', ...' if len(ids) > 3 else ''}) "
+            f"{'starts' if len(ids) == 1 else 'start'} under 10 cm apart: the truth's absolute floor (about 1-2.5 "
+            "nm of rho, docs/accuracy.md) is part of the error read there, and can exceed the model's own")
