@@ -271,3 +271,50 @@ def test_the_charts_show_the_data_and_name_every_curve_and_threshold(browser, tm
     assert 1e-9 < start < 0.01, start       # t = 0's round-off (1e-14 % or 0) stretched it over twelve decades
     assert not seen["errors"], seen["errors"]
     page.close()
+
+
+@pytest.fixture(scope="module")
+def every_page(tmp_path_factory):
+    """One of each page: a report holding plain cases of two models, a
+    statistical family and a covariance group; compare's page over runs of
+    different lengths; the baseline page; the map."""
+    from .test_covariance import _bounded
+    from .test_dispersion import DISP, _file
+    d = tmp_path_factory.mktemp("pages")
+    cases = _file(d / "mc", DISP, extra="percentile = 50")
+    write_cases(cases, pair=MULTI, cov=_bounded(samples=40).replace('family = "cov"', 'family = "cov"', 1))
+    main(["run", "--cases", str(cases), "--out", str(d / "o"), "--no-progress", "--every-draw"])
+    assert main(["report", str(d / "o")]) == 0
+    short = write_cases(d / "short", pair=MULTI.replace("orbits = 2", "orbits = 1"))
+    main(["run", "--cases", str(short), "--out", str(d / "s"), "--no-progress"])
+    main(["compare", str(d / "o"), str(d / "s"), "--out", str(d / "cmp")])
+    main(["compare", "--baseline", str(d / "s"), "--baseline-dir", str(d / "bl"), "--update-baseline"])
+    moved = write_cases(d / "moved", pair=MULTI.replace("orbits = 2", "orbits = 1").replace("[0.3, -0.2, 0.4]",
+                                                                                        "[0.31, -0.2, 0.4]"))
+    main(["run", "--cases", str(moved), "--out", str(d / "mv"), "--no-progress"])
+    main(["compare", "--baseline", str(d / "mv"), "--baseline-dir", str(d / "bl"), "--out", str(d / "blp")])
+    from vtxo_validate.maps.validity_map import validity_map
+    validity_map(["calhoun-shah", "hcw"], d / "m", ecc=(0.0, 0.5), inc=(0.0,), separation_km=(0.01, 0.1, 1.0),
+                 orbits=1.0, thresholds=(1.0, 2.0, 10.0), jobs=1)
+    return {"report": d / "o" / "report.html", "compare": d / "cmp" / "compare.html",
+            "baseline": d / "blp" / "baseline.html", "map": d / "m" / "map.html"}
+
+
+@pytest.mark.parametrize("width", [1440, 390])
+@pytest.mark.parametrize("name", ["report", "compare", "baseline", "map"])
+def test_every_page_at_1440_and_390_px_has_no_console_message(browser, every_page, name, width):
+    """Issue 31: every page checked in Chromium at 1,440 and 390 px, with no
+    console message of any kind and no sideways scroll."""
+    path = every_page[name]
+    assert path.is_file(), path
+    page = browser.new_page(viewport={"width": width, "height": 900})
+    said = []
+    page.on("console", lambda m: said.append(f"{m.type}: {m.text}"))
+    page.on("pageerror", lambda exc: said.append(str(exc)))
+    page.goto(path.resolve().as_uri())
+    page.wait_for_function("typeof Bokeh !== 'undefined' && Bokeh.documents.length > 0")
+    page.wait_for_timeout(500)
+    assert not said, said
+    assert page.evaluate("document.documentElement.scrollWidth") <= width
+    page.screenshot(path=str(path.with_name(f"shot-{name}-{width}.png")), full_page=True)
+    page.close()
