@@ -35,7 +35,7 @@ from pathlib import Path
 from vtxo_validate.cases.draws import is_draws
 from vtxo_validate.pipeline.comparator import check_rows, summary_row
 from vtxo_validate.pipeline.engine import BATCH_SIZE
-from vtxo_validate.pipeline.limits import DRAW_SERIES_WORST
+from vtxo_validate.pipeline.keep import series_kept, count_rejections, prune_series, share_time
 from vtxo_validate.provenance import code_fingerprint
 from vtxo_validate.store import (
     PARTS_DIR,
@@ -118,31 +118,6 @@ def _built(batch, max_steps):
     return cases, rejected
 
 
-def share_time(results, seconds):
-    """Each result's ``compute_s``: the batch's engine time shared among its
-    cases by their samples (a batch is one array program)."""
-    n = [len(r["t_s"]) for r in results]
-    total = sum(n) or 1
-    for r, k in zip(results, n):
-        r["compute_s"] = seconds * k / total
-
-
-def _series_kept(results):
-    """The indices of a dispersed batch's results whose time series are kept:
-    every failing draw, and the DRAW_SERIES_WORST worst of each model (a
-    NaN the worst). The family's own K worst are among the batches' K worst,
-    and the campaign keeps those only (:func:`prune_series`)."""
-    by_model = {}
-    for k, r in enumerate(results):
-        by_model.setdefault(r["case"].model, []).append(k)
-    kept = {k for k, r in enumerate(results) if not r["passed"]}
-    for ks in by_model.values():
-        err = [results[k]["summary"]["max_error_percent"] for k in ks]
-        order = sorted(range(len(ks)), key=lambda j: -(err[j] if err[j] == err[j] else float("inf")))
-        kept |= {ks[j] for j in order[:DRAW_SERIES_WORST]}
-    return kept
-
-
 def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None, covariance=None, every_draw=False):
     """Run one batch; the unit of work an executor receives (picklable in and out).
 
@@ -160,7 +135,7 @@ def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None, c
     ([gate.covariance]); their truth draws' moments are returned under
     ``moments`` (:mod:`vtxo_validate.pipeline.covariance`). A dispersed
     batch keeps the case files of its failing and worst draws only
-    (:func:`_series_kept`), unless ``every_draw``; each kept draw is listed
+    (:func:`series_kept`), unless ``every_draw``; each kept draw is listed
     under ``series`` as (case id, model, max error, passed).
     """
     from vtxo_validate.pipeline.dataset import summary_record
@@ -175,7 +150,7 @@ def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None, c
         from vtxo_validate.pipeline.covariance import results_moments
         moments = results_moments(results, covariance)
     thin = is_draws(batch) and not every_draw and not summary_only
-    kept = _series_kept(results) if thin else set(range(len(results)))
+    kept = series_kept(results) if thin else set(range(len(results)))
     series = [[r["case"].case_id, r["case"].model, float(r["summary"]["max_error_percent"]), bool(r["passed"])]
               for k, r in enumerate(results) if k in kept] if is_draws(batch) and not summary_only else []
     for k, r in enumerate(results):
@@ -325,7 +300,7 @@ def run_campaign(cases, out, executor=None, workers=1, batch_size=BATCH_SIZE, su
     assemble = _assemble_stream if stream else _assemble
     stats = assemble(out, cases, keys, dataset)
     if stream and not summary_only and not every_draw:
-        stats["series"] = prune_series(out, keys, stats["files"])
+        stats["series"] = prune_series(_parts(out, keys), stats["files"])
     if stream and preds:
         stats["covariance"] = {"predictions": cov.to_json(preds), "moments": stats.pop("moments")}
     stats.update(batches=len(batches), computed_batches=len(todo), reused_batches=reused, compute_s=compute_s,
@@ -377,51 +352,6 @@ def _assemble(out, cases, keys, dataset):
     for name in ("summary.csv", "checks.csv"):
         files[name] = sha256_hex((out / name).read_bytes())
     return {"cases": len(cases), "failed": n_fail, "files": files, "first_rows": rows}
-
-
-def count_rejections(f, draws, rejected):
-    """Add one part's draws and rejections to its family's record ``f``:
-    ``rejected`` and ``first_rejection`` count the draws left out for every
-    model (an invalid case, a runaway size), ``refused[model]`` (``count``,
-    ``first``) the draws one model refused, which leave its statistics
-    only. A part written before refusals were per model holds pairs."""
-    f["draws"] += draws
-    for r in rejected:
-        i, why, model = (*r, None)[:3]
-        if model is None:
-            f["rejected"] += 1
-            if f["first_rejection"] is None:
-                f["first_rejection"] = [i, why]
-        else:
-            m = f.setdefault("refused", {}).setdefault(model, {"count": 0, "first": None})
-            m["count"] += 1
-            if m["first"] is None:
-                m["first"] = [i, why]
-
-
-def prune_series(out, keys, files):
-    """Keep, of each dispersed family and model, the case files of its
-    failing draws and of its DRAW_SERIES_WORST worst (the batches kept their
-    own worst): the others' entries leave ``files`` (the run's
-    ``remove_stale`` then removes their folders). Returns {family@model:
-    {"failing", "worst", "kept"}}: its failing draws, K, and the draws
-    whose series are kept."""
-    groups = {}
-    for part in _parts(out, keys):
-        fam = part.get("family")
-        for cid, model, err, ok in part.get("series", []):
-            groups.setdefault((fam, model), []).append((cid, err, ok))
-    out_ = {}
-    for (fam, model), rows in groups.items():
-        worst = sorted(rows, key=lambda x: -(x[1] if x[1] == x[1] else float("inf")))[:DRAW_SERIES_WORST]
-        keep = {c for c, _, ok in rows if not ok} | {c for c, _, _ in worst}
-        for c, _, _ in rows:
-            if c not in keep:
-                for name in ("timeseries.parquet", "case.json"):
-                    files.pop(f"cases/{c}/{name}", None)
-        out_[f"{fam}@{model}"] = {"failing": sum(not ok for _, _, ok in rows), "worst": DRAW_SERIES_WORST,
-                                  "kept": len(keep)}
-    return out_
 
 
 def _assemble_stream(out, cases, keys, dataset):
