@@ -35,7 +35,7 @@ from pathlib import Path
 from vtxo_validate.cases.draws import is_draws
 from vtxo_validate.pipeline.comparator import check_rows, summary_row
 from vtxo_validate.pipeline.engine import BATCH_SIZE
-from vtxo_validate.pipeline.keep import series_kept, count_rejections, prune_series, share_time
+from vtxo_validate.pipeline.keep import count_rejections, prune_series, series_kept, share_time
 from vtxo_validate.provenance import code_fingerprint
 from vtxo_validate.store import (
     PARTS_DIR,
