@@ -30,7 +30,7 @@ def test_the_readme_example_runs_as_written(tmp_path, monkeypatch, capsys):
     # A library-written run is complete: the CLI's gate accepts it.
     capsys.readouterr()
     assert main(["gate", str(tmp_path / "results" / "x")]) == 0
-    assert "gate: 2 of 2 cases pass" in capsys.readouterr().out
+    assert "gate: PASSED: 2 of 2 cases pass" in capsys.readouterr().out
 
 
 def test_in_memory_run_equals_the_written_one(tmp_path):

@@ -48,7 +48,7 @@ def test_gate_fails_on_the_failing_case_with_junit_and_markdown(runs, tmp_path, 
     assert main(["gate", str(a), "--junit", str(junit), "--summary-md", str(md)]) == 1
     out = capsys.readouterr().out
     import re
-    assert re.search(r"^FAIL\s+pair-gto-tight", out, re.M) and "gate: 7 of 8 cases pass, 1 fail" in out
+    assert re.search(r"^FAIL\s+pair-gto-tight", out, re.M) and "gate: FAILED: 7 of 8 cases pass, 1 fails" in out
     assert out.index("pair-gto-tight") < out.index("7 cases within their thresholds")   # failures first
     root = ET.parse(junit).getroot()
     assert root.tag == "testsuites" and root.get("tests") == "8" and root.get("failures") == "1"
@@ -63,7 +63,7 @@ def test_gate_fails_on_the_failing_case_with_junit_and_markdown(runs, tmp_path, 
     assert f"max error {v:.4f} % > threshold 0.01 %" in msg
     assert f"margin {thr - v:+.4f} percentage points" in msg
     text = md.read_text()
-    assert "FAILED (7/8 cases pass)" in text and "| `pair-gto-tight` | **FAIL** |" in text
+    assert "FAILED (7 of 8 cases pass, 1 fails)" in text and "| `pair-gto-tight` | **FAIL** |" in text
 
 
 @pytest.mark.slow
@@ -81,7 +81,14 @@ def test_gate_fails_on_the_final_and_timed_thresholds_alone(tmp_path, capsys):
     capsys.readouterr()
     assert main(["gate", str(tmp_path / "r"), "--junit", str(tmp_path / "j.xml"), "--verbose"]) == 1
     out = capsys.readouterr().out
-    lines = {ln.split()[1]: ln for ln in out.splitlines() if ln.startswith(("pass", "FAIL"))}
+    blocks = []                                  # a case's line and its wrapped continuation, joined
+    for ln in out.splitlines():
+        if ln.startswith(" ") and blocks:
+            blocks[-1] += " " + ln.strip()
+        else:
+            blocks.append(ln)
+    lines = {" ".join(b.split()).split()[1].rstrip(":"): " ".join(b.split()) for b in blocks
+             if b.startswith(("pass", "FAIL"))}
     # separation_km0 is 0.37 km, km1 1.05 km: the error scales with it (about 0.21 % and 1.9 % final).
     assert lines["fin-heo-inc_deg10-separation_km0"].startswith("pass")
     f1 = lines["fin-heo-inc_deg10-separation_km1"]
@@ -90,7 +97,7 @@ def test_gate_fails_on_the_final_and_timed_thresholds_alone(tmp_path, capsys):
     assert lines["at-heo-inc_deg10-separation_km0"].startswith("pass")
     a1 = lines["at-heo-inc_deg10-separation_km1"]
     assert a1.startswith("FAIL") and "error at t = 17926.0 s 0.0631 % > threshold 0.05 %" in a1
-    assert "gate: 2 of 4 cases pass, 2 fail" in out
+    assert "gate: FAILED: 2 of 4 cases pass, 2 fail" in out
     fails = [c.get("name") for c in ET.parse(tmp_path / "j.xml").getroot().iter("testcase")
              if c.find("failure") is not None]
     assert fails == ["at-heo-inc_deg10-separation_km1", "fin-heo-inc_deg10-separation_km1"]
@@ -106,7 +113,7 @@ def test_gate_passes_a_clean_run(runs, tmp_path, capsys):
     assert _run(cases, tmp_path / "r") == 0
     capsys.readouterr()
     assert main(["gate", str(tmp_path / "r")]) == 0
-    assert "gate: 6 of 6 cases pass" in capsys.readouterr().out
+    assert "gate: PASSED: 6 of 6 cases pass" in capsys.readouterr().out
 
 
 def _copy(run, tmp_path, name="r"):

@@ -94,7 +94,8 @@ def test_a_streamed_run_equals_the_eager_run_and_is_invariant(tmp_path):
     lazy = vv.load_cases(d, lazy=True)
     a = vv.run(lazy, out=tmp_path / "a", summary_only=True, jobs=1)
     assert a.manifest["layout"] == "stream" and a.manifest["case_count"] == 40
-    assert a.manifest["families"]["mc-gto"] == {"draws": 20, "rejected": 0, "first_rejection": None}
+    assert a.manifest["families"]["mc-gto"] == {"draws": 20, "rejected": 0, "first_rejection": None,
+                                                 "refused": {}}
     assert _frame(a).equals(ref)
     b = vv.run(lazy, out=tmp_path / "b", summary_only=True, jobs=2, batch_size=3)
     assert _frame(b).equals(ref)
@@ -105,7 +106,9 @@ def test_a_streamed_run_equals_the_eager_run_and_is_invariant(tmp_path):
     c = vv.run(lazy, out=tmp_path / "b", summary_only=True, jobs=1, batch_size=3)
     assert c.manifest["settings"]["reused_batches"] == len(parts) // 2
     assert _frame(c).equals(ref)
-    assert a.gate().families[0] == c.gate().families[0]
+    # (their measured compute times aside)
+    assert dataclasses.replace(a.gate().families[0], compute_s=0) == dataclasses.replace(c.gate().families[0],
+                                                                                        compute_s=0)
 
 
 def test_past_csv_max_rows_the_run_is_a_dataset_read_by_columns(tmp_path, monkeypatch, capsys):
@@ -249,7 +252,7 @@ def test_a_dispersed_campaign_through_a_real_dask_cluster_over_tcp(tmp_path):
                             str(tmp_path / "dask"), "--scheduler", addr, "--summary-only", "--batch-size", "6",
                             "--no-progress"], capture_output=True, text=True, timeout=600)
         assert r.returncode in (0, 1), r.stderr
-        assert "family mc-gto (90th percentile)" in r.stdout
+        assert "family mc-gto, gated at the 90th percentile" in r.stdout
         man = json.loads((tmp_path / "dask" / "manifest.json").read_text())
         assert man["settings"]["executor"] == f"dask:{addr}" and man["case_count"] == 40
         here = vv.run(vv.load_cases(d, lazy=True), out=tmp_path / "here", summary_only=True, jobs=1)
