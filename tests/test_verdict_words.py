@@ -215,7 +215,7 @@ def test_a_family_under_a_regression_ceiling_claims_nothing_on_every_surface(tmp
     assert tc.find("properties/property[@name='kind']").get("value") == "regression"
     assert tc.find("system-out").text.startswith("regression ceiling")
     v = vv.open_run(out).gate()
-    assert v.word == "NO CLAIM" and v.family_ceilings == ["mc-gto"] and v.passed
+    assert v.word == "NO CLAIM" and v.family_ceilings == ["mc-gto"] == v.ceilings and v.passed
     assert repr(v).startswith("<Verdict NO CLAIM: 0 of 1 statistical family pass")
     assert main(["report", str(out)]) == 0
     page = (out / "report.html").read_text()

@@ -126,11 +126,18 @@ class Verdict:
         return [c for c in self.checks if not c.passed and not c.statistical]
 
     @property
-    def ceilings(self):
+    def case_ceilings(self):
         """The ids of the cases judged one by one whose thresholds are
         regression ceilings (a pass there claims no validity), in run order."""
         ids = {c.case_id for c in self.checks if c.ceiling and not c.statistical}
         return [i for i in self.case_ids if i in ids] if ids else []
+
+    @property
+    def ceilings(self):
+        """Everything judged under a regression ceiling, by name: the cases
+        judged one by one (:attr:`case_ceilings`), then the statistical
+        families and covariance groups (:attr:`family_ceilings`)."""
+        return self.case_ceilings + self.family_ceilings
 
     @property
     def ordinary_cases(self):
@@ -161,7 +168,7 @@ class Verdict:
         out = []
         n, f = self.ordinary_cases, len(self.failed_cases)
         if n or not (self.families or self.covariance):
-            held = len(set(self.ceilings) - set(self.failed_cases))
+            held = len(set(self.case_ceilings) - set(self.failed_cases))
             out.append(Tally("case", "cases", n, n - f - held, held, f))
         for units, word, items in ((("statistical family", "statistical families"), "pass", self.families),
                                    (("covariance group", "covariance groups"), "consistent", self.covariance)):
