@@ -63,6 +63,9 @@ class CovarianceStatistics:
     why: str                  # the verdict in words
     kind: str = "requirement"  # "regression": the family's gate is a ceiling, a pass claims no validity
     rank_deficient: np.ndarray = None  # (K,) bool: S singular there (fewer than 4 draws, or a flat spread)
+    share_threshold: float = None  # the NEES share the group must reach (calibrated, verdicts/calibration.py)
+    eigen_bound_calibrated: float = None  # the eigenvalue spread a consistent model stays within, calibrated
+    false_alarm: float = None      # the stated rate at which a consistent model fails the gate
 
     @property
     def name(self):
@@ -82,12 +85,20 @@ class CovarianceStatistics:
             return parts
         if "nees_confidence" in self.settings:
             q = self.nees[used]
+            need = (f", at least {100 * self.share_threshold:.1f} % needed" if self.share_threshold is not None
+                    else "")
             parts.append(f"average NEES inside its {pct(self.settings['nees_confidence'])} % bounds at "
-                         f"{100 * self.nees_share:.1f} % of the epochs (NEES {np.nanmin(q):.3g}-{np.nanmax(q):.3g}, "
-                         f"mean {np.nanmean(q):.3g}; 3 when consistent)")
+                         f"{100 * self.nees_share:.1f} % of the epochs{need} (NEES {np.nanmin(q):.3g}-"
+                         f"{np.nanmax(q):.3g}, mean {np.nanmean(q):.3g}; 3 when consistent)")
+        r = self.settings.get("max_eigen_ratio")
+        allowed = max(r, self.eigen_bound_calibrated or 0.0) if r else None
         parts.append(f"eigenvalues of P^-1 S {np.min(self.eig_min[used]):.3g}-{np.max(self.eig_max[used]):.3g}"
-                     + (f" (allowed 1/{num(self.settings['max_eigen_ratio'])}-{num(self.settings['max_eigen_ratio'])})"
-                        if "max_eigen_ratio" in self.settings else ""))
+                     + (f" (allowed 1/{allowed:.3g}-{allowed:.3g})" if r else "")
+                     + (f"; a consistent model's spread stays within {self.eigen_bound_calibrated:.3g}"
+                        if self.eigen_bound_calibrated else ""))
+        if self.false_alarm is not None:
+            parts.append(f"thresholds calibrated by simulation under the model's law: a consistent model fails "
+                         f"this gate with probability at most {100 * self.false_alarm:.3g} %")
         if self.rank_deficient is not None and self.rank_deficient[used].any():
             parts.append(f"the truth's spread S is rank-deficient at {int(self.rank_deficient[used].sum())} of {k} "
                          "epochs (its smallest eigenvalues, 0, are round-off: fewer than 4 draws, or a spread "
@@ -162,6 +173,17 @@ def statistics(pred, m):
     k_used = int(used.sum())
     inb = (nees >= bounds[:, 0]) & (nees <= bounds[:, 1])
     share = float(inb[used].mean()) if k_used else 0.0
+    # The thresholds at a stated false-alarm rate (verdicts/calibration.py): each test at
+    # (1 - c) / 2 when both are set, so that a consistent model passes both with probability >= c.
+    tests = ("nees_confidence" in st) + ("max_eigen_ratio" in st)
+    alpha = (1.0 - conf) / max(1, tests)
+    share_need, eig_cal = st.get("nees_confidence", conf), None
+    if k_used and pred.get("phi") is not None and pred.get("sd") is not None:
+        from vtxo_validate.verdicts.calibration import simulate, thresholds
+        shares, spreads = simulate(P[used], np.asarray(pred["phi"], dtype=float)[used],
+                                   np.asarray(pred["sd"], dtype=float), m[used, 11], n[used], bounds[used],
+                                   f"{pred['prefix']}@{pred['model']}")
+        share_need, eig_cal = thresholds(shares, spreads, alpha)
     reasons, ok = [], k_used > 0
     if not k_used and np.nanmax(n, initial=0) < 2:
         reasons.append(f"a group of {count(int(np.nanmax(n, initial=0)), 'draw')} has no spread to compare (draw at "
@@ -169,22 +191,25 @@ def statistics(pred, m):
     elif not k_used:
         reasons.append("no epoch to judge (every epoch before from_orbit, or P degenerate)")
     if "nees_confidence" in st and k_used:
-        if share < st["nees_confidence"]:
+        if share < share_need:
             ok = False
-            reasons.append(f"NEES inside its bounds at {100 * share:.1f} % of the epochs < "
-                           f"{pct(st['nees_confidence'])} %")
+            reasons.append(f"NEES inside its bounds at {100 * share:.1f} % of the epochs < {100 * share_need:.1f} % "
+                           f"(a consistent model's share at a {100 * alpha:.3g} % false-alarm rate)")
     if "max_eigen_ratio" in st and k_used:
-        r = st["max_eigen_ratio"]
+        r = max(st["max_eigen_ratio"], eig_cal or 0.0)
         lo, hi = float(np.min(eig_min[used])), float(np.max(eig_max[used]))
         if lo < 1.0 / r or hi > r:
             ok = False
-            reasons.append(f"eigenvalues of P^-1 S reach {lo:.3g}-{hi:.3g}, outside [1/{r:g}, {r:g}]")
+            reasons.append(f"eigenvalues of P^-1 S reach {lo:.3g}-{hi:.3g}, outside [1/{num(r)}, {num(r)}]"
+                           + (f" (the calibrated {eig_cal:.3g} at {100 * alpha:.3g} %, or the given "
+                              f"{num(st['max_eigen_ratio'])}, the larger)" if eig_cal else ""))
     return CovarianceStatistics(
         group=f"{pred['prefix']}@{pred['model']}", family=pred["family"], model=pred["model"], draws=int(n[0]),
         settings=st, t_orbits=t_orb, used=used, nees=nees, nees_bounds=bounds, inside_3sigma=inside,
         eig_min=eig_min, eig_max=eig_max, worst_axis_rtn=axis, mean_error_km=np.linalg.norm(mean - mu, axis=1),
         spread_km=np.sqrt(np.trace(S, axis1=1, axis2=2)), model_sigma_km=np.sqrt(np.trace(P, axis1=1, axis2=2)),
         truth_cov=Srtn, model_cov=Prtn, nees_share=share, passed=bool(ok), rank_deficient=deficient,
+        share_threshold=share_need, eigen_bound_calibrated=eig_cal, false_alarm=alpha * max(1, tests),
         why="consistent" if ok else "; ".join(reasons), kind=pred.get("kind", "requirement"))
 
 
