@@ -46,7 +46,24 @@ def _seed(name):
     return int.from_bytes(hashlib.sha256(f"vtxo-validate calibration|{name}".encode()).digest()[:8], "little")
 
 
+_CACHE = {}
+
+
 def simulate(P, phi, sd, n_nees, n_cov, bounds, name, sims=SIMULATIONS):
+    """:func:`simulate_group`, once per process for the same inputs (a run,
+    its gate and its report judge the same group)."""
+    h = hashlib.sha256(name.encode())
+    for a in (P, phi, sd, n_nees, n_cov, bounds):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    key = (h.hexdigest(), sims)
+    if key not in _CACHE:
+        if len(_CACHE) > 64:
+            _CACHE.clear()
+        _CACHE[key] = simulate_group(P, phi, sd, n_nees, n_cov, bounds, name, sims)
+    return _CACHE[key]
+
+
+def simulate_group(P, phi, sd, n_nees, n_cov, bounds, name, sims=SIMULATIONS):
     """(shares (sims,), eigen spreads (sims,)) of ``sims`` groups drawn under
     the model's law, on the epochs given: P (K, 3, 3), phi (K, 3, 6), sd
     (6,) the initial standard deviations, ``n_nees`` and ``n_cov`` (K,) the
