@@ -200,7 +200,8 @@ def statistics(pred, m):
         lo, hi = float(np.min(eig_min[used])), float(np.max(eig_max[used]))
         if lo < 1.0 / r or hi > r:
             ok = False
-            reasons.append(f"eigenvalues of P^-1 S reach {lo:.3g}-{hi:.3g}, outside [1/{num(r)}, {num(r)}]"
+            rt = num(r) if r == st["max_eigen_ratio"] else f"{r:.3g}"
+            reasons.append(f"eigenvalues of P^-1 S reach {lo:.3g}-{hi:.3g}, outside [1/{rt}, {rt}]"
                            + (f" (the calibrated {eig_cal:.3g} at {100 * alpha:.3g} %, or the given "
                               f"{num(st['max_eigen_ratio'])}, the larger)" if eig_cal else ""))
     return CovarianceStatistics(
