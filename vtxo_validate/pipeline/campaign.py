@@ -152,7 +152,7 @@ def compute_batch(batch, summary_only, write_to=None, keep=(), max_steps=None, c
     thin = is_draws(batch) and not every_draw and not summary_only
     kept = series_kept(results) if thin else set(range(len(results)))
     series = [[r["case"].case_id, r["case"].model, float(r["summary"]["max_error_percent"]), bool(r["passed"])]
-              for k, r in enumerate(results) if k in kept] if is_draws(batch) and not summary_only else []
+              for k, r in enumerate(results) if k in kept] if thin else []   # what prune_series reads
     for k, r in enumerate(results):
         has = not summary_only and k in kept
         res = {"row": summary_row(r), "checks": check_rows(r), "result": r if has else None}

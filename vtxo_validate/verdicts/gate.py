@@ -48,7 +48,7 @@ def covariance_mark(c):
     under a regression ceiling (which claims no validity)."""
     if not c.passed:
         return "INCONSISTENT"
-    return "ceiling" if getattr(c, "kind", "requirement") == "regression" else "consistent"
+    return "ceiling" if c.kind == "regression" else "consistent"
 
 
 def _kind_property(tc, kind):
@@ -133,7 +133,7 @@ def junit_xml(verdicts, run_id, families=(), rejections=None, covariance=(), tim
         else:
             ET.SubElement(tc, "system-out").text = note + text
     for c in covariance:
-        kind = getattr(c, "kind", "requirement")
+        kind = c.kind
         tc = ET.SubElement(suite, "testcase", classname=f"vtxo_validate.{c.family}",
                            name=f"{c.name} ({covariance_label(c)})", time=_seconds(_group_time(c, times)))
         _kind_property(tc, kind)
@@ -210,11 +210,11 @@ def gate(run_dir, junit=None, summary_md=None, stream=None, verbose=False):
         if path:
             guard_case_files(path, flag, run.manifest)
     verdict = run.gate()
-    verdicts = evaluate(verdict, run.gate_rows())
+    rows = run.gate_rows()
+    verdicts = evaluate(verdict, rows)
     run_id = run.run_id
     rejections = run.manifest.get("families")
     if junit:
-        rows = run.gate_rows()
         times = {r["case_id"]: float(r["compute_s"]) for r in rows if r.get("compute_s") not in (None, "")}
         atomic_write_text(junit, junit_xml(verdicts, run_id, verdict.families, rejections, verdict.covariance, times))
     if summary_md:
@@ -263,7 +263,7 @@ def family_lines(verdict, rejections=None, on=False, width=None):
     blocks = [(mark(f.passed, False, f.kind), f"family {f.name}, gated at the "
                + _gate_label(f).replace(", ", " with ")
                + (" (a regression ceiling, no claim of validity)" if f.kind == "regression" else ""),
-               f.parts + ([rejected_text(f, rejections)] if rejected_text(f, rejections) else []), f.passed)
+               f.parts + [t for t in [rejected_text(f, rejections)] if t], f.passed)
               for f in verdict.families]
     blocks += [(covariance_mark(c), f"covariance {c.name}, {covariance_label(c)[len('covariance: '):]}"
                 + (" (a regression ceiling, no claim of validity)" if c.kind == "regression" else ""),

@@ -158,7 +158,7 @@ class Verdict:
         """The statistical families and covariance groups whose thresholds
         are regression ceilings, by name: a pass there claims no validity."""
         return [f.name for f in self.families if f.kind == "regression"] \
-            + [c.name for c in self.covariance if getattr(c, "kind", "requirement") == "regression"]
+            + [c.name for c in self.covariance if c.kind == "regression"]
 
     @property
     def tallies(self):
@@ -173,7 +173,7 @@ class Verdict:
         for units, word, items in ((("statistical family", "statistical families"), "pass", self.families),
                                    (("covariance group", "covariance groups"), "consistent", self.covariance)):
             if items:
-                held = sum(x.passed and getattr(x, "kind", "requirement") == "regression" for x in items)
+                held = sum(x.passed and x.kind == "regression" for x in items)
                 bad = sum(not x.passed for x in items)
                 detail = (f"({sum(x.passing for x in items):,} of {sum(x.cases for x in items):,} of their "
                           "cases)") if items is self.families else ""
